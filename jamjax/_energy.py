@@ -1,0 +1,138 @@
+"""Droplet contact law and pair kernels in a periodic orthorhombic box.
+
+All quantities are reduced (see ``_units``): lengths in ⟨R⟩, forces in σ⟨R⟩, energies in σ⟨R⟩².
+
+Two droplets i, j with radii R_i, R_j at distance r overlap by δ = R_i + R_j − r. With the
+reduced radius R̃ = 2 R_i R_j / (R_i + R_j) the small-deformation contact disk has area
+A = π R̃ δ, and the generalised Princen law (SPEC §1; Princen α = 1, Morse–Witten/Lacasse α > 1)
+is
+
+    f = σ R̃ (A / R̃²)^α = σ R̃ (π δ / R̃)^α,      U = σ R̃² π^α (δ / R̃)^(α+1) / (α + 1),
+
+so that at α = 1, f = π σ δ and U = π σ δ² / 2 (a harmonic spring of stiffness πσ).
+
+Positions are fractional, s ∈ [0, 1)^d, and the box is given by its side lengths L (shape (d,)):
+r_ij = (s_i − s_j − round(s_i − s_j)) · L. Pairs are index arrays ``(2, M)``; an index equal to
+N marks an empty slot of a padded neighbour list.
+
+Every function here is finite, with finite gradients in positions, box and α, at δ = 0, for
+non-touching pairs, for empty slots and for two droplets at the same point (double-``where``
+guards; a naive ``where(δ > 0, δ**a, 0)`` gives NaN gradients, cf. jax-md issue #258).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+__all__ = [
+    "pair_force",
+    "pair_energy",
+    "contact_area",
+    "reduced_radius",
+    "PairGeometry",
+    "pair_geometry",
+    "energy",
+    "ForceResult",
+    "forces_and_virial",
+]
+
+
+def reduced_radius(Ri, Rj):
+    """R̃ = 2 R_i R_j / (R_i + R_j) (equal radii: R̃ = R)."""
+    return 2.0 * Ri * Rj / (Ri + Rj)
+
+
+def pair_force(delta, rt, alpha):
+    """Contact force magnitude f = R̃ (π δ / R̃)^α for δ > 0, else 0 (reduced units)."""
+    x = delta / rt
+    touching = x > 0
+    x_safe = jnp.where(touching, x, 1.0)
+    return jnp.where(touching, rt * (jnp.pi * x_safe) ** alpha, 0.0)
+
+
+def pair_energy(delta, rt, alpha):
+    """Contact energy U = R̃² π^α (δ/R̃)^(α+1) / (α+1) = f δ / (α+1) (reduced units)."""
+    return pair_force(delta, rt, alpha) * jnp.maximum(delta, 0.0) / (alpha + 1.0)
+
+
+def contact_area(delta, rt):
+    """Small-deformation contact area A = π R̃ δ for δ > 0, else 0 (reduced units, ⟨R⟩²)."""
+    return jnp.pi * rt * jnp.maximum(delta, 0.0)
+
+
+class PairGeometry(NamedTuple):
+    """Per-pair geometry; padded slots have ``valid = False`` and δ < 0."""
+
+    dr: jax.Array      # (M, d) minimum-image r_i − r_j
+    r: jax.Array       # (M,) distance (0 where the two centres coincide)
+    delta: jax.Array   # (M,) overlap R_i + R_j − r
+    rt: jax.Array      # (M,) or () reduced radius R̃
+    valid: jax.Array   # (M,) bool
+
+
+def pair_geometry(s, box, radii, pairs) -> PairGeometry:
+    """Geometry of the listed pairs.
+
+    Args:
+      s: (N, d) fractional positions.
+      box: (d,) box side lengths.
+      radii: () for equal droplets (no per-pair R̃ is formed) or (N,) radii.
+      pairs: (2, M) int indices; the value N marks an empty slot.
+    """
+    n = s.shape[0]
+    i, j = pairs[0], pairs[1]
+    valid = (i < n) & (j < n) & (i != j)
+    ds = s[i] - s[j]
+    ds = ds - jnp.round(ds)
+    dr = ds * box
+    r2 = jnp.sum(dr * dr, axis=-1)
+    nonzero = r2 > 0
+    r = jnp.where(nonzero, jnp.sqrt(jnp.where(nonzero, r2, 1.0)), 0.0)
+    if jnp.ndim(radii) == 0:
+        contact = 2.0 * radii
+        rt = radii
+    else:
+        Ri, Rj = radii[i], radii[j]
+        contact = Ri + Rj
+        rt = reduced_radius(Ri, Rj)
+    delta = jnp.where(valid, contact - r, -1.0)
+    return PairGeometry(dr, r, delta, rt, valid)
+
+
+def energy(s, box, radii, alpha, pairs):
+    """Total contact energy U (reduced) of the listed pairs; differentiable in all arguments."""
+    g = pair_geometry(s, box, radii, pairs)
+    return jnp.sum(pair_energy(g.delta, g.rt, alpha))
+
+
+class ForceResult(NamedTuple):
+    """Forces and stress of a configuration (reduced units)."""
+
+    force: jax.Array          # (N, d) net force on each droplet, −∂U/∂r_i
+    virial: jax.Array         # (d,) W_aa = Σ_pairs f r_a r_a / r  (V σ_aa)
+    energy: jax.Array         # () U
+    force_sum: jax.Array      # () Σ_contacts f
+    n_contacts: jax.Array     # () number of pairs with δ > 0
+
+
+def forces_and_virial(s, box, radii, alpha, pairs) -> ForceResult:
+    """Net forces, diagonal virial, energy and contact-force sum in one pass over the pairs.
+
+    The virial gives the pressure P = Σ_a W_aa / (d V) = −∂U/∂V and −∂U/∂ln L_a = W_aa.
+    """
+    n, _ = s.shape
+    g = pair_geometry(s, box, radii, pairs)
+    f = pair_force(g.delta, g.rt, alpha)
+    touching = f > 0
+    inv_r = jnp.where(g.r > 0, 1.0 / jnp.where(g.r > 0, g.r, 1.0), 0.0)
+    fvec = (f * inv_r)[:, None] * g.dr               # force on i from j (repulsive: along r_i − r_j)
+    i = jnp.where(g.valid, pairs[0], n)
+    j = jnp.where(g.valid, pairs[1], n)
+    force = (jax.ops.segment_sum(fvec, i, num_segments=n + 1)
+             - jax.ops.segment_sum(fvec, j, num_segments=n + 1))[:n]
+    virial = jnp.sum(fvec * g.dr, axis=0)
+    u = jnp.sum(f * jnp.maximum(g.delta, 0.0)) / (alpha + 1.0)
+    return ForceResult(force, virial, u, jnp.sum(f), jnp.sum(touching).astype(s.dtype))
