@@ -85,7 +85,10 @@ def pair_geometry(s, box, radii, pairs) -> PairGeometry:
     n = s.shape[0]
     i, j = pairs[0], pairs[1]
     valid = (i < n) & (j < n) & (i != j)
-    ds = s[i] - s[j]
+    # The barrier keeps XLA:CPU from fusing the two gathers into the arithmetic that follows,
+    # which it then runs ~2.5x slower (benchmarks/kernel_variants.py).
+    si, sj = jax.lax.optimization_barrier((s[i], s[j]))
+    ds = si - sj
     ds = ds - jnp.round(ds)
     dr = ds * box
     r2 = jnp.sum(dr * dr, axis=-1)
@@ -95,7 +98,7 @@ def pair_geometry(s, box, radii, pairs) -> PairGeometry:
         contact = 2.0 * radii
         rt = radii
     else:
-        Ri, Rj = radii[i], radii[j]
+        Ri, Rj = jax.lax.optimization_barrier((radii[i], radii[j]))
         contact = Ri + Rj
         rt = reduced_radius(Ri, Rj)
     delta = jnp.where(valid, contact - r, -1.0)

@@ -1,0 +1,100 @@
+"""FIRE 2.0 (Guénolé et al., Comput. Mater. Sci. 175, 109584, 2020) on mass-weighted pytrees.
+
+``fire_step`` advances one replica by one step, given its generalised force function. The
+coordinates are already mass-weighted (unit masses), so the power P = F·v and the mixing
+v ← (1 − a) v + a |v| F/|F| are plain Euclidean sums over all leaves.
+
+Per step: (1) P = F·v; if P > 0 for more than ``n_delay`` steps, dt ← min(f_inc dt, dt_max) and
+a ← f_a a; if P ≤ 0 (after the initial delay) dt ← max(f_dec dt, dt_min), a ← a_start, the
+coordinates go back half a step and v ← 0. (2) Semi-implicit Euler: v ← v + dt F, mixing,
+x ← x + dt v, with the step scaled down so that no droplet moves more than ``max_step`` and the
+box log-size changes by at most ``max_box_step`` (keeps heavily overlapped starts from blowing
+up). (3) New forces.
+
+Why our own FIRE rather than jax-md's ``minimize.fire_descent_box``: see docs/minimizer.md
+(measured with benchmarks/fire_vs_jaxmd.py).
+"""
+
+from __future__ import annotations
+
+from typing import Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+__all__ = ["FireConfig", "FireState", "fire_init", "fire_step"]
+
+tree_map = jax.tree_util.tree_map
+
+
+class FireConfig(NamedTuple):
+    """FIRE 2.0 constants (Guénolé 2020, Table 1, with dt_start = dt_max / 10)."""
+
+    n_delay: int = 20
+    f_inc: float = 1.1
+    f_dec: float = 0.5
+    a_start: float = 0.25
+    f_a: float = 0.99
+    dt_start_fraction: float = 0.1
+    dt_min_fraction: float = 0.002
+    max_step: float = 0.1        # largest droplet displacement per step (reduced length)
+    max_box_step: float = 0.01   # largest change of ln L per step
+
+
+class FireState(NamedTuple):
+    """One replica's minimiser state; x, v and force are pytrees of equal structure."""
+
+    x: object
+    v: object
+    force: object
+    aux: object
+    dt: jax.Array
+    a: jax.Array
+    n_pos: jax.Array
+    step: jax.Array
+
+
+def _dot(a, b):
+    return sum(jnp.vdot(x, y) for x, y in zip(jax.tree_util.tree_leaves(a),
+                                                jax.tree_util.tree_leaves(b)))
+
+
+def fire_init(x, force, aux, dt_max, cfg: FireConfig = FireConfig()) -> FireState:
+    """A state at rest at x with the given force (and auxiliary data) there."""
+    dtype = jax.tree_util.tree_leaves(x)[0].dtype
+    dt_max = jnp.asarray(dt_max, dtype)
+    return FireState(x, tree_map(jnp.zeros_like, x), force, aux, dt_max * cfg.dt_start_fraction,
+                     jnp.asarray(cfg.a_start, dtype), jnp.zeros((), jnp.int32),
+                     jnp.zeros((), jnp.int32))
+
+
+def fire_step(state: FireState, force_fn: Callable, dt_max, step_limit: Callable,
+              cfg: FireConfig = FireConfig()) -> FireState:
+    """One FIRE 2.0 step. ``step_limit(dx) -> scale`` bounds the displacement of this step."""
+    x, v, F = state.x, state.v, state.force
+    dt, a, n_pos = state.dt, state.a, state.n_pos
+    power = _dot(F, v)
+    uphill = power <= 0
+    past_delay = state.step >= cfg.n_delay
+    n_pos = jnp.where(uphill, 0, n_pos + 1)
+    grow = (~uphill) & (n_pos > cfg.n_delay)
+    shrink = uphill & past_delay
+    dt = jnp.where(grow, jnp.minimum(dt * cfg.f_inc, dt_max),
+                   jnp.where(shrink, jnp.maximum(dt * cfg.f_dec, dt_max * cfg.dt_min_fraction), dt))
+    a = jnp.where(grow, a * cfg.f_a, jnp.where(shrink, cfg.a_start, a))
+    # Uphill: back off half a step and stop.
+    x = tree_map(lambda xi, vi: jnp.where(uphill, xi - 0.5 * dt * vi, xi), x, v)
+    v = tree_map(lambda vi: jnp.where(uphill, jnp.zeros_like(vi), vi), v)
+    # Semi-implicit Euler with FIRE mixing.
+    v = tree_map(lambda vi, fi: vi + dt * fi, v, F)
+    v_norm = jnp.sqrt(_dot(v, v))
+    f_norm2 = _dot(F, F)
+    f_norm = jnp.sqrt(jnp.where(f_norm2 > 0, f_norm2, 1.0))
+    mix = jnp.where(f_norm2 > 0, a * v_norm / f_norm, 0.0)
+    v = tree_map(lambda vi, fi: (1.0 - a) * vi + mix * fi, v, F)
+    dx = tree_map(lambda vi: dt * vi, v)
+    scale = step_limit(dx)
+    x = tree_map(lambda xi, di: xi + scale * di, x, dx)
+    v = tree_map(lambda vi: scale * vi, v)
+    F, aux = force_fn(x)
+    return FireState(x, v, F, aux, dt, a, n_pos, state.step + 1)

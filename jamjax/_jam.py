@@ -1,0 +1,313 @@
+"""From a scene to jammed packings: radii, random start, FIRE stages, Packing.
+
+Protocol ``fire`` (the default): droplets are placed uniformly at random at volume fraction
+``run.initial_volume_fraction`` (overlaps and all) and the enthalpy is minimised with FIRE 2.0.
+At fixed pressure below p̂ = 1e-2 this is a pressure continuation: jam at p̂ = 1e-2, then lower the
+target by at most a factor 10 per stage, each stage warm-started from the last and converged to
+a loose tolerance, the last one to ``run.tolerance``. (Preparation shifts φ_J by up to ~0.01 —
+Chaudhuri, Berthier & Sastry, PRL 104, 165701 (2010) — so results say which protocol made them.)
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import time
+import warnings
+from pathlib import Path
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._minimize import Params, Problem, Status
+from ._neighbors import PairSearch
+from ._packing import Packing, packing_from_positions
+from ._progress import Progress
+from ._scene import Particles, Scene, SceneError, load_scene
+from ._units import Units
+
+__all__ = ["jam", "sample_radii_um", "JamWarning", "PRINCEN_RANGE"]
+
+CONTINUATION_START = 1e-2     # p̂ of the first stage of a pressure continuation
+STAGE_FACTOR = 10.0           # largest pressure ratio between stages
+STAGE_TOLERANCE = 1e-3        # tolerance of the intermediate stages
+PRINCEN_RANGE = 0.1           # mean δ/R̃ above which A = π R̃ δ is no longer a small deformation
+DENSE_MAX_N = 96              # "auto" uses all pairs up to this N
+EXPECTED_PHI = 0.68           # lists are sized for this density when a packing is compressed
+START_SLACK = 1.3             # extra list capacity while a random start rearranges
+CALM_RESIDUAL = 1e-2          # below this residual the lists are re-sized tightly, once a stage
+
+
+class JamWarning(UserWarning):
+    """A packing that did not converge, or a force law used outside its range."""
+
+
+# --------------------------------------------------------------------------- radii
+
+
+def sample_radii_um(particles: Particles, key) -> np.ndarray:
+    """Droplet radii in µm, (n,), drawn with ``key`` where the distribution is random."""
+    n = particles.n
+    d = particles.distribution
+    if d == "monodisperse":
+        return np.full(n, particles.radii_um[0])
+    if d == "bidisperse":
+        exact = np.asarray(particles.fractions) * n
+        counts = np.floor(exact).astype(int)
+        counts[np.argsort(counts - exact)[: n - counts.sum()]] += 1  # largest remainders
+        return np.repeat(np.asarray(particles.radii_um), counts)
+    if d == "gaussian":
+        if particles.sd_um == 0:
+            return np.full(n, particles.mean_um)
+        lo = (particles.min_um - particles.mean_um) / particles.sd_um
+        hi = (particles.max_um - particles.mean_um) / particles.sd_um
+        z = jax.random.truncated_normal(key, lo, hi, (n,), dtype=jnp.float64)
+        return particles.mean_um + particles.sd_um * np.asarray(z, np.float64)
+    radii = _read_radii_file(particles.file)
+    if radii.size == n:
+        return radii
+    return radii[np.asarray(jax.random.randint(key, (n,), 0, radii.size))]
+
+
+def _read_radii_file(path: str) -> np.ndarray:
+    p = Path(path)
+    try:
+        radii = np.load(p) if p.suffix == ".npy" else np.loadtxt(p, comments="#", ndmin=1)
+    except (OSError, ValueError) as err:
+        raise SceneError(f"particles.file = {path!r}: cannot read radii ({err})") from None
+    radii = np.asarray(radii, np.float64).ravel()
+    if radii.size == 0 or not np.all(np.isfinite(radii)) or np.any(radii <= 0):
+        raise SceneError(f"particles.file = {path!r}: radii must be positive finite numbers (µm)")
+    return radii
+
+
+def _sphere_volumes(radii, dim):
+    return np.pi * radii**2 if dim == 2 else 4.0 / 3.0 * np.pi * radii**3
+
+
+# --------------------------------------------------------------------------- set-up
+
+
+class _Setup(NamedTuple):
+    units: Units
+    radii: np.ndarray          # (N,) reduced
+    equal: bool                # all radii equal: use a scalar radius
+    s0: np.ndarray             # (N, d) fractional start
+    box0: np.ndarray           # (d,)
+    seed: int | None
+
+
+def _key_of(key, scene: Scene):
+    if key is None:
+        return jax.random.PRNGKey(scene.run.seed), scene.run.seed
+    if isinstance(key, (int, np.integer)):
+        return jax.random.PRNGKey(int(key)), int(key)
+    return key, None
+
+
+def _setup(scene: Scene, key) -> _Setup:
+    key, seed = _key_of(key, scene)
+    k_radii, k_pos = jax.random.split(key)
+    radii_um = sample_radii_um(scene.particles, k_radii)
+    mean_um = float(np.mean(radii_um))
+    units = Units(mean_um, scene.material.interfacial_tension_N_per_m)
+    radii = radii_um / mean_um
+    dim = scene.run.dimension
+    phi0 = scene.state.volume_fraction if not scene.fixed_pressure else scene.run.initial_volume_fraction
+    side = (np.sum(_sphere_volumes(radii, dim)) / phi0) ** (1.0 / dim)
+    # Periodic images must not touch each other even when the packing is dense (φ ≈ 1).
+    side_min = (np.sum(_sphere_volumes(radii, dim)) / 1.0) ** (1.0 / dim)
+    if side_min < 4.0 * radii.max():
+        raise SceneError(f"particles.n = {scene.particles.n}: too few droplets for a periodic box "
+                         f"(a droplet would touch its own image); use more droplets")
+    s0 = np.asarray(jax.random.uniform(k_pos, (scene.particles.n, dim), dtype=jnp.float64))
+    return _Setup(units, radii, bool(np.all(radii == radii[0])), s0, np.full(dim, side), seed)
+
+
+def _problem(scene: Scene, setup: _Setup) -> Problem:
+    n, dim = scene.particles.n, scene.run.dimension
+    method = scene.run.pairs
+    contact_max = 2.0 * float(setup.radii.max())
+    if method == "auto":
+        # the cell list needs at least 3 (inflated) cells per side at the densest state
+        side_dense = (np.sum(_sphere_volumes(setup.radii, dim)) / 0.9) ** (1.0 / dim)
+        search = PairSearch("cell_list", n, dim, contact_max)
+        method = "dense" if n <= DENSE_MAX_N or side_dense < 3 * search.jaxmd_cutoff \
+            else "cell_list"
+    box_dof = "none" if not scene.fixed_pressure else scene.state.box
+    return Problem(n, dim, box_dof, PairSearch(method, n, dim, contact_max))
+
+
+def _dt_max(alpha: float, pressure: float) -> float:
+    """0.45/√k for the typical contact stiffness k = dF/dδ at this pressure, capped at 1.
+
+    With ⟨f⟩ ≈ 3.3 p̂ (Z ≈ 6, φ ≈ 0.64) and f = (π δ)^α, k = α π (⟨f⟩)^((α−1)/α).
+    """
+    f = max(3.3 * pressure, 1e-12)
+    k = alpha * math.pi * f ** ((alpha - 1.0) / alpha)
+    return min(1.0, 0.45 / math.sqrt(k))
+
+
+def _stages(scene: Scene, p_target: float) -> list[tuple[float, float]]:
+    """[(p̂_stage / p̂_target, tol)] of the pressure continuation (one stage at fixed volume)."""
+    tol = scene.run.tolerance
+    if not scene.fixed_pressure or p_target >= CONTINUATION_START:
+        return [(1.0, tol)]
+    k = math.ceil(math.log(CONTINUATION_START / p_target) / math.log(STAGE_FACTOR) - 1e-9)
+    factors = np.geomspace(CONTINUATION_START / p_target, 1.0, k + 1)
+    return [(float(f), max(tol, STAGE_TOLERANCE)) for f in factors[:-1]] + [(1.0, tol)]
+
+
+@functools.lru_cache(maxsize=32)
+def _init_fn(problem: Problem, batched_radii: bool):
+    p_axes = Params(0, 0, 0, 0, 0, 0 if batched_radii else None)
+    return jax.jit(jax.vmap(problem.init_replica, in_axes=(0, 0, p_axes)))
+
+
+@functools.lru_cache(maxsize=32)
+def _state_fn(problem: Problem):
+    return jax.jit(jax.vmap(problem.state_of))
+
+
+# --------------------------------------------------------------------------- the driver
+
+
+class _BatchResult(NamedTuple):
+    s: np.ndarray          # (B, N, d)
+    box: np.ndarray        # (B, d)
+    status: np.ndarray     # (B,) Status
+    steps: np.ndarray      # (B,) total FIRE steps over all stages
+    res_f: np.ndarray
+    res_p: np.ndarray
+    energy: np.ndarray
+    history: list
+
+
+def _minimise(problem: Problem, scene: Scene, s, box, radii, p_target, dtype, *, label: str,
+              progress: bool | None) -> _BatchResult:
+    """Run the stages for a batch: s (B, N, d), box (B, d), radii (B, N) or (), p_target (B,)
+    reduced target pressures (ignored at fixed volume)."""
+    B = s.shape[0]
+    p_target = np.asarray(p_target, np.float64)
+    stages = _stages(scene, float(np.min(p_target)))
+    run = problem.make_runner()
+    state_of = _state_fn(problem)
+    batched_radii = jnp.ndim(radii) > 1
+    init = _init_fn(problem, batched_radii)
+    s = jnp.asarray(s, dtype)
+    box = jnp.asarray(box, dtype)
+    radii = jnp.asarray(radii, dtype)
+    steps_used = np.zeros(B, np.int64)
+    history = []
+    status = np.full(B, int(Status.RUNNING))
+    bar = Progress(label, len(stages), scene.run.tolerance, enabled=progress)
+    # A random start first rearranges violently and, at fixed pressure, densifies to
+    # φ ≈ 0.64–0.7: the first lists are sized for that, and tightened once the motion calms.
+    phi0 = float(np.sum(_sphere_volumes(np.broadcast_to(np.asarray(radii), (problem.n,)),
+                                        problem.dim)) / np.prod(np.asarray(box[0])))
+    shrink = min(1.0, phi0 / EXPECTED_PHI) ** (1.0 / problem.dim) if problem.n_box else 1.0
+    search = problem.search
+    pl, capacity = search.allocate(s, box, radii, shrink=shrink, slack=START_SLACK)
+    alpha = scene.material.alpha
+    for k, (factor, tol) in enumerate(stages):
+        p_stage = factor * p_target
+        remaining = np.maximum(scene.run.max_steps - steps_used, 0)
+        full = lambda v, dt=dtype: jnp.full(B, v, dt)  # noqa: E731
+        dt_max = [_dt_max(alpha, p if problem.n_box else 1e-2) for p in p_stage]
+        params = Params(jnp.asarray(p_stage, dtype), full(alpha), full(tol),
+                        jnp.asarray(dt_max, dtype), jnp.asarray(remaining, jnp.int32), radii)
+        reps = init(s, box, params)
+        bar.start_stage(k, float(np.min(p_stage)))
+        chunk = 200
+        tightened = False
+        while True:
+            t0 = time.perf_counter()
+            reps, pl = run(reps, pl, params, chunk)
+            jax.block_until_ready(reps.status)
+            elapsed = time.perf_counter() - t0
+            if bool(jnp.any(pl.error != 0)):
+                s, box = state_of(reps)
+                pl, capacity = search.allocate(s, box, radii, slack=START_SLACK)
+                continue
+            res_f, res_p = jax.vmap(problem.residuals)(reps.fire.aux, params._replace(radii=None))
+            calm = float(jnp.max(jnp.maximum(res_f, res_p))) < CALM_RESIDUAL
+            if calm and not tightened:
+                tightened = True
+                if search.oversized(pl, capacity):
+                    s, box = state_of(reps)
+                    pl, capacity = search.allocate(s, box, radii)
+            status = np.asarray(reps.status)
+            bar.update(np.asarray(steps_used + np.asarray(reps.fire.step)), np.asarray(res_f),
+                       np.asarray(res_p), status)
+            if not np.any(status == Status.RUNNING):
+                break
+            chunk = int(np.clip(chunk * 1.0 / max(elapsed, 1e-3), 100, 50_000))
+        steps_used += np.asarray(reps.fire.step)
+        s, box = state_of(reps)
+        history.append(dict(pressure_reduced=p_stage.tolist(), tolerance=tol,
+                            steps=np.asarray(reps.fire.step).tolist(),
+                            status=[Status(int(x)).name.lower() for x in status]))
+        if np.any(status != Status.CONVERGED):
+            break
+    bar.close()
+    res_f, res_p = jax.vmap(problem.residuals)(reps.fire.aux, params._replace(radii=None))
+    return _BatchResult(np.asarray(s, np.float64), np.asarray(box, np.float64), status, steps_used,
+                        np.asarray(res_f), np.asarray(res_p), np.asarray(reps.fire.aux.energy), history)
+
+
+def jam(scene: Scene | str, key=None, *, progress: bool | None = None) -> Packing:
+    """Minimise one packing of ``scene``; ``key`` is a jax PRNG key or an int seed
+    (default: ``scene.run.seed``). Returns a :class:`Packing` in reduced units.
+
+    Example::
+
+        >>> import jamjax
+        >>> p = jamjax.jam("bidisperse")            # doctest: +SKIP
+        >>> p.converged, jamjax.observables.coordination(p)   # doctest: +SKIP
+    """
+    scene = load_scene(scene)
+    t0 = time.perf_counter()
+    setup = _setup(scene, key)
+    problem = _problem(scene, setup)
+    dtype = jnp.float64 if scene.run.precision == "float64" else jnp.float32
+    radii = setup.radii[0] if setup.equal else setup.radii
+    p_hat = setup.units.reduced_pressure(scene.state.pressure_Pa) if scene.fixed_pressure else None
+    result = _minimise(problem, scene, setup.s0[None], setup.box0[None], radii,
+                       [p_hat or 0.0], dtype, label=scene.name, progress=progress)
+    wall = time.perf_counter() - t0
+    return _to_packing(scene, setup, result, 0, wall, p_hat)
+
+
+def _status_text(status: int, steps: int, res_f: float, res_p: float) -> str:
+    if status == Status.CONVERGED:
+        return "converged"
+    if status == Status.DIVERGED:
+        return f"diverged: non-finite forces or pressure after {steps} steps"
+    if status == Status.STEP_CAP:
+        return (f"not converged: step cap reached after {steps} steps "
+                f"(force residual {res_f:.2e}, pressure residual {res_p:.2e})")
+    return "not converged"
+
+
+def _to_packing(scene: Scene, setup: _Setup, r: _BatchResult, b: int, wall: float,
+                p_hat: float | None) -> Packing:
+    positions = r.s[b] * r.box[b]
+    status = int(r.status[b])
+    text = _status_text(status, int(r.steps[b]), float(r.res_f[b]), float(r.res_p[b]))
+    packing = packing_from_positions(
+        positions, setup.radii, r.box[b], alpha=scene.material.alpha, units=setup.units,
+        pressure_target=p_hat,
+        volume_fraction_target=None if scene.fixed_pressure else scene.state.volume_fraction,
+        steps=int(r.steps[b]), converged=status == Status.CONVERGED, status=text, wall_s=wall,
+        force_residual=float(r.res_f[b]), pressure_residual=float(r.res_p[b]),
+        seed=setup.seed, scene=scene, protocol=scene.run.protocol, history=tuple(r.history))
+    if status != Status.CONVERGED:
+        warnings.warn(f"{scene.name}: {text}", JamWarning, stacklevel=3)
+    c = packing.contacts
+    if c.n and float(np.mean(c.overlap / c.reduced_radius)) > PRINCEN_RANGE:
+        warnings.warn(f"{scene.name}: mean overlap δ/R̃ = {np.mean(c.overlap / c.reduced_radius):.2f} "
+                      f"> {PRINCEN_RANGE}: the small-deformation contact law A = π R̃ δ is used "
+                      "outside its range", JamWarning, stacklevel=3)
+    return packing

@@ -1,0 +1,243 @@
+"""Minimise the enthalpy H = U + Π V over droplet positions and box (or U at fixed volume).
+
+Degrees of freedom of one replica, mass-weighted so FIRE sees unit masses:
+
+    pos = s · L_ref                 (N, d)  fractional positions scaled to a length
+    box = M · ln(L / L_ref)         (0,), (1,) isotropic or (d,) orthorhombic,  M = √(c N) ⟨L_ref⟩
+
+with L_ref the box at the start of the stage. Their generalised forces are
+−∂H/∂pos = F_i L/L_ref (≈ the real force on droplet i) and −∂H/∂box = (W − d Π V)/M (isotropic)
+or (W_aa − Π V)/M (orthorhombic), W the virial; they vanish exactly at force balance and P = Π.
+
+Convergence (SPEC §1): max_i |F_i| / ⟨f⟩ < tol and |P/Π − 1| < tol, with ⟨f⟩ the mean contact
+force. At fixed volume only the first applies; a state whose mean contact force falls below
+``UNJAMMED_FORCE`` (σ⟨R⟩) is reported as converged and unjammed.
+
+``run_chunk`` runs many replicas together (``vmap`` inside ``lax.while_loop``), each stopping on its
+own criteria. Pair-list rebuilds are decided once for the whole batch, outside the ``vmap`` (a
+``lax.cond`` under ``vmap`` would become a select and rebuild every step, SPEC §5).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from enum import IntEnum
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from ._energy import forces_and_virial
+from ._fire import FireConfig, FireState, fire_init, fire_step
+from ._neighbors import PairList, PairSearch
+
+__all__ = ["Status", "Params", "Replica", "Problem", "UNJAMMED_FORCE"]
+
+UNJAMMED_FORCE = 1e-12
+
+
+class Status(IntEnum):
+    RUNNING = 0
+    CONVERGED = 1
+    DIVERGED = 2
+    STEP_CAP = 3
+
+
+class Params(NamedTuple):
+    """Traced per-replica parameters (changing them does not recompile)."""
+
+    pressure: jax.Array   # () reduced target pressure p̂ (ignored at fixed volume)
+    alpha: jax.Array      # () force-law exponent
+    tol: jax.Array        # () convergence tolerance
+    dt_max: jax.Array     # () FIRE's largest time step
+    max_steps: jax.Array  # () int32 step cap of this stage
+    radii: jax.Array      # () equal droplets, or (N,) radii (reduced)
+
+
+class Aux(NamedTuple):
+    pressure: jax.Array
+    mean_force: jax.Array
+    max_force: jax.Array
+    energy: jax.Array
+    n_contacts: jax.Array
+
+
+class Replica(NamedTuple):
+    fire: FireState
+    box_ref: jax.Array    # (d,) L_ref
+    status: jax.Array     # () int32 Status
+
+
+@dataclasses.dataclass(frozen=True)
+class Problem:
+    """Static structure of a minimisation (changing it recompiles)."""
+
+    n: int
+    dim: int
+    box_dof: str                 # "none" (fixed volume), "isotropic", "orthorhombic"
+    search: PairSearch
+    box_mass: float = 0.05       # c in M = √(c N) ⟨L_ref⟩
+    fire: FireConfig = FireConfig()
+
+    @property
+    def n_box(self) -> int:
+        return {"none": 0, "isotropic": 1, "orthorhombic": self.dim}[self.box_dof]
+
+    # ------------------------------------------------------------------ one replica
+    def _mass(self, box_ref):
+        return jnp.sqrt(self.box_mass * self.n) * jnp.mean(box_ref)
+
+    def coordinates(self, x, box_ref):
+        """(s, box) from FIRE coordinates."""
+        s = x["pos"] / box_ref
+        if self.n_box == 0:
+            return s, box_ref
+        return s, box_ref * jnp.exp(x["box"] / self._mass(box_ref))
+
+    def initial_x(self, s, box):
+        return {"pos": s * box, "box": jnp.zeros(self.n_box, s.dtype)}
+
+    def force_fn(self, params: Params, box_ref, idx):
+        def force(x):
+            s, box = self.coordinates(x, box_ref)
+            res = forces_and_virial(s, box, params.radii, params.alpha, idx)
+            volume = jnp.prod(box)
+            pressure = jnp.sum(res.virial) / (self.dim * volume)
+            if self.box_dof == "isotropic":
+                f_box = (jnp.sum(res.virial, keepdims=True) - self.dim * params.pressure * volume)
+            elif self.box_dof == "orthorhombic":
+                f_box = res.virial - params.pressure * volume
+            else:
+                f_box = jnp.zeros(0, s.dtype)
+            mean_f = res.force_sum / jnp.maximum(res.n_contacts, 1.0)
+            max_f = jnp.sqrt(jnp.max(jnp.sum(res.force**2, axis=-1)))
+            gen = {"pos": res.force * (box / box_ref), "box": f_box / self._mass(box_ref)}
+            return gen, Aux(pressure, mean_f, max_f, res.energy, res.n_contacts)
+        return force
+
+    def step_limit(self, box_ref):
+        cfg = self.fire
+
+        def limit(dx):
+            d_pos = jnp.sqrt(jnp.max(jnp.sum(dx["pos"] ** 2, axis=-1)))
+            scale = jnp.minimum(1.0, cfg.max_step / jnp.maximum(d_pos, 1e-300))
+            if self.n_box:
+                d_box = jnp.max(jnp.abs(dx["box"])) / self._mass(box_ref)
+                scale = jnp.minimum(scale, cfg.max_box_step / jnp.maximum(d_box, 1e-300))
+            return scale
+        return limit
+
+    def residuals(self, aux: Aux, params: Params):
+        """(force residual max|F|/⟨f⟩, pressure residual |P/Π − 1|) of a state."""
+        res_f = jnp.where(aux.n_contacts > 0, aux.max_force / jnp.maximum(aux.mean_force, 1e-300),
+                          jnp.where(aux.max_force > 0, jnp.inf, 0.0))
+        if self.n_box:
+            res_p = jnp.abs(aux.pressure / params.pressure - 1.0)
+        else:
+            res_p = jnp.zeros_like(res_f)
+        return res_f, res_p
+
+    def status_of(self, rep: Replica, params: Params):
+        aux = rep.fire.aux
+        res_f, res_p = self.residuals(aux, params)
+        finite = jnp.isfinite(aux.energy) & jnp.isfinite(aux.max_force) & jnp.isfinite(aux.pressure)
+        converged = (res_f < params.tol) & (res_p < params.tol)
+        if not self.n_box:
+            converged = converged | (aux.mean_force < UNJAMMED_FORCE)
+        status = jnp.where(~finite, Status.DIVERGED,
+                           jnp.where(converged, Status.CONVERGED,
+                                     jnp.where(rep.fire.step >= params.max_steps, Status.STEP_CAP,
+                                               Status.RUNNING)))
+        return jnp.where(rep.status == Status.RUNNING, status, rep.status).astype(jnp.int32)
+
+    def init_replica(self, s, box, params: Params) -> Replica:
+        """A replica at rest at (s, box); its forces are computed when a run starts."""
+        x = self.initial_x(s, box)
+        dtype = s.dtype
+        aux = Aux(*(jnp.zeros((), dtype) for _ in Aux._fields))
+        fire = fire_init(x, jax.tree_util.tree_map(jnp.zeros_like, x), aux, params.dt_max, self.fire)
+        return Replica(fire, box, jnp.asarray(Status.RUNNING, jnp.int32))
+
+    def state_of(self, rep: Replica):
+        return self.coordinates(rep.fire.x, rep.box_ref)
+
+    # ------------------------------------------------------------------ a batch
+    @functools.lru_cache(maxsize=32)  # one compiled runner per static structure
+    def make_runner(self):
+        """``run(reps, pl, params, n_steps) -> (reps, pl)``, jitted; all arguments batched.
+
+        Runs up to ``n_steps`` steps; returns early when every replica has stopped or when the
+        lists need a reallocation (``pl.error``). Forces are recomputed on entry, so a run may
+        follow an allocation or a change of parameters.
+        """
+        search = self.search
+
+        def step_one(rep: Replica, params: Params, idx):
+            new = fire_step(rep.fire, self.force_fn(params, rep.box_ref, idx), params.dt_max,
+                            self.step_limit(rep.box_ref), self.fire)
+            running = rep.status == Status.RUNNING
+            return rep._replace(fire=jax.tree_util.tree_map(
+                lambda a, b: jnp.where(running, a, b), new, rep.fire))
+
+        def refresh_one(rep: Replica, params: Params, idx):
+            F, aux = self.force_fn(params, rep.box_ref, idx)(rep.fire.x)
+            return rep._replace(fire=rep.fire._replace(force=F, aux=aux))
+
+        def running_any(reps):
+            return jnp.any(reps.status == Status.RUNNING)
+
+        def run(reps, pl: PairList, params: Params, n_steps):
+            ra = 0 if params.radii.ndim > 1 else None
+            p_axes = Params(0, 0, 0, 0, 0, ra)
+            vmap_p = lambda f: jax.vmap(f, in_axes=(0, p_axes, 0))  # noqa: E731
+
+            def with_status(reps, ok=True):
+                status = jax.vmap(self.status_of, in_axes=(0, p_axes))(reps, params)
+                return reps._replace(status=jnp.where(ok, status, reps.status))
+
+            def refresh(reps, pl):
+                reps = vmap_p(refresh_one)(reps, params, pl.idx)
+                return with_status(reps, ~jnp.any(pl.error != 0))
+
+            def rebuild(reps, pl):
+                s, box = jax.vmap(self.state_of)(reps)
+                outer_ok = jnp.all(jax.vmap(search.outer_valid)(s, box, pl))
+                pl = jax.lax.cond(outer_ok, lambda p: p,
+                                  lambda p: jax.vmap(search.rebuild_outer)(s, box, p), pl)
+                pl = jax.vmap(search.prune, in_axes=(0, 0, ra, 0))(s, box, params.radii, pl)
+                return refresh(reps, pl), pl
+
+            def inner_cond(c):
+                reps, pl, k, complete = c
+                return (k < n_steps) & complete & running_any(reps)
+
+            def inner_body(c):
+                reps, pl, k, _ = c
+                reps = vmap_p(step_one)(reps, params, pl.idx)
+                s, box = jax.vmap(self.state_of)(reps)
+                complete = jnp.all(jax.vmap(search.is_complete)(s, box, pl))
+                # The new forces are exact only if the list is still complete; if not, the
+                # status is decided after the rebuild.
+                return with_status(reps, complete), pl, k + 1, complete
+
+            def outer_cond(c):
+                reps, pl, k = c
+                return (k < n_steps) & running_any(reps) & ~jnp.any(pl.error != 0)
+
+            def outer_body(c):
+                reps, pl, k = c
+                reps, pl, k, complete = jax.lax.while_loop(inner_cond, inner_body,
+                                                           (reps, pl, k, jnp.bool_(True)))
+                reps, pl = jax.lax.cond(complete, lambda r, p: (r, p), rebuild, reps, pl)
+                return reps, pl, k
+
+            s, box = jax.vmap(self.state_of)(reps)
+            complete = jnp.all(jax.vmap(search.is_complete)(s, box, pl))
+            reps, pl = jax.lax.cond(complete, lambda r, p: (refresh(r, p), p), rebuild, reps, pl)
+            reps, pl, _ = jax.lax.while_loop(outer_cond, outer_body, (reps, pl, jnp.int32(0)))
+            return reps, pl
+
+        return jax.jit(run)
+
+

@@ -1,0 +1,244 @@
+"""Which pairs of droplets to evaluate: all pairs (small N) or a two-level neighbour list.
+
+Two levels, because jax-md's neighbour-list build is expensive (about 17–20 ms for N = 2000 on
+the 2-core CI machine, benchmarks/neighbor_build.py) while FIRE moves droplets enough to need a
+fresh list every ~50–100 steps:
+
+* the *outer* list is a jax-md ``partition.neighbor_list`` (OrderedSparse half list, fractional
+  coordinates, box passed at every build, ``space.periodic_general``) with a wide skin; it is
+  rebuilt rarely;
+* the *inner* list, the one the force kernel loops over, keeps the outer pairs closer than
+  R_i + R_j + skin (a narrow skin, and per pair, so a polydisperse packing does not pay for a
+  cutoff sized for its largest droplets), compacted to a short fixed capacity. Re-pruning it
+  costs about 1 % of an outer build.
+
+We decide ourselves when to rebuild (jax-md's trigger looks only at droplet displacement and
+misses pairs when the box shrinks, SPEC §5). A pair absent from a list built with skin w was at
+least c_ij + w apart then; with ρ = min_a L_a / L_a(build) and m the largest displacement since,
+it is now at least (c_ij + w) ρ − 2m apart. So a list still guarantees a margin
+
+    margin = w ρ − c_max max(0, 1 − ρ) − 2 m,
+
+the inner list is complete while its margin is > 0, and the inner list can be re-pruned from the
+outer one while the outer margin is ≥ the inner skin.
+
+Errors that need a new allocation (and a recompile: capacities are static shapes) are reported
+as a nonzero ``PairList.error``. jax-md's error code is a uint8 bit mask; bit 8 ("malformed box")
+is set even for valid boxes with fractional coordinates (an inverted check in 0.2.29), so only
+bits 1|2|4 are read.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._energy import pair_geometry
+from ._jaxmd import partition, space
+
+__all__ = ["PairList", "PairSearch", "ERROR_JAXMD", "ERROR_CAPACITY"]
+
+_JAXMD_ERROR_BITS = 1 | 2 | 4  # neighbour overflow | cell-list overflow | cell size too small
+ERROR_JAXMD = 1
+ERROR_CAPACITY = 2
+
+
+class PairList(NamedTuple):
+    """One replica's pair lists (a pytree; batched along axis 0 in ensembles)."""
+
+    idx: jax.Array          # (2, M) inner list, pairs i < j; N marks an empty slot
+    ref_s: jax.Array        # (N, d) positions at the last inner build
+    ref_box: jax.Array      # (d,) box at the last inner build
+    outer_s: jax.Array      # (N, d) positions at the last outer build
+    outer_box: jax.Array    # (d,) box at the last outer build
+    error: jax.Array        # () int32: 0, or ERROR_* bits (reallocate before stepping)
+    builds: jax.Array       # (2,) int32 inner and outer builds since allocation
+    count: jax.Array        # () int32 pairs kept at the last inner build
+    nbrs: Any               # jax-md NeighborList (outer list), or None for "dense"
+
+
+@dataclasses.dataclass(frozen=True)
+class PairSearch:
+    """Static description of the pair search (hashable; changing it recompiles).
+
+    Attributes:
+      method: ``"dense"`` (all N(N−1)/2 pairs, never rebuilt) or ``"cell_list"``.
+      n, dim: droplet count and dimension.
+      contact_max: largest contact distance 2 R_max (reduced).
+      skin: inner-list skin (reduced length).
+      outer_skin: outer (jax-md) list skin.
+      headroom: the box may shrink to this fraction of its size at allocation before jax-md's
+        cell grid is too fine and the lists are reallocated.
+      capacity_factor: inner capacity over the pair count at allocation.
+    """
+
+    method: str
+    n: int
+    dim: int
+    contact_max: float
+    skin: float = 0.2
+    outer_skin: float = 0.7
+    headroom: float = 0.85
+    capacity_factor: float = 1.25
+
+    @property
+    def jaxmd_cutoff(self) -> float:
+        """Cutoff given to jax-md: the outer range, inflated by 1/headroom so that its cells
+        stay large enough while the box shrinks (pruning restores the exact range)."""
+        return (self.contact_max + self.outer_skin) / self.headroom
+
+    # ------------------------------------------------------------------ allocation (Python)
+    def allocate(self, s, box, radii, *, shrink: float = 1.0, slack: float = 1.0,
+                 capacity: int | None = None) -> tuple[PairList, int]:
+        """Fresh batched lists for positions ``s`` (B, N, d) and boxes ``box`` (B, d).
+
+        Not jittable (it sets static capacities). The lists are sized as if the box were already
+        ``shrink`` times its size (a packing still being compressed), with ``slack`` times the
+        usual spare capacity (a random start that is still rearranging). Returns
+        (lists, inner capacity).
+        """
+        s = jnp.mod(s, 1.0)
+        B = s.shape[0]
+        zeros = jnp.zeros(B, jnp.int32)
+        builds = jnp.zeros((B, 2), jnp.int32)
+        if self.method == "dense":
+            i, j = np.triu_indices(self.n, 1)
+            idx = jnp.broadcast_to(jnp.asarray(np.stack([i, j]), jnp.int32), (B, 2, i.size))
+            return PairList(idx, s, box, s, box, zeros, builds, zeros + i.size, None), int(i.size)
+        sized_box = box * shrink
+        # Template: the replica with the smallest box has the coarsest fractional cells.
+        t = int(jnp.argmin(jnp.min(sized_box, axis=1)))
+        neighbor_fn = _neighbor_fn(self)
+        extra = 0
+        while True:
+            nbrs0 = neighbor_fn.allocate(s[t], box=sized_box[t], extra_capacity=extra)
+            nbrs0 = _canonical(self, nbrs0, slack)
+            nbrs = _build_batched(s, sized_box, nbrs0)
+            if not bool(jnp.any(nbrs.error.code & _JAXMD_ERROR_BITS)):
+                break
+            extra = max(2 * extra, 2)
+        in_r = 0 if jnp.ndim(radii) > 1 else None
+        if capacity is None:
+            counts = _count_in_range(s, sized_box, radii, nbrs.idx, self.skin, in_r)
+            capacity = _bucket(self.capacity_factor * slack * int(jnp.max(counts)) + 16)
+        nbrs = _build_batched(s, box, nbrs0)
+        pl = PairList(jnp.zeros((B, 2, capacity), jnp.int32), s, box, s, box, zeros, builds, zeros,
+                      nbrs)
+        pl = _prune_batched(self, s, box, radii, pl, in_r)
+        if bool(jnp.any(pl.error)):
+            return self.allocate(s, box, radii, shrink=shrink, slack=slack,
+                                 capacity=_bucket(1.5 * capacity))
+        return pl, capacity
+
+    def oversized(self, pl: PairList, capacity: int) -> bool:
+        """True when the inner list is much larger than needed (after a violent start)."""
+        return self.method != "dense" and capacity > 1.5 * int(jnp.max(pl.count)) + 64
+
+    # ------------------------------------------------------------------ in the loop (jittable)
+    def margin(self, s, box, ref_s, ref_box, skin):
+        """Guaranteed distance beyond contact of every pair missing from a list (module doc)."""
+        ds = s - ref_s
+        ds = ds - jnp.round(ds)
+        m = jnp.sqrt(jnp.max(jnp.sum((ds * box) ** 2, axis=-1)))
+        rho = jnp.min(box / ref_box)
+        return skin * rho - self.contact_max * jnp.maximum(0.0, 1.0 - rho) - 2.0 * m
+
+    def is_complete(self, s, box, pl: PairList):
+        """True while no pair outside the inner list can have come into contact."""
+        if self.method == "dense":
+            return jnp.bool_(True)
+        return self.margin(s, box, pl.ref_s, pl.ref_box, self.skin) > 0
+
+    def outer_valid(self, s, box, pl: PairList):
+        """True while the inner list can still be pruned from the outer one."""
+        if self.method == "dense":
+            return jnp.bool_(True)
+        return self.margin(s, box, pl.outer_s, pl.outer_box, self.outer_skin) >= self.skin
+
+    def rebuild_outer(self, s, box, pl: PairList) -> PairList:
+        """Rebuild one replica's jax-md list (dr_threshold = 0: jax-md always rebuilds)."""
+        if self.method == "dense":
+            return pl
+        s = jnp.mod(s, 1.0)
+        nbrs = pl.nbrs.update(s, box=box)
+        err = jnp.where((nbrs.error.code & _JAXMD_ERROR_BITS) != 0, ERROR_JAXMD, 0)
+        return pl._replace(outer_s=s, outer_box=box, nbrs=nbrs,
+                           error=(pl.error | err).astype(jnp.int32),
+                           builds=pl.builds.at[1].add(1))
+
+    def prune(self, s, box, radii, pl: PairList) -> PairList:
+        """Re-prune one replica's inner list from its outer list at the current positions."""
+        if self.method == "dense":
+            return pl
+        s = jnp.mod(s, 1.0)
+        capacity = pl.idx.shape[-1]
+        g = pair_geometry(s, box, radii, pl.nbrs.idx)
+        keep = g.valid & (g.delta > -self.skin)
+        slot = jnp.where(keep, jnp.cumsum(keep) - 1, capacity)
+        idx = jnp.full((2, capacity), self.n, jnp.int32).at[:, slot].set(
+            pl.nbrs.idx.astype(jnp.int32), mode="drop")
+        count = jnp.sum(keep).astype(jnp.int32)
+        err = pl.error | jnp.where(count > capacity, ERROR_CAPACITY, 0)
+        return pl._replace(idx=idx, ref_s=s, ref_box=box, error=err.astype(jnp.int32),
+                           builds=pl.builds.at[0].add(1), count=count)
+
+
+@functools.lru_cache(maxsize=64)
+def _neighbor_fn(search: PairSearch):
+    """One jax-md neighbour-list factory per search (the box is always passed at build time)."""
+    box = jnp.ones(search.dim)
+    displacement, _ = space.periodic_general(box, fractional_coordinates=True)
+    return partition.neighbor_list(
+        displacement, box, r_cutoff=search.jaxmd_cutoff,
+        dr_threshold=0.0, capacity_multiplier=1.25,
+        format=partition.NeighborListFormat.OrderedSparse, fractional_coordinates=True)
+
+
+_CELL_LIST_FNS: dict = {}
+
+
+def _canonical(search: PairSearch, nbrs, slack: float):
+    """Give equal static fields to equivalent jax-md lists, so jit reuses compiled code.
+
+    jax-md stores the fractional cell size (a jax Array, which breaks re-allocation: SPEC §5)
+    and a fresh cell-list closure in static fields at every allocation; both matter only through
+    the number k of cells per side, so we store 1/k and one closure per k. Capacities are
+    rounded up to a few sizes (times ``slack``).
+    """
+    occupancy = _bucket(nbrs.max_occupancy * slack)
+    if nbrs.cell_list_fn is None:
+        return nbrs.set(cell_size=None, max_occupancy=occupancy)
+    k = int(np.floor(1.0 / float(nbrs.cell_size) + 1e-9))
+    cl_fn = _CELL_LIST_FNS.setdefault((search, k), nbrs.cell_list_fn)
+    return nbrs.set(cell_size=1.0 / k, cell_list_fn=cl_fn, max_occupancy=occupancy,
+                    cell_list_capacity=_bucket(nbrs.cell_list_capacity * slack, base=4))
+
+
+@jax.jit
+def _build_batched(s, box, nbrs0):
+    return jax.vmap(lambda s_, b_: nbrs0.update(s_, box=b_))(s, box)
+
+
+@functools.partial(jax.jit, static_argnums=(0, 5))
+def _prune_batched(search, s, box, radii, pl, in_r):
+    return jax.vmap(search.prune, in_axes=(0, 0, in_r, 0))(s, box, radii, pl)
+
+
+@functools.partial(jax.jit, static_argnums=(5,))
+def _count_in_range(s, box, radii, idx, skin, in_r):
+    def one(s, box, radii, idx):
+        g = pair_geometry(s, box, radii, idx)
+        return jnp.sum(g.valid & (g.delta > -skin))
+    return jax.vmap(one, in_axes=(0, 0, in_r, 0))(s, box, radii, idx)
+
+
+def _bucket(x: float, base: int = 64) -> int:
+    """Round a capacity up to base · 1.25^k so reallocations rarely change shapes."""
+    k = math.ceil(math.log(max(x, base) / base) / math.log(1.25) - 1e-9)
+    return int(math.ceil(base * 1.25**k))

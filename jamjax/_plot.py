@@ -1,0 +1,123 @@
+"""Plots of a packing: P(f) with the paper's fit, and the force network (the paper's Fig. 3).
+
+Figures are written with the non-interactive Agg backend, sized for slides (readable at 1/2
+page width), and atomically.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from . import observables as obs
+from ._io import atomic_write
+from ._packing import Packing
+
+__all__ = ["plot_force_distribution", "plot_force_network"]
+
+PAPER_N = 0.9  # the experiment's fit P(f) ∝ f^0.9 e^{−1.9 f/f̄} (Brujić et al. 2003)
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _gamma_pdf(x, n):
+    from scipy import special
+
+    k = n + 1.0
+    return np.exp(k * np.log(k) + (k - 1) * np.log(np.maximum(x, 1e-300)) - k * x - special.gammaln(k))
+
+
+def _title(p: Packing) -> str:
+    u = p.units
+    P = obs.pressure(p) * u.pressure_Pa
+    name = p.scene.name if p.scene is not None else "packing"
+    return (f"{name}: N = {p.n}, Π = {P:.3g} Pa, φ = {obs.volume_fraction(p):.3f}, "
+            f"Z = {obs.coordination(p):.2f}")
+
+
+def plot_force_distribution(p: Packing, path: str | Path | None = None, bins: int = 30):
+    """P(f/⟨f⟩) on linear and log-linear axes, with the Gamma fit and the experiment's law."""
+    plt = _pyplot()
+    f = obs.normalized_forces(p)
+    fit = obs.fit_gamma(f)
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4.2), constrained_layout=True)
+    x = np.linspace(1e-3, max(4.0, float(f.max()) if f.size else 4.0), 400)
+    for ax, log in zip(axes, (False, True)):
+        centres, density, edges = obs.force_histogram(f, bins=bins)
+        ax.bar(centres, density, width=np.diff(edges), color="#9ecae1", edgecolor="#3182bd",
+               label=f"jamjax ({f.size} forces)")
+        ax.plot(x, _gamma_pdf(x, fit.n), color="#d62728", lw=2,
+                label=f"fit n = {fit.n:.2f} ± {fit.n_err:.2f}")
+        ax.plot(x, _gamma_pdf(x, PAPER_N), color="k", lw=1.5, ls="--",
+                label="experiment: f$^{0.9}$e$^{-1.9f}$")
+        ax.set_xlabel(r"$f/\langle f\rangle$")
+        ax.set_ylabel(r"$P(f)$")
+        if log:
+            ax.set_yscale("log")
+            positive = density[density > 0]
+            ax.set_ylim(max(positive.min() / 3, 1e-4) if positive.size else 1e-4, 2)
+        ax.legend(frameon=False, fontsize=9)
+    fig.suptitle(_title(p), fontsize=11)
+    return _save(fig, path, plt)
+
+
+def plot_force_network(p: Packing, path: str | Path | None = None, threshold: float = 1.0):
+    """Rods between the centres of droplets in contact with f > threshold·⟨f⟩, width and colour
+    ∝ f (Brujić et al. 2003, Fig. 3). 3D packings are drawn in perspective, 2D ones flat."""
+    plt = _pyplot()
+    from matplotlib import cm, colors
+
+    c = p.contacts
+    f = c.force / np.mean(c.force) if c.n else c.force
+    keep = f > threshold
+    ell = p.units.length_um
+    start = p.positions[c.i[keep]] * ell
+    end = start + c.branch[keep] * ell
+    fk = f[keep]
+    norm = colors.Normalize(vmin=threshold, vmax=max(float(fk.max()) if fk.size else 2.0, threshold + 1))
+    cmap = plt.get_cmap("inferno_r")
+    widths = 0.4 + 1.6 * (fk - threshold)
+    segments = np.stack([start, end], axis=1)
+    if p.dim == 3:
+        from mpl_toolkits.mplot3d.art3d import Line3DCollection
+
+        fig = plt.figure(figsize=(7, 6.2), constrained_layout=True)
+        ax = fig.add_subplot(projection="3d")
+        ax.add_collection3d(Line3DCollection(segments, colors=cmap(norm(fk)), linewidths=widths))
+        L = p.box * ell
+        ax.set_xlim(0, L[0]), ax.set_ylim(0, L[1]), ax.set_zlim(0, L[2])
+        ax.set_box_aspect(L)
+        ax.set_zlabel("z (µm)")
+    else:
+        from matplotlib.collections import LineCollection
+
+        fig, ax = plt.subplots(figsize=(7, 6.2), constrained_layout=True)
+        ax.add_collection(LineCollection(segments, colors=cmap(norm(fk)), linewidths=widths))
+        L = p.box * ell
+        ax.set_xlim(0, L[0]), ax.set_ylim(0, L[1])
+        ax.set_aspect("equal")
+    ax.set_xlabel("x (µm)")
+    ax.set_ylabel("y (µm)")
+    fig.colorbar(cm.ScalarMappable(norm=norm, cmap=cmap), ax=ax, shrink=0.7,
+                 label=r"$f/\langle f\rangle$")
+    ax.set_title(f"force network, f > {threshold:g}⟨f⟩ ({int(keep.sum())} of {c.n} contacts)\n"
+                 + _title(p), fontsize=10)
+    return _save(fig, path, plt)
+
+
+def _save(fig, path, plt):
+    if path is None:
+        return fig
+    path = Path(path)
+    with atomic_write(path) as fh:
+        fig.savefig(fh, format=path.suffix.lstrip(".") or "png", dpi=150)
+    plt.close(fig)
+    return path

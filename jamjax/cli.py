@@ -1,0 +1,97 @@
+"""Command line: ``jamjax jam SCENE [--out DIR] [--set section.key=value ...]``.
+
+This is the only module that reads argv or the environment. Errors in the input are printed as
+one line (``jamjax: error: ...``) with exit status 2; a run that does not converge exits 1.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+import warnings
+from pathlib import Path
+
+__all__ = ["main"]
+
+
+def _pin_to_one_core() -> None:
+    """Run XLA on one core: at N ≲ 10⁴ its intra-op threading costs more than it gains (a pair
+    kernel is 2–3x faster pinned on the 2-core CI machine). Must precede JAX's first computation."""
+    if hasattr(os, "sched_setaffinity") and not os.environ.get("JAMJAX_ALL_CORES"):
+        try:
+            cores = sorted(os.sched_getaffinity(0))
+            if len(cores) > 1:
+                os.sched_setaffinity(0, {cores[0]})
+        except OSError:
+            pass
+
+
+def _parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="jamjax", description=__doc__.splitlines()[0])
+    sub = ap.add_subparsers(dest="command", required=True)
+    jam = sub.add_parser("jam", help="jam one packing of a scene and write its results")
+    jam.add_argument("scene", help="preset name (bidisperse, polydisperse, experiment, "
+                                   "monodisperse) or a scene TOML file")
+    jam.add_argument("--out", type=Path, default=None,
+                     help="results directory (default: jamjax-out/<scene>)")
+    jam.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                     help="override a scene key, e.g. --set particles.n=500 (repeatable)")
+    jam.add_argument("--force", action="store_true",
+                     help="replace an output directory that holds a different run")
+    jam.add_argument("--quiet", action="store_true", help="no progress line")
+    return ap
+
+
+def _error(msg: str, code: int = 2) -> int:
+    print(f"jamjax: error: {msg}", file=sys.stderr)
+    return code
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    _pin_to_one_core()
+    t_start = time.perf_counter()
+    import jamjax
+    from jamjax import _io, _plot
+
+    try:
+        overrides = jamjax.parse_overrides(args.overrides)
+        scene = jamjax.load_scene(args.scene, overrides)
+    except jamjax.SceneError as err:
+        return _error(str(err))
+    out = args.out or Path("jamjax-out") / scene.name
+    marker = {"scene_spec": _io.to_json(scene.to_dict())}
+    try:
+        with _io.atomic_directory(out, force=args.force, same_run=marker) as tmp:
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always", jamjax.JamWarning)
+                packing = jamjax.jam(scene, progress=not args.quiet)
+            _io.write_contacts(packing, tmp / "contacts.npz")
+            if scene.output.gsd != "none":
+                _io.write_gsd(packing, tmp / "packing.gsd")
+            if scene.output.plots:
+                _plot.plot_force_distribution(packing, tmp / "pf.png")
+                _plot.plot_force_network(packing, tmp / "network.png")
+            (tmp / "scene.toml").write_text(scene.to_toml())
+            data = _io.write_summary(packing, tmp / "summary.json", extra={
+                "process_wall_s": time.perf_counter() - t_start,
+                "warnings": [str(w.message) for w in caught]})
+    except jamjax.SceneError as err:
+        return _error(str(err))
+    except (_io.ResultsExist, PermissionError, NotADirectoryError) as err:
+        return _error(str(err))
+    except OSError as err:
+        return _error(f"{out}: {err.strerror or err}")
+    for w in caught:
+        print(f"jamjax: warning: {w.message}", file=sys.stderr)
+    print(f"{out}: {'converged' if data['converged'] else data['status']} in {data['steps']} steps, "
+          f"{data['wall_s']:.1f} s; phi = {data['phi']:.4f}, Z = {data['Z_no_rattlers']:.3f} "
+          f"(no rattlers), P = {data['pressure_Pa']:.4g} Pa, n = {data['fit_n']:.3f} "
+          f"± {data['fit_n_err']:.3f}")
+    return 0 if data["converged"] else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
