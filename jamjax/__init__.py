@@ -25,7 +25,7 @@ import jax  # noqa: E402
 jax.config.update("jax_enable_x64", True)
 
 from . import observables  # noqa: E402
-from ._jam import JamWarning, jam, sample_radii_um  # noqa: E402
+from ._jam import JamWarning, jam, relax, sample_radii_um  # noqa: E402
 from ._packing import Contacts, Packing, find_contacts, packing_from_positions  # noqa: E402
 from ._scene import (  # noqa: E402
     PRESETS,
@@ -45,6 +45,7 @@ __version__ = "0.1.0"
 
 __all__ = [
     "jam",
+    "relax",
     "Scene",
     "Particles",
     "Material",

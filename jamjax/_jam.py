@@ -28,7 +28,7 @@ from ._progress import Progress
 from ._scene import Particles, Scene, SceneError, load_scene
 from ._units import Units
 
-__all__ = ["jam", "sample_radii_um", "JamWarning", "PRINCEN_RANGE"]
+__all__ = ["jam", "relax", "sample_radii_um", "JamWarning", "PRINCEN_RANGE"]
 
 CONTINUATION_START = 1e-2     # p̂ of the first stage of a pressure continuation
 STAGE_FACTOR = 10.0           # largest pressure ratio between stages
@@ -186,12 +186,12 @@ class _BatchResult(NamedTuple):
 
 
 def _minimise(problem: Problem, scene: Scene, s, box, radii, p_target, dtype, *, label: str,
-              progress: bool | None) -> _BatchResult:
+              progress: bool | None, continuation: bool = True) -> _BatchResult:
     """Run the stages for a batch: s (B, N, d), box (B, d), radii (B, N) or (), p_target (B,)
     reduced target pressures (ignored at fixed volume)."""
     B = s.shape[0]
     p_target = np.asarray(p_target, np.float64)
-    stages = _stages(scene, float(np.min(p_target)))
+    stages = _stages(scene, float(np.min(p_target))) if continuation else [(1.0, scene.run.tolerance)]
     run = problem.make_runner()
     state_of = _state_fn(problem)
     batched_radii = jnp.ndim(radii) > 1
@@ -278,6 +278,38 @@ def jam(scene: Scene | str, key=None, *, progress: bool | None = None) -> Packin
                        [p_hat or 0.0], dtype, label=scene.name, progress=progress)
     wall = time.perf_counter() - t0
     return _to_packing(scene, setup, result, 0, wall, p_hat)
+
+
+def relax(scene: Scene | str, positions_um, box_um, radii_um, *,
+          progress: bool | None = None) -> Packing:
+    """Minimise from a given configuration (one FIRE stage at the scene's target, no
+    continuation): positions (N, d), box side lengths (d,) or scalar, radii (N,), all in µm.
+    The scene's particle count and dimension must match; its size distribution is not used."""
+    scene = load_scene(scene)
+    t0 = time.perf_counter()
+    positions = np.asarray(positions_um, np.float64)
+    n, dim = scene.particles.n, scene.run.dimension
+    if positions.shape != (n, dim):
+        raise SceneError(f"positions: shape {positions.shape} does not match particles.n = {n} "
+                         f"and run.dimension = {dim}")
+    radii_um = np.broadcast_to(np.asarray(radii_um, np.float64), (n,))
+    box_um = np.broadcast_to(np.asarray(box_um, np.float64), (dim,))
+    if not (np.all(np.isfinite(positions)) and np.all(radii_um > 0) and np.all(box_um > 0)):
+        raise SceneError("positions/radii/box: must be finite, with positive radii and box")
+    if scene.fixed_pressure and scene.state.box == "isotropic" and np.ptp(box_um) > 0:
+        raise SceneError("box: an isotropic box must be cubic; use state.box = 'orthorhombic'")
+    mean_um = float(np.mean(radii_um))
+    units = Units(mean_um, scene.material.interfacial_tension_N_per_m)
+    radii = radii_um / mean_um
+    setup = _Setup(units, radii, bool(np.all(radii == radii[0])),
+                   np.mod(positions / box_um, 1.0), box_um / mean_um, None)
+    problem = _problem(scene, setup)
+    dtype = jnp.float64 if scene.run.precision == "float64" else jnp.float32
+    p_hat = units.reduced_pressure(scene.state.pressure_Pa) if scene.fixed_pressure else None
+    result = _minimise(problem, scene, setup.s0[None], setup.box0[None],
+                       radii[0] if setup.equal else radii, [p_hat or 0.0], dtype,
+                       label=scene.name, progress=progress, continuation=False)
+    return _to_packing(scene, setup, result, 0, time.perf_counter() - t0, p_hat)
 
 
 def _status_text(status: int, steps: int, res_f: float, res_p: float) -> str:

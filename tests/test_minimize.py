@@ -1,0 +1,106 @@
+"""FIRE reaches known minima; convergence, step caps and determinism are reported honestly."""
+
+import warnings
+
+import numpy as np
+import pytest
+from scipy import optimize
+
+import jamjax
+import jamjax.observables as obs
+
+SIGMA = 9.8e-3
+
+
+def fcc(cells: int, a: float):
+    basis = np.array([[0, 0, 0], [0.5, 0.5, 0], [0.5, 0, 0.5], [0, 0.5, 0.5]])
+    grid = np.stack(np.meshgrid(*[np.arange(cells)] * 3, indexing="ij"), -1).reshape(-1, 3)
+    return ((grid[:, None, :] + basis[None]) * a).reshape(-1, 3), cells * a
+
+
+def fcc_overlap_at_pressure(p_hat, alpha):
+    """δ of an FCC crystal of unit spheres at reduced pressure p̂: 12 contacts each,
+    r = 2 − δ, V/N = r³/√2, P = 2 f r / (V/N) = 2√2 f / r² with f = (π δ)^α."""
+    g = lambda d: 2 * np.sqrt(2) * (np.pi * d) ** alpha / (2 - d) ** 2 - p_hat  # noqa: E731
+    return optimize.brentq(g, 1e-12, 0.5, xtol=1e-15)
+
+
+def scene(n, **state):
+    return jamjax.Scene.from_dict({
+        "particles": {"n": n, "distribution": "monodisperse", "radii_um": [1.0]},
+        "material": {"interfacial_tension_N_per_m": SIGMA, "alpha": state.pop("alpha", 1.0)},
+        "state": state,
+        "run": {"tolerance": 1e-10, "pairs": "dense"},
+    }, name="fcc")
+
+
+@pytest.mark.parametrize("alpha", [1.0, 1.5])
+def test_fixed_pressure_fire_recovers_the_fcc_crystal(alpha):
+    p_hat = 2e-3
+    pressure_Pa = p_hat * SIGMA / 1e-6
+    delta = fcc_overlap_at_pressure(p_hat, alpha)
+    r = 2 - delta
+    a = np.sqrt(2) * r
+    pos, L = fcc(3, a)
+    rng = np.random.default_rng(1)
+    start = pos + rng.normal(scale=0.03, size=pos.shape)
+    p = jamjax.relax(scene(len(pos), pressure_Pa=pressure_Pa, alpha=alpha), start, 1.04 * L, 1.0)
+    assert p.converged, p.status
+    assert abs(obs.pressure(p) / p_hat - 1) < 1e-9
+    assert p.box[0] == pytest.approx(L, rel=1e-9)
+    np.testing.assert_array_equal(obs.contact_numbers(p), 12)
+    np.testing.assert_allclose(p.contacts.overlap, delta, rtol=1e-8)
+    assert np.max(obs.net_force_residual(p)) < 1e-9
+    assert obs.stress_anisotropy(p) < 1e-8
+
+
+def test_fixed_volume_fire_relaxes_a_perturbed_crystal():
+    a = 1.95 * np.sqrt(2)
+    pos, L = fcc(3, a)
+    n = len(pos)
+    phi = n * 4 / 3 * np.pi / L**3
+    rng = np.random.default_rng(2)
+    p = jamjax.relax(scene(n, volume_fraction=phi), pos + rng.normal(scale=0.03, size=pos.shape), L, 1.0)
+    assert p.converged, p.status
+    np.testing.assert_allclose(p.contacts.overlap, 2 - a / np.sqrt(2), rtol=1e-8)
+    # energy of the perfect crystal: 6 contacts per droplet, U = π δ²/2 each
+    assert p.energy == pytest.approx(n * 6 * np.pi * (2 - a / np.sqrt(2)) ** 2 / 2, rel=1e-9)
+
+
+@pytest.fixture(scope="module")
+def small_jammed():
+    s = jamjax.Scene.preset("bidisperse").updated({
+        "particles.n": 96, "state.pressure_Pa": 30.0, "run.tolerance": 1e-9})
+    return s, jamjax.jam(s, progress=False)
+
+
+def test_random_start_jams_at_the_target_pressure(small_jammed):
+    s, p = small_jammed
+    assert p.converged, p.status
+    assert obs.pressure(p) / p.pressure_target - 1 == pytest.approx(0, abs=1e-9)
+    # the paper's own check: forces on every droplet balance
+    assert np.max(obs.net_force_residual(p)) < 1e-9
+    # a jammed packing is at least isostatic (2d(N'-1)/N' with the box as one extra d.o.f.)
+    n_alive = int(np.sum(~obs.rattlers(p)))
+    assert obs.coordination(p) >= 2 * 3 * (n_alive - 1) / n_alive
+    assert 0.6 < obs.volume_fraction(p) < 0.7
+    # two stages: p̂ = 1e-2 then the target
+    assert len(p.history) == 2 and p.history[-1]["status"] == ["converged"]
+
+
+def test_same_seed_same_packing_bit_for_bit(small_jammed):
+    s, p = small_jammed
+    again = jamjax.jam(s, progress=False)
+    np.testing.assert_array_equal(again.positions, p.positions)
+    np.testing.assert_array_equal(again.box, p.box)
+    assert again.steps == p.steps
+    other = jamjax.jam(s, 1, progress=False)
+    assert not np.array_equal(other.positions, p.positions)
+
+
+def test_step_cap_is_reported_not_hidden(small_jammed):
+    s, _ = small_jammed
+    with pytest.warns(jamjax.JamWarning, match="step cap"):
+        p = jamjax.jam(s.updated({"run.max_steps": 50}), progress=False)
+    assert not p.converged
+    assert "step cap" in p.status and p.steps == 50

@@ -1,0 +1,112 @@
+"""Pair lists: complete after box changes, reallocated on overflow, equal to all pairs."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jamjax
+import jamjax.observables as obs
+from jamjax._energy import forces_and_virial
+from jamjax._neighbors import ERROR_CAPACITY, ERROR_JAXMD, PairSearch
+
+N = 400
+
+
+@pytest.fixture(scope="module")
+def system():
+    key = jax.random.PRNGKey(3)
+    radii = jnp.where(jnp.arange(N) % 2 == 0, 1.05, 0.95)
+    side = float((jnp.sum(4 / 3 * jnp.pi * radii**3) / 0.45) ** (1 / 3))
+    s = jax.random.uniform(key, (1, N, 3))
+    box = jnp.full((1, 3), side)
+    return s, box, radii
+
+
+def all_pairs_forces(s, box, radii):
+    i, j = np.triu_indices(N, 1)
+    return forces_and_virial(s, box, radii, 1.0, jnp.asarray(np.stack([i, j])))
+
+
+def list_forces(s, box, radii, pl):
+    return forces_and_virial(s, box, radii, 1.0, pl.idx[0])
+
+
+def assert_same(a, b):
+    np.testing.assert_allclose(a.force, b.force, rtol=1e-12, atol=1e-13)
+    np.testing.assert_allclose(a.virial, b.virial, rtol=1e-12)
+    assert int(a.n_contacts) == int(b.n_contacts)
+
+
+def test_list_equals_all_pairs(system):
+    s, box, radii = system
+    search = PairSearch("cell_list", N, 3, 2.1)
+    pl, _ = search.allocate(s, box, radii)
+    assert int(pl.error[0]) == 0
+    assert_same(list_forces(s[0], box[0], radii, pl), all_pairs_forces(s[0], box[0], radii))
+
+
+def test_small_box_change_keeps_the_list_complete(system):
+    """A 3 % shrink stays inside the margin: no rebuild is needed and none is asked for."""
+    s, box, radii = system
+    search = PairSearch("cell_list", N, 3, 2.1)
+    pl, _ = search.allocate(s, box, radii)
+    small = box * 0.97
+    assert bool(search.is_complete(s[0], small[0], jax.tree_util.tree_map(lambda x: x[0], pl)))
+    assert_same(list_forces(s[0], small[0], radii, pl), all_pairs_forces(s[0], small[0], radii))
+
+
+@pytest.mark.parametrize("shrink", [0.9, 0.7])
+def test_box_shrink_is_detected_and_the_list_rebuilt(system, shrink):
+    """A box shrink with no droplet motion: the margin test flags the list (jax-md's own
+    trigger would not), a rebuild (or, past the cell grid's headroom, a reallocation) makes
+    it equal to all pairs again."""
+    s, box, radii = system
+    search = PairSearch("cell_list", N, 3, 2.1)
+    pl, _ = search.allocate(s, box, radii)
+    small = box * shrink
+    before = list_forces(s[0], small[0], radii, pl)
+    exact = all_pairs_forces(s[0], small[0], radii)
+    if shrink == 0.7:
+        assert int(before.n_contacts) < int(exact.n_contacts)  # the stale list misses contacts
+    assert not bool(search.is_complete(s[0], small[0], jax.tree_util.tree_map(lambda x: x[0], pl)))
+    one = jax.tree_util.tree_map(lambda x: x[0], pl)
+    one = search.rebuild_outer(s[0], small[0], one)
+    if shrink < search.headroom:
+        # jax-md's cells are now too fine: flagged, and the caller must reallocate
+        assert int(one.error) & ERROR_JAXMD
+        pl, _ = search.allocate(s, small, radii)
+        one = jax.tree_util.tree_map(lambda x: x[0], pl)
+    else:
+        assert int(one.error) == 0
+        one = search.prune(s[0], small[0], radii, one)
+        assert int(one.error) == 0
+    assert bool(search.is_complete(s[0], small[0], one))
+    assert_same(forces_and_virial(s[0], small[0], radii, 1.0, one.idx), exact)
+
+
+def test_capacity_overflow_is_flagged_then_reallocated(system):
+    s, box, radii = system
+    search = PairSearch("cell_list", N, 3, 2.1)
+    pl, cap = search.allocate(s, box, radii)
+    tiny = jax.tree_util.tree_map(lambda x: x[0], pl)._replace(idx=pl.idx[0][:, :64])
+    tiny = search.prune(s[0], box[0], radii, tiny)
+    assert int(tiny.error) & ERROR_CAPACITY
+    pl2, cap2 = search.allocate(s, box, radii, capacity=64)  # asks for too little: grows
+    assert cap2 > 64 and int(pl2.error[0]) == 0
+    assert_same(list_forces(s[0], box[0], radii, pl2), all_pairs_forces(s[0], box[0], radii))
+
+
+def test_compression_from_a_dilute_start_keeps_every_contact():
+    """Fixed pressure from φ0 = 0.3: the box shrinks by more than 30 % while the cell list is
+    in use. The packing's contacts are then recomputed independently (a periodic k-d tree):
+    if the minimiser had missed a pair, the forces would not balance."""
+    s = jamjax.Scene.preset("bidisperse").updated({
+        "particles.n": N, "state.pressure_Pa": 100.0, "run.pairs": "cell_list",
+        "run.initial_volume_fraction": 0.3, "run.tolerance": 1e-9})
+    p = jamjax.jam(s, progress=False)
+    assert p.converged, p.status
+    L0 = (np.sum(4 / 3 * np.pi * p.radii**3) / 0.3) ** (1 / 3)
+    assert p.box[0] < 0.8 * L0
+    assert np.max(obs.net_force_residual(p)) < 1e-9
+    assert abs(obs.pressure(p) / p.pressure_target - 1) < 1e-9
