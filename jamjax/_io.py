@@ -168,7 +168,11 @@ def atomic_directory(path: str | Path, *, force: bool = False,
         raise ResultsExist(f"{path}: exists and is not a directory")
     if path.is_dir() and any(path.iterdir()) and not force and not _same_run(path, same_run):
         raise ResultsExist(f"{path}: already holds a different run; use --force to replace it")
-    path.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except FileExistsError:  # some part of the parent path is a file (mkdir says "File exists")
+        raise NotADirectoryError(f"{path}: cannot create it; a part of {path.parent} "
+                                 "is a file, not a directory") from None
     tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent))
     os.chmod(tmp, 0o777 & ~_umask())
     try:
@@ -261,6 +265,7 @@ def write_gsd(p: Packing, path: str | Path) -> None:
     try:
         with gsd.hoomd.open(str(tmp), mode="w") as traj:
             traj.append(frame)
+        os.chmod(tmp, 0o666 & ~_umask())  # gsd creates 0640; give what open() would
         os.replace(tmp, path)
     finally:
         with contextlib.suppress(FileNotFoundError):

@@ -72,20 +72,26 @@ def _number(field: str, v: Any, *, lo: float | None = None, hi: float | None = N
     """A finite real in (lo, hi) (open or closed ends); returns it as float."""
     if not _is_number(v):
         raise SceneError(f"{field} = {v!r}: expected a number{what}, got {type(v).__name__}")
-    x = float(v)
+    try:
+        x = float(v)
+    except OverflowError:  # an int beyond float range
+        x = math.inf
     if not math.isfinite(x):
         raise SceneError(f"{field} = {v!r}: must be a finite number{what}")
     lo_bad = lo is not None and (x <= lo if lo_open else x < lo)
     hi_bad = hi is not None and (x >= hi if hi_open else x > hi)
     if lo_bad or hi_bad:
-        left = "(" if lo_open else "["
-        right = ")" if hi_open else "]"
-        rng = f"{left}{'-inf' if lo is None else lo:g}, {'inf' if hi is None else hi:g}{right}"
+        left = "(" if lo_open or lo is None else "["
+        right = ")" if hi_open or hi is None else "]"
+        lo_text = "-inf" if lo is None else f"{lo:g}"
+        hi_text = "inf" if hi is None else f"{hi:g}"
+        rng = f"{left}{lo_text}, {hi_text}{right}"
         raise SceneError(f"{field} = {v!r}: must be in {rng}{what}")
     return x
 
 
 def _integer(field: str, v: Any, *, lo: int, hi: int | None = None, what: str = "") -> int:
+    given = v
     if isinstance(v, bool) or not isinstance(v, int):
         if isinstance(v, float) and v.is_integer():
             v = int(v)
@@ -93,7 +99,7 @@ def _integer(field: str, v: Any, *, lo: int, hi: int | None = None, what: str = 
             raise SceneError(f"{field} = {v!r}: expected an integer{what}, got {type(v).__name__}")
     if v < lo or (hi is not None and v > hi):
         rng = f">= {lo}" if hi is None else f"in [{lo}, {hi}]"
-        raise SceneError(f"{field} = {v!r}: must be an integer {rng}{what}")
+        raise SceneError(f"{field} = {given!r}: must be an integer {rng}{what}")
     return int(v)
 
 
@@ -156,7 +162,8 @@ class Particles:
         for key in _ALL_DISTRIBUTION_KEYS:
             if key not in _DISTRIBUTION_KEYS[d] and getattr(self, key) is not None:
                 users = [k for k, keys in _DISTRIBUTION_KEYS.items() if key in keys]
-                raise SceneError(f"{s}.{key}: not used by distribution {d!r} (only by "
+                raise SceneError(f"{s}.{key} = {getattr(self, key)!r}: not used by distribution "
+                                 f"{d!r} (only by "
                                  f"{', '.join(map(repr, users))}); remove it")
         pos = " (radius in µm, > 0)"
         if d == "monodisperse":
@@ -233,7 +240,9 @@ class State:
 
     def __post_init__(self):
         if (self.pressure_Pa is None) == (self.volume_fraction is None):
-            both = "both are set" if self.pressure_Pa is not None else "neither is set"
+            both = "neither is set" if self.pressure_Pa is None else (
+                f"both are set (pressure_Pa = {self.pressure_Pa!r}, "
+                f"volume_fraction = {self.volume_fraction!r})")
             raise SceneError(f"state: set exactly one of pressure_Pa (fixed pressure) or "
                              f"volume_fraction (fixed volume); {both}")
         if self.pressure_Pa is not None:
@@ -332,13 +341,15 @@ class Scene:
         kwargs = {}
         for section, values in data.items():
             if section not in _SECTIONS:
-                raise SceneError(f"{section}: unknown section; allowed: {', '.join(_SECTIONS)}")
+                raise SceneError(f"{_name(section)}: unknown section; allowed: "
+                                 f"{', '.join(_SECTIONS)}")
             if not isinstance(values, Mapping):
                 raise SceneError(f"{section} = {values!r}: expected a table [{section}]")
             fields = {f.name for f in dataclasses.fields(_SECTIONS[section])}
             for key in values:
                 if key not in fields:
-                    raise SceneError(f"{section}.{key}: unknown key; allowed: {', '.join(sorted(fields))}")
+                    raise SceneError(f"{section}.{_name(key)}: unknown key; allowed: "
+                                     f"{', '.join(sorted(fields))}")
             kwargs[section] = _SECTIONS[section](**values)
         if "state" not in kwargs:
             raise SceneError("state: missing; set [state] pressure_Pa or volume_fraction")
@@ -362,6 +373,9 @@ class Scene:
             data = tomllib.loads(text)
         except tomllib.TOMLDecodeError as err:
             raise SceneError(f"{path}: not a TOML scene file ({err})") from None
+        except (ValueError, RecursionError) as err:  # int beyond 4300 digits, nesting too deep
+            raise SceneError(f"{path}: not a usable TOML scene file "
+                             f"({type(err).__name__})") from None
         return cls.from_dict(data, name=path.stem)
 
     @classmethod
@@ -403,11 +417,21 @@ class Scene:
         return self.state.fixed_pressure
 
 
+# TOML basic strings: escape the quote, the backslash and every control character
+_TOML_ESCAPES = {"\\": "\\\\", '"': '\\"',
+                 **{chr(c): f"\\u{c:04x}" for c in (*range(0x20), 0x7F)}}
+
+
+def _name(key: Any) -> str:
+    """A section or key name for a one-line message (quoted when it holds odd characters)."""
+    return key if isinstance(key, str) and key.isprintable() and key else repr(key)
+
+
 def _toml_value(v: Any) -> str:
     if isinstance(v, bool):
         return "true" if v else "false"
     if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+        return '"' + "".join(_TOML_ESCAPES.get(c, c) for c in v) + '"'
     if isinstance(v, float):
         return repr(v)
     if isinstance(v, (list, tuple)):
@@ -432,7 +456,7 @@ def parse_overrides(items: Sequence[str]) -> dict[str, Any]:
         raw = raw.strip()
         try:
             value = tomllib.loads(f"v = {raw}")["v"]
-        except tomllib.TOMLDecodeError:
+        except (ValueError, RecursionError):  # TOMLDecodeError is a ValueError
             value = raw  # a bare word such as gaussian
         out[key] = value
     return out
@@ -443,17 +467,20 @@ def apply_overrides(data: Mapping[str, Mapping[str, Any]], overrides: Mapping[st
     out = {sec: dict(vals) for sec, vals in data.items()}
     pairs = []
     for dotted, value in overrides.items():
+        if not isinstance(dotted, str):
+            raise SceneError(f"{dotted!r}: expected a 'section.key' string")
         section, _, key = dotted.partition(".")
         if not key or "." in key:
-            raise SceneError(f"{dotted}: expected section.key")
+            raise SceneError(f"{_name(dotted)}: expected section.key")
         if section not in _SECTIONS:
-            raise SceneError(f"{section}: unknown section; allowed: {', '.join(_SECTIONS)}")
+            raise SceneError(f"{_name(section)}: unknown section; allowed: {', '.join(_SECTIONS)}")
         pairs.append((section, key))
     for (section, key), value in zip(pairs, overrides.values()):
         other = _EXCLUSIVE.get((section, key))
         if other is not None and other not in pairs:
             out.get(other[0], {}).pop(other[1], None)
-        if (section, key) == ("particles", "distribution") and value in _DISTRIBUTION_KEYS:
+        if (section, key) == ("particles", "distribution") and isinstance(value, str) \
+                and value in _DISTRIBUTION_KEYS:
             for k in _ALL_DISTRIBUTION_KEYS:
                 if k not in _DISTRIBUTION_KEYS[value] and ("particles", k) not in pairs:
                     out.get("particles", {}).pop(k, None)
