@@ -25,6 +25,7 @@ import jax  # noqa: E402
 jax.config.update("jax_enable_x64", True)
 
 from . import observables  # noqa: E402
+from ._ensemble import Ensemble, ensemble  # noqa: E402
 from ._jam import JamWarning, jam, relax, sample_radii_um  # noqa: E402
 from ._packing import Contacts, Packing, find_contacts, packing_from_positions  # noqa: E402
 from ._scene import (  # noqa: E402
@@ -46,6 +47,8 @@ __version__ = "0.1.0"
 __all__ = [
     "jam",
     "relax",
+    "ensemble",
+    "Ensemble",
     "Scene",
     "Particles",
     "Material",

@@ -22,7 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._minimize import Params, Problem, Status
-from ._neighbors import PairSearch
+from ._neighbors import NEEDS_OUTER, PairSearch
 from ._packing import Packing, packing_from_positions
 from ._progress import Progress
 from ._scene import Particles, Scene, SceneError, load_scene
@@ -34,7 +34,7 @@ CONTINUATION_START = 1e-2     # p̂ of the first stage of a pressure continuatio
 STAGE_FACTOR = 10.0           # largest pressure ratio between stages
 STAGE_TOLERANCE = 1e-3        # tolerance of the intermediate stages
 PRINCEN_RANGE = 0.1           # mean δ/R̃ above which A = π R̃ δ is no longer a small deformation
-DENSE_MAX_N = 96              # "auto" uses all pairs up to this N
+DENSE_MAX_N = 64              # "auto" uses all pairs up to this N
 EXPECTED_PHI = 0.68           # lists are sized for this density when a packing is compressed
 START_SLACK = 1.3             # extra list capacity while a random start rearranges
 CALM_RESIDUAL = 1e-2          # below this residual the lists are re-sized tightly, once a stage
@@ -126,16 +126,16 @@ def _setup(scene: Scene, key) -> _Setup:
     return _Setup(units, radii, bool(np.all(radii == radii[0])), s0, np.full(dim, side), seed)
 
 
-def _problem(scene: Scene, setup: _Setup) -> Problem:
+def _problem(scene: Scene, *setups: _Setup) -> Problem:
+    """The static structure shared by the replicas ``setups`` of one scene."""
     n, dim = scene.particles.n, scene.run.dimension
     method = scene.run.pairs
-    contact_max = 2.0 * float(setup.radii.max())
+    contact_max = 2.0 * max(float(s.radii.max()) for s in setups)
     if method == "auto":
-        # the cell list needs at least 3 (inflated) cells per side at the densest state
-        side_dense = (np.sum(_sphere_volumes(setup.radii, dim)) / 0.9) ** (1.0 / dim)
-        search = PairSearch("cell_list", n, dim, contact_max)
-        method = "dense" if n <= DENSE_MAX_N or side_dense < 3 * search.jaxmd_cutoff \
-            else "cell_list"
+        # All pairs only for tiny systems. Otherwise the two-level list pays off even when the
+        # box is too small for jax-md's cell grid (jax-md then builds from all pairs, but only
+        # at the rare outer rebuilds, and the force kernel still loops over the short list).
+        method = "dense" if n <= DENSE_MAX_N else "cell_list"
     box_dof = "none" if not scene.fixed_pressure else scene.state.box
     return Problem(n, dim, box_dof, PairSearch(method, n, dim, contact_max))
 
@@ -205,8 +205,9 @@ def _minimise(problem: Problem, scene: Scene, s, box, radii, p_target, dtype, *,
     bar = Progress(label, len(stages), scene.run.tolerance, enabled=progress)
     # A random start first rearranges violently and, at fixed pressure, densifies to
     # φ ≈ 0.64–0.7: the first lists are sized for that, and tightened once the motion calms.
-    phi0 = float(np.sum(_sphere_volumes(np.broadcast_to(np.asarray(radii), (problem.n,)),
-                                        problem.dim)) / np.prod(np.asarray(box[0])))
+    r0 = np.asarray(radii)
+    r0 = np.broadcast_to(r0[0] if r0.ndim == 2 else r0, (problem.n,))
+    phi0 = float(np.sum(_sphere_volumes(r0, problem.dim)) / np.prod(np.asarray(box[0])))
     shrink = min(1.0, phi0 / EXPECTED_PHI) ** (1.0 / problem.dim) if problem.n_box else 1.0
     search = problem.search
     pl, capacity = search.allocate(s, box, radii, shrink=shrink, slack=START_SLACK)
@@ -229,7 +230,10 @@ def _minimise(problem: Problem, scene: Scene, s, box, radii, p_target, dtype, *,
             elapsed = time.perf_counter() - t0
             if bool(jnp.any(pl.error != 0)):
                 s, box = state_of(reps)
-                pl, capacity = search.allocate(s, box, radii, slack=START_SLACK)
+                if bool(jnp.all(pl.error == NEEDS_OUTER)):
+                    pl = search.rebuild_lists(s, box, radii, pl)
+                if bool(jnp.any(pl.error != 0)):
+                    pl, capacity = search.allocate(s, box, radii, slack=START_SLACK)
                 continue
             res_f, res_p = jax.vmap(problem.residuals)(reps.fire.aux, params._replace(radii=None))
             calm = float(jnp.max(jnp.maximum(res_f, res_p))) < CALM_RESIDUAL

@@ -30,7 +30,7 @@ import jax.numpy as jnp
 
 from ._energy import forces_and_virial
 from ._fire import FireConfig, FireState, fire_init, fire_step
-from ._neighbors import PairList, PairSearch
+from ._neighbors import NEEDS_OUTER, PairList, PairSearch
 
 __all__ = ["Status", "Params", "Replica", "Problem", "UNJAMMED_FORCE"]
 
@@ -168,7 +168,8 @@ class Problem:
         """``run(reps, pl, params, n_steps) -> (reps, pl)``, jitted; all arguments batched.
 
         Runs up to ``n_steps`` steps; returns early when every replica has stopped or when the
-        lists need a reallocation (``pl.error``). Forces are recomputed on entry, so a run may
+        lists need the caller's attention (``pl.error``: an outer rebuild, NEEDS_OUTER, or a
+        reallocation). Forces are recomputed on entry, so a run may
         follow an allocation or a change of parameters.
         """
         search = self.search
@@ -201,12 +202,20 @@ class Problem:
                 return with_status(reps, ~jnp.any(pl.error != 0))
 
             def rebuild(reps, pl):
+                # The inner list is re-pruned here; a jax-md (outer) rebuild is left to the
+                # caller (NEEDS_OUTER): it is rare, and keeping jax-md's list construction out
+                # of this loop halves its compile time.
                 s, box = jax.vmap(self.state_of)(reps)
                 outer_ok = jnp.all(jax.vmap(search.outer_valid)(s, box, pl))
-                pl = jax.lax.cond(outer_ok, lambda p: p,
-                                  lambda p: jax.vmap(search.rebuild_outer)(s, box, p), pl)
-                pl = jax.vmap(search.prune, in_axes=(0, 0, ra, 0))(s, box, params.radii, pl)
-                return refresh(reps, pl), pl
+
+                def prune(reps, pl):
+                    pl = jax.vmap(search.prune, in_axes=(0, 0, ra, 0))(s, box, params.radii, pl)
+                    return refresh(reps, pl), pl
+
+                def defer(reps, pl):
+                    return reps, pl._replace(error=pl.error | NEEDS_OUTER)
+
+                return jax.lax.cond(outer_ok, prune, defer, reps, pl)
 
             def inner_cond(c):
                 reps, pl, k, complete = c

@@ -33,6 +33,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+import warnings
 from typing import Any, NamedTuple
 
 import jax
@@ -42,11 +43,12 @@ import numpy as np
 from ._energy import pair_geometry
 from ._jaxmd import partition, space
 
-__all__ = ["PairList", "PairSearch", "ERROR_JAXMD", "ERROR_CAPACITY"]
+__all__ = ["PairList", "PairSearch", "ERROR_JAXMD", "ERROR_CAPACITY", "NEEDS_OUTER"]
 
 _JAXMD_ERROR_BITS = 1 | 2 | 4  # neighbour overflow | cell-list overflow | cell size too small
-ERROR_JAXMD = 1
-ERROR_CAPACITY = 2
+ERROR_JAXMD = 1     # jax-md's list overflowed or its cells are too small: reallocate
+ERROR_CAPACITY = 2  # the inner list overflowed: reallocate
+NEEDS_OUTER = 4     # not an error: the outer list must be rebuilt (see rebuild_lists)
 
 
 class PairList(NamedTuple):
@@ -115,22 +117,27 @@ class PairSearch:
         # Template: the replica with the smallest box has the coarsest fractional cells.
         t = int(jnp.argmin(jnp.min(sized_box, axis=1)))
         neighbor_fn = _neighbor_fn(self)
+        in_r = 0 if jnp.ndim(radii) > 1 else None
         extra = 0
         while True:
-            nbrs0 = neighbor_fn.allocate(s[t], box=sized_box[t], extra_capacity=extra)
+            with warnings.catch_warnings():
+                # jax-md 0.2.29's allocate scatters int64 into int32 (a FutureWarning in jax 0.10)
+                warnings.filterwarnings("ignore", "scatter inputs have incompatible types",
+                                        FutureWarning)
+                nbrs0 = neighbor_fn.allocate(s[t], box=sized_box[t], extra_capacity=extra)
             nbrs0 = _canonical(self, nbrs0, slack)
-            nbrs = _build_batched(s, sized_box, nbrs0)
-            if not bool(jnp.any(nbrs.error.code & _JAXMD_ERROR_BITS)):
+            nbrs = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (B,) + x.shape), nbrs0)
+            pl = PairList(jnp.zeros((B, 2, 1), jnp.int32), s, box, s, box, zeros, builds, zeros,
+                          nbrs)
+            pl = _outer_batched(self, s, sized_box, pl)
+            if not bool(jnp.any(pl.error)):
                 break
             extra = max(2 * extra, 2)
-        in_r = 0 if jnp.ndim(radii) > 1 else None
         if capacity is None:
-            counts = _count_in_range(s, sized_box, radii, nbrs.idx, self.skin, in_r)
+            counts = _count_in_range(s, sized_box, radii, pl.nbrs.idx, self.skin, in_r)
             capacity = _bucket(self.capacity_factor * slack * int(jnp.max(counts)) + 16)
-        nbrs = _build_batched(s, box, nbrs0)
-        pl = PairList(jnp.zeros((B, 2, capacity), jnp.int32), s, box, s, box, zeros, builds, zeros,
-                      nbrs)
-        pl = _prune_batched(self, s, box, radii, pl, in_r)
+        pl = pl._replace(idx=jnp.zeros((B, 2, capacity), jnp.int32), builds=builds)
+        pl = self.rebuild_lists(s, box, radii, pl)
         if bool(jnp.any(pl.error)):
             return self.allocate(s, box, radii, shrink=shrink, slack=slack,
                                  capacity=_bucket(1.5 * capacity))
@@ -141,6 +148,14 @@ class PairSearch:
         return self.method != "dense" and capacity > 1.5 * int(jnp.max(pl.count)) + 64
 
     # ------------------------------------------------------------------ in the loop (jittable)
+    def rebuild_lists(self, s, box, radii, pl: PairList) -> PairList:
+        """Rebuild the outer (jax-md) and inner lists of a batch at fixed capacity (Python level,
+        jitted pieces). Clears NEEDS_OUTER; other error bits mean: reallocate."""
+        in_r = 0 if jnp.ndim(radii) > 1 else None
+        pl = pl._replace(error=pl.error & ~NEEDS_OUTER)
+        pl = _outer_batched(self, s, box, pl)
+        return _prune_batched(self, s, box, radii, pl, in_r)
+
     def margin(self, s, box, ref_s, ref_box, skin):
         """Guaranteed distance beyond contact of every pair missing from a list (module doc)."""
         ds = s - ref_s
@@ -212,6 +227,9 @@ def _canonical(search: PairSearch, nbrs, slack: float):
     rounded up to a few sizes (times ``slack``).
     """
     occupancy = _bucket(nbrs.max_occupancy * slack)
+    # pad the template's list to the new capacity, so that built lists have the same shape
+    idx = jnp.pad(nbrs.idx, ((0, 0), (0, occupancy - nbrs.idx.shape[1])), constant_values=search.n)
+    nbrs = nbrs.set(idx=idx)
     if nbrs.cell_list_fn is None:
         return nbrs.set(cell_size=None, max_occupancy=occupancy)
     k = int(np.floor(1.0 / float(nbrs.cell_size) + 1e-9))
@@ -220,9 +238,17 @@ def _canonical(search: PairSearch, nbrs, slack: float):
                     cell_list_capacity=_bucket(nbrs.cell_list_capacity * slack, base=4))
 
 
-@jax.jit
-def _build_batched(s, box, nbrs0):
-    return jax.vmap(lambda s_, b_: nbrs0.update(s_, box=b_))(s, box)
+def _outer_batched(search, s, box, pl):
+    """Rebuild the outer lists of a batch; compiled once per jax-md list (whatever the inner
+    list's capacity)."""
+    inner = pl.idx, pl.ref_s, pl.ref_box
+    pl = _outer_jit(search, s, box, pl._replace(idx=None, ref_s=None, ref_box=None))
+    return pl._replace(idx=inner[0], ref_s=inner[1], ref_box=inner[2])
+
+
+@functools.partial(jax.jit, static_argnums=(0,))
+def _outer_jit(search, s, box, pl):
+    return jax.vmap(search.rebuild_outer)(s, box, pl)
 
 
 @functools.partial(jax.jit, static_argnums=(0, 5))

@@ -1,0 +1,129 @@
+"""Ensembles: many replicas of one scene minimised together under ``vmap``.
+
+All replicas share one compiled minimiser (same shapes and list capacities); each stops when its
+own criteria hold. Pooled observables combine the contacts of all replicas, each normalised by
+its own mean force, as one would pool the forces of several experimental samples.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import observables as obs
+from ._jam import _minimise, _problem, _setup, _to_packing
+from ._packing import Packing
+from ._scene import Scene, SceneError, load_scene
+
+__all__ = ["Ensemble", "ensemble", "replica_keys"]
+
+
+def replica_keys(scene: Scene, keys) -> list:
+    """Normalise ``keys``: an int B (seeds run.seed … run.seed + B − 1), a sequence of int
+    seeds, or a batch of PRNG keys."""
+    if isinstance(keys, (int, np.integer)):
+        if keys < 1:
+            raise SceneError(f"keys = {keys}: the number of replicas must be >= 1")
+        return [scene.run.seed + k for k in range(int(keys))]
+    if isinstance(keys, jax.Array) and keys.ndim >= 1 and not jnp.issubdtype(keys.dtype, jnp.integer):
+        return list(keys)  # typed PRNG keys
+    if isinstance(keys, jax.Array) and keys.ndim == 2:
+        return [keys[b] for b in range(keys.shape[0])]  # raw uint32 keys, (B, 2)
+    keys = list(keys)
+    if not keys:
+        raise SceneError("keys: at least one replica is needed")
+    return keys
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Ensemble(Sequence):
+    """The packings of an ensemble, in replica order, with batched views and pooled statistics."""
+
+    packings: tuple[Packing, ...]
+    wall_s: float
+
+    def __len__(self) -> int:
+        return len(self.packings)
+
+    def __getitem__(self, k):
+        return self.packings[k]
+
+    @property
+    def converged(self) -> np.ndarray:
+        return np.array([p.converged for p in self.packings])
+
+    @property
+    def steps(self) -> np.ndarray:
+        return np.array([p.steps for p in self.packings])
+
+    @property
+    def positions(self) -> np.ndarray:
+        """(B, N, d) reduced positions."""
+        return np.stack([p.positions for p in self.packings])
+
+    @property
+    def boxes(self) -> np.ndarray:
+        return np.stack([p.box for p in self.packings])
+
+    def pooled_forces(self, force_bearing_only: bool = True) -> np.ndarray:
+        """f/⟨f⟩ of every (force-bearing) contact of every replica, each replica normalised by
+        its own mean."""
+        parts = [obs.normalized_forces(p, force_bearing_only) for p in self.packings]
+        return np.concatenate(parts) if parts else np.zeros(0)
+
+    def fit_force_distribution(self) -> obs.GammaFit:
+        """The paper's Gamma fit of the pooled P(f)."""
+        return obs.fit_gamma(self.pooled_forces())
+
+    def table(self) -> list[dict]:
+        """One row per replica: φ, Z, rattlers, pressure, n, steps, converged."""
+        rows = []
+        for p in self.packings:
+            fit = obs.fit_force_distribution(p)
+            rows.append(dict(seed=p.seed, converged=p.converged, status=p.status, steps=p.steps,
+                             phi=obs.volume_fraction(p), Z=obs.coordination(p, False),
+                             Z_no_rattlers=obs.coordination(p),
+                             n_rattlers=int(np.sum(obs.rattlers(p))),
+                             pressure_Pa=obs.pressure(p) * p.units.pressure_Pa,
+                             fit_n=fit.n, fit_n_err=fit.n_err, wall_s=p.wall_s))
+        return rows
+
+
+def ensemble(scene: Scene | str, keys, *, progress: bool | None = None) -> Ensemble:
+    """Jam ``len(keys)`` replicas of ``scene`` together (one vmapped minimisation).
+
+    ``keys``: an int B (seeds ``run.seed`` …), a sequence of int seeds, or PRNG keys. Replicas
+    with random radii (gaussian, file) each get their own; the reduced pressure p̂ = Π⟨R⟩/σ is then
+    per replica, since ⟨R⟩ is.
+
+    Example::
+
+        >>> ens = jamjax.ensemble(jamjax.Scene.preset("bidisperse"), 4)   # doctest: +SKIP
+        >>> ens.converged, ens.fit_force_distribution().n                 # doctest: +SKIP
+    """
+    scene = load_scene(scene)
+    t0 = time.perf_counter()
+    setups = [_setup(scene, k) for k in replica_keys(scene, keys)]
+    problem = _problem(scene, *setups)
+    dtype = jnp.float64 if scene.run.precision == "float64" else jnp.float32
+    radii = np.stack([s.radii for s in setups])
+    if all(s.equal for s in setups) and np.all(radii == radii[0, 0]):
+        radii_arg = radii[0, 0]
+    elif np.all(radii == radii[0]):
+        radii_arg = radii[0]
+    else:
+        radii_arg = radii
+    p_hat = [s.units.reduced_pressure(scene.state.pressure_Pa) if scene.fixed_pressure else 0.0
+             for s in setups]
+    result = _minimise(problem, scene, np.stack([s.s0 for s in setups]),
+                       np.stack([s.box0 for s in setups]), radii_arg, p_hat, dtype,
+                       label=f"{scene.name} x{len(setups)}", progress=progress)
+    wall = time.perf_counter() - t0
+    packings = tuple(_to_packing(scene, s, result, b, wall, p_hat[b] if scene.fixed_pressure else None)
+                     for b, s in enumerate(setups))
+    return Ensemble(packings, wall)
