@@ -16,7 +16,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import observables as obs
-from ._jam import _minimise, _problem, _setup, _to_packing
+from ._driver import minimise_batch
+from ._jam import _dtype, _problem, _setup, _to_packing, schedule_of
 from ._packing import Packing
 from ._scene import Scene, SceneError, load_scene
 
@@ -110,7 +111,6 @@ def ensemble(scene: Scene | str, keys, *, progress: bool | None = None) -> Ensem
     t0 = time.perf_counter()
     setups = [_setup(scene, k) for k in replica_keys(scene, keys)]
     problem = _problem(scene, *setups)
-    dtype = jnp.float64 if scene.run.precision == "float64" else jnp.float32
     radii = np.stack([s.radii for s in setups])
     if all(s.equal for s in setups) and np.all(radii == radii[0, 0]):
         radii_arg = radii[0, 0]
@@ -118,12 +118,12 @@ def ensemble(scene: Scene | str, keys, *, progress: bool | None = None) -> Ensem
         radii_arg = radii[0]
     else:
         radii_arg = radii
-    p_hat = [s.units.reduced_pressure(scene.state.pressure_Pa) if scene.fixed_pressure else 0.0
+    p_hat = [s.units.reduced_pressure(scene.state.pressure_Pa) if scene.fixed_pressure else None
              for s in setups]
-    result = _minimise(problem, scene, np.stack([s.s0 for s in setups]),
-                       np.stack([s.box0 for s in setups]), radii_arg, p_hat, dtype,
-                       label=f"{scene.name} x{len(setups)}", progress=progress)
+    result = minimise_batch(problem, [schedule_of(scene, p) for p in p_hat],
+                            np.stack([s.s0 for s in setups]), np.stack([s.box0 for s in setups]),
+                            radii_arg, _dtype(scene), label=f"{scene.name} x{len(setups)}",
+                            progress=progress)
     wall = time.perf_counter() - t0
-    packings = tuple(_to_packing(scene, s, result, b, wall, p_hat[b] if scene.fixed_pressure else None)
-                     for b, s in enumerate(setups))
+    packings = tuple(_to_packing(scene, s, result, b, wall, p_hat[b]) for b, s in enumerate(setups))
     return Ensemble(packings, wall)

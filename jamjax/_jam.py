@@ -21,23 +21,20 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._minimize import Params, Problem, Status
-from ._neighbors import NEEDS_OUTER, PairSearch
+from ._driver import BatchResult, Schedule, minimise_batch
+from ._minimize import Problem, Status
+from ._neighbors import PairSearch
 from ._packing import Packing, packing_from_positions
-from ._progress import Progress
 from ._scene import Particles, Scene, SceneError, load_scene
 from ._units import Units
 
-__all__ = ["jam", "relax", "sample_radii_um", "JamWarning", "PRINCEN_RANGE"]
+__all__ = ["jam", "relax", "sample_radii_um", "schedule_of", "JamWarning", "PRINCEN_RANGE"]
 
 CONTINUATION_START = 1e-2     # p̂ of the first stage of a pressure continuation
 STAGE_FACTOR = 10.0           # largest pressure ratio between stages
 STAGE_TOLERANCE = 1e-3        # tolerance of the intermediate stages
 PRINCEN_RANGE = 0.1           # mean δ/R̃ above which A = π R̃ δ is no longer a small deformation
 DENSE_MAX_N = 64              # "auto" uses all pairs up to this N
-EXPECTED_PHI = 0.68           # lists are sized for this density when a packing is compressed
-START_SLACK = 1.3             # extra list capacity while a random start rearranges
-CALM_RESIDUAL = 1e-2          # below this residual the lists are re-sized tightly, once a stage
 
 
 class JamWarning(UserWarning):
@@ -150,115 +147,26 @@ def _dt_max(alpha: float, pressure: float) -> float:
     return min(1.0, 0.45 / math.sqrt(k))
 
 
-def _stages(scene: Scene, p_target: float) -> list[tuple[float, float]]:
-    """[(p̂_stage / p̂_target, tol)] of the pressure continuation (one stage at fixed volume)."""
+def schedule_of(scene: Scene, p_hat: float | None, *, continuation: bool = True) -> Schedule:
+    """The stages of one replica: at fixed pressure below CONTINUATION_START a continuation
+    from p̂ = CONTINUATION_START down by at most STAGE_FACTOR per stage, intermediate stages to
+    STAGE_TOLERANCE; otherwise one stage at the scene's tolerance."""
     tol = scene.run.tolerance
-    if not scene.fixed_pressure or p_target >= CONTINUATION_START:
-        return [(1.0, tol)]
-    k = math.ceil(math.log(CONTINUATION_START / p_target) / math.log(STAGE_FACTOR) - 1e-9)
-    factors = np.geomspace(CONTINUATION_START / p_target, 1.0, k + 1)
-    return [(float(f), max(tol, STAGE_TOLERANCE)) for f in factors[:-1]] + [(1.0, tol)]
-
-
-@functools.lru_cache(maxsize=32)
-def _init_fn(problem: Problem, batched_radii: bool):
-    p_axes = Params(0, 0, 0, 0, 0, 0 if batched_radii else None)
-    return jax.jit(jax.vmap(problem.init_replica, in_axes=(0, 0, p_axes)))
-
-
-@functools.lru_cache(maxsize=32)
-def _state_fn(problem: Problem):
-    return jax.jit(jax.vmap(problem.state_of))
-
-
-# --------------------------------------------------------------------------- the driver
-
-
-class _BatchResult(NamedTuple):
-    s: np.ndarray          # (B, N, d)
-    box: np.ndarray        # (B, d)
-    status: np.ndarray     # (B,) Status
-    steps: np.ndarray      # (B,) total FIRE steps over all stages
-    res_f: np.ndarray
-    res_p: np.ndarray
-    energy: np.ndarray
-    history: list
-
-
-def _minimise(problem: Problem, scene: Scene, s, box, radii, p_target, dtype, *, label: str,
-              progress: bool | None, continuation: bool = True) -> _BatchResult:
-    """Run the stages for a batch: s (B, N, d), box (B, d), radii (B, N) or (), p_target (B,)
-    reduced target pressures (ignored at fixed volume)."""
-    B = s.shape[0]
-    p_target = np.asarray(p_target, np.float64)
-    stages = _stages(scene, float(np.min(p_target))) if continuation else [(1.0, scene.run.tolerance)]
-    run = problem.make_runner()
-    state_of = _state_fn(problem)
-    batched_radii = jnp.ndim(radii) > 1
-    init = _init_fn(problem, batched_radii)
-    s = jnp.asarray(s, dtype)
-    box = jnp.asarray(box, dtype)
-    radii = jnp.asarray(radii, dtype)
-    steps_used = np.zeros(B, np.int64)
-    history = []
-    status = np.full(B, int(Status.RUNNING))
-    bar = Progress(label, len(stages), scene.run.tolerance, enabled=progress)
-    # A random start first rearranges violently and, at fixed pressure, densifies to
-    # φ ≈ 0.64–0.7: the first lists are sized for that, and tightened once the motion calms.
-    r0 = np.asarray(radii)
-    r0 = np.broadcast_to(r0[0] if r0.ndim == 2 else r0, (problem.n,))
-    phi0 = float(np.sum(_sphere_volumes(r0, problem.dim)) / np.prod(np.asarray(box[0])))
-    shrink = min(1.0, phi0 / EXPECTED_PHI) ** (1.0 / problem.dim) if problem.n_box else 1.0
-    search = problem.search
-    pl, capacity = search.allocate(s, box, radii, shrink=shrink, slack=START_SLACK)
     alpha = scene.material.alpha
-    for k, (factor, tol) in enumerate(stages):
-        p_stage = factor * p_target
-        remaining = np.maximum(scene.run.max_steps - steps_used, 0)
-        full = lambda v, dt=dtype: jnp.full(B, v, dt)  # noqa: E731
-        dt_max = [_dt_max(alpha, p if problem.n_box else 1e-2) for p in p_stage]
-        params = Params(jnp.asarray(p_stage, dtype), full(alpha), full(tol),
-                        jnp.asarray(dt_max, dtype), jnp.asarray(remaining, jnp.int32), radii)
-        reps = init(s, box, params)
-        bar.start_stage(k, float(np.min(p_stage)))
-        chunk = 200
-        tightened = False
-        while True:
-            t0 = time.perf_counter()
-            reps, pl = run(reps, pl, params, chunk)
-            jax.block_until_ready(reps.status)
-            elapsed = time.perf_counter() - t0
-            if bool(jnp.any(pl.error != 0)):
-                s, box = state_of(reps)
-                if bool(jnp.all(pl.error == NEEDS_OUTER)):
-                    pl = search.rebuild_lists(s, box, radii, pl)
-                if bool(jnp.any(pl.error != 0)):
-                    pl, capacity = search.allocate(s, box, radii, slack=START_SLACK)
-                continue
-            res_f, res_p = jax.vmap(problem.residuals)(reps.fire.aux, params._replace(radii=None))
-            calm = float(jnp.max(jnp.maximum(res_f, res_p))) < CALM_RESIDUAL
-            if calm and not tightened:
-                tightened = True
-                if search.oversized(pl, capacity):
-                    s, box = state_of(reps)
-                    pl, capacity = search.allocate(s, box, radii)
-            status = np.asarray(reps.status)
-            bar.update(np.asarray(steps_used + np.asarray(reps.fire.step)), np.asarray(res_f),
-                       np.asarray(res_p), status)
-            if not np.any(status == Status.RUNNING):
-                break
-            chunk = int(np.clip(chunk * 1.0 / max(elapsed, 1e-3), 100, 50_000))
-        steps_used += np.asarray(reps.fire.step)
-        s, box = state_of(reps)
-        history.append(dict(pressure_reduced=p_stage.tolist(), tolerance=tol,
-                            steps=np.asarray(reps.fire.step).tolist(),
-                            status=[Status(int(x)).name.lower() for x in status]))
-        if np.any(status != Status.CONVERGED):
-            break
-    bar.close()
-    res_f, res_p = jax.vmap(problem.residuals)(reps.fire.aux, params._replace(radii=None))
-    return _BatchResult(np.asarray(s, np.float64), np.asarray(box, np.float64), status, steps_used,
-                        np.asarray(res_f), np.asarray(res_p), np.asarray(reps.fire.aux.energy), history)
+    if not scene.fixed_pressure:
+        stages = [(0.0, tol)]
+    elif not continuation or p_hat >= CONTINUATION_START:
+        stages = [(p_hat, tol)]
+    else:
+        k = math.ceil(math.log(CONTINUATION_START / p_hat) / math.log(STAGE_FACTOR) - 1e-9)
+        ps = np.geomspace(CONTINUATION_START, p_hat, k + 1)
+        stages = [(float(p), max(tol, STAGE_TOLERANCE)) for p in ps[:-1]] + [(p_hat, tol)]
+    dt = tuple(_dt_max(alpha, p if scene.fixed_pressure else 1e-2) for p, _ in stages)
+    return Schedule(tuple(stages), alpha, scene.run.max_steps, dt)
+
+
+def _dtype(scene: Scene):
+    return jnp.float64 if scene.run.precision == "float64" else jnp.float32
 
 
 def jam(scene: Scene | str, key=None, *, progress: bool | None = None) -> Packing:
@@ -275,13 +183,11 @@ def jam(scene: Scene | str, key=None, *, progress: bool | None = None) -> Packin
     t0 = time.perf_counter()
     setup = _setup(scene, key)
     problem = _problem(scene, setup)
-    dtype = jnp.float64 if scene.run.precision == "float64" else jnp.float32
-    radii = setup.radii[0] if setup.equal else setup.radii
     p_hat = setup.units.reduced_pressure(scene.state.pressure_Pa) if scene.fixed_pressure else None
-    result = _minimise(problem, scene, setup.s0[None], setup.box0[None], radii,
-                       [p_hat or 0.0], dtype, label=scene.name, progress=progress)
-    wall = time.perf_counter() - t0
-    return _to_packing(scene, setup, result, 0, wall, p_hat)
+    result = minimise_batch(problem, [schedule_of(scene, p_hat)], setup.s0[None],
+                            setup.box0[None], setup.radii[0] if setup.equal else setup.radii,
+                            _dtype(scene), label=scene.name, progress=progress)
+    return _to_packing(scene, setup, result, 0, time.perf_counter() - t0, p_hat)
 
 
 def relax(scene: Scene | str, positions_um, box_um, radii_um, *,
@@ -308,11 +214,10 @@ def relax(scene: Scene | str, positions_um, box_um, radii_um, *,
     setup = _Setup(units, radii, bool(np.all(radii == radii[0])),
                    np.mod(positions / box_um, 1.0), box_um / mean_um, None)
     problem = _problem(scene, setup)
-    dtype = jnp.float64 if scene.run.precision == "float64" else jnp.float32
     p_hat = units.reduced_pressure(scene.state.pressure_Pa) if scene.fixed_pressure else None
-    result = _minimise(problem, scene, setup.s0[None], setup.box0[None],
-                       radii[0] if setup.equal else radii, [p_hat or 0.0], dtype,
-                       label=scene.name, progress=progress, continuation=False)
+    result = minimise_batch(problem, [schedule_of(scene, p_hat, continuation=False)],
+                            setup.s0[None], setup.box0[None], radii[0] if setup.equal else radii,
+                            _dtype(scene), label=scene.name, progress=progress)
     return _to_packing(scene, setup, result, 0, time.perf_counter() - t0, p_hat)
 
 
@@ -327,7 +232,7 @@ def _status_text(status: int, steps: int, res_f: float, res_p: float) -> str:
     return "not converged"
 
 
-def _to_packing(scene: Scene, setup: _Setup, r: _BatchResult, b: int, wall: float,
+def _to_packing(scene: Scene, setup: _Setup, r: BatchResult, b: int, wall: float,
                 p_hat: float | None) -> Packing:
     positions = r.s[b] * r.box[b]
     status = int(r.status[b])
@@ -338,7 +243,7 @@ def _to_packing(scene: Scene, setup: _Setup, r: _BatchResult, b: int, wall: floa
         volume_fraction_target=None if scene.fixed_pressure else scene.state.volume_fraction,
         steps=int(r.steps[b]), converged=status == Status.CONVERGED, status=text, wall_s=wall,
         force_residual=float(r.res_f[b]), pressure_residual=float(r.res_p[b]),
-        seed=setup.seed, scene=scene, protocol=scene.run.protocol, history=tuple(r.history))
+        seed=setup.seed, scene=scene, protocol=scene.run.protocol, history=tuple(r.history[b]))
     if status != Status.CONVERGED:
         warnings.warn(f"{scene.name}: {text}", JamWarning, stacklevel=3)
     c = packing.contacts

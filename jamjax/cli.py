@@ -28,6 +28,26 @@ def _pin_to_one_core() -> None:
             pass
 
 
+def _compilation_cache() -> None:
+    """Keep compiled minimisers between runs (JAX's persistent cache): a repeated or similar
+    run skips most of its compile time. ``JAMJAX_CACHE_DIR`` overrides the location; set it to
+    an empty string to turn the cache off."""
+    path = os.environ.get("JAMJAX_CACHE_DIR")
+    if path is None:
+        base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+        path = os.path.join(base, "jamjax", "jax")
+    if not path:
+        return
+    import jax
+
+    try:
+        os.makedirs(path, exist_ok=True)
+    except OSError:
+        return
+    jax.config.update("jax_compilation_cache_dir", path)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+
+
 def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="jamjax", description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="command", required=True)
@@ -55,6 +75,8 @@ def main(argv: list[str] | None = None) -> int:
     t_start = time.perf_counter()
     import jamjax
     from jamjax import _io, _plot
+
+    _compilation_cache()
 
     try:
         overrides = jamjax.parse_overrides(args.overrides)

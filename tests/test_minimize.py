@@ -85,7 +85,7 @@ def test_random_start_jams_at_the_target_pressure(small_jammed):
     assert obs.coordination(p) >= 2 * 3 * (n_alive - 1) / n_alive
     assert 0.6 < obs.volume_fraction(p) < 0.7
     # two stages: p̂ = 1e-2 then the target
-    assert len(p.history) == 2 and p.history[-1]["status"] == ["converged"]
+    assert len(p.history) == 2 and p.history[-1]["status"] == "converged"
 
 
 def test_same_seed_same_packing_bit_for_bit(small_jammed):

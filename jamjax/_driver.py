@@ -1,0 +1,148 @@
+"""The batched stage loop: runs FIRE chunks until every replica has stopped, stage by stage.
+
+Each replica has its own schedule of (p̂, tol) stages — its own pressure continuation — so any
+replicas that share the static structure (N, dimension, box degrees of freedom, pair method,
+precision) can be minimised in one batch and still follow exactly the protocol of a single run:
+a replica's trajectory does not depend on what it is batched with (list rebuilds, decided for
+the whole batch, only add or drop pairs that are not in contact).
+"""
+
+from __future__ import annotations
+
+import functools
+import time
+from typing import NamedTuple, Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._minimize import Params, Problem, Status
+from ._neighbors import NEEDS_OUTER
+from ._progress import Progress
+
+__all__ = ["Schedule", "BatchResult", "minimise_batch"]
+
+EXPECTED_PHI = 0.68     # lists are sized for this density when a packing is compressed
+START_SLACK = 1.3       # extra list capacity while a random start rearranges
+CALM_RESIDUAL = 1e-2    # below this residual the lists are re-sized tightly, once a stage
+
+
+class Schedule(NamedTuple):
+    """One replica's stages and parameters (reduced units)."""
+
+    stages: tuple[tuple[float, float], ...]   # ((p̂, tol), ...); p̂ ignored at fixed volume
+    alpha: float
+    max_steps: int
+    dt_max: tuple[float, ...]                 # per stage
+
+
+class BatchResult(NamedTuple):
+    s: np.ndarray          # (B, N, d) fractional positions
+    box: np.ndarray        # (B, d)
+    status: np.ndarray     # (B,) Status
+    steps: np.ndarray      # (B,) total FIRE steps over all stages
+    res_f: np.ndarray
+    res_p: np.ndarray
+    energy: np.ndarray
+    history: list          # per replica: [{pressure_reduced, tolerance, steps, status}, ...]
+
+
+@functools.lru_cache(maxsize=32)
+def _init_fn(problem: Problem, batched_radii: bool):
+    p_axes = Params(0, 0, 0, 0, 0, 0 if batched_radii else None)
+    return jax.jit(jax.vmap(problem.init_replica, in_axes=(0, 0, p_axes)))
+
+
+@functools.lru_cache(maxsize=32)
+def _state_fn(problem: Problem):
+    return jax.jit(jax.vmap(problem.state_of))
+
+
+def _volume_fraction(radii, box, problem: Problem) -> float:
+    r = np.asarray(radii)
+    r = np.broadcast_to(r[0] if r.ndim == 2 else r, (problem.n,))
+    v = np.pi * r**2 if problem.dim == 2 else 4.0 / 3.0 * np.pi * r**3
+    return float(np.sum(v) / np.prod(np.asarray(box[0])))
+
+
+def minimise_batch(problem: Problem, schedules: Sequence[Schedule], s, box, radii, dtype, *,
+                   label: str, progress: bool | None) -> BatchResult:
+    """Minimise a batch: s (B, N, d) fractional, box (B, d), radii () / (N,) / (B, N)."""
+    B = len(schedules)
+    n_stages = max(len(sc.stages) for sc in schedules)
+    # A replica with fewer stages repeats its last one: it is converged there already, so the
+    # repetition takes no step.
+    stages = [[sc.stages[min(k, len(sc.stages) - 1)] for sc in schedules] for k in range(n_stages)]
+    dts = [[sc.dt_max[min(k, len(sc.stages) - 1)] for sc in schedules] for k in range(n_stages)]
+    run = problem.make_runner()
+    state_of = _state_fn(problem)
+    init = _init_fn(problem, jnp.ndim(radii) > 1)
+    s = jnp.asarray(s, dtype)
+    box = jnp.asarray(box, dtype)
+    radii = jnp.asarray(radii, dtype)
+    alpha = jnp.asarray([sc.alpha for sc in schedules], dtype)
+    max_steps = np.array([sc.max_steps for sc in schedules], np.int64)
+    steps_used = np.zeros(B, np.int64)
+    final = np.full(B, int(Status.RUNNING))       # a replica that failed a stage stays stopped
+    history: list[list[dict]] = [[] for _ in range(B)]
+    bar = Progress(label, n_stages, min(st[1] for st in stages[-1]), enabled=progress)
+    # A random start first rearranges violently and, at fixed pressure, densifies to
+    # φ ≈ 0.64–0.7: the first lists are sized for that, and tightened once the motion calms.
+    phi0 = _volume_fraction(radii, box, problem)
+    shrink = min(1.0, phi0 / EXPECTED_PHI) ** (1.0 / problem.dim) if problem.n_box else 1.0
+    search = problem.search
+    pl, capacity = search.allocate(s, box, radii, shrink=shrink, slack=START_SLACK)
+    for k in range(n_stages):
+        remaining = np.maximum(max_steps - steps_used, 0)
+        params = Params(jnp.asarray([p for p, _ in stages[k]], dtype), alpha,
+                        jnp.asarray([tol for _, tol in stages[k]], dtype),
+                        jnp.asarray(dts[k], dtype), jnp.asarray(remaining, jnp.int32), radii)
+        reps = init(s, box, params)
+        frozen = final != Status.RUNNING
+        reps = reps._replace(status=jnp.where(frozen, final, reps.status).astype(jnp.int32))
+        bar.start_stage(k, float(np.min(params.pressure)))
+        chunk, tightened = 200, False
+        while True:
+            t0 = time.perf_counter()
+            reps, pl = run(reps, pl, params, chunk)
+            jax.block_until_ready(reps.status)
+            elapsed = time.perf_counter() - t0
+            if bool(jnp.any(pl.error != 0)):
+                s, box = state_of(reps)
+                if bool(jnp.all((pl.error == 0) | (pl.error == NEEDS_OUTER))):
+                    pl = search.rebuild_lists(s, box, radii, pl)
+                if bool(jnp.any(pl.error != 0)):
+                    pl, capacity = search.allocate(s, box, radii, slack=START_SLACK)
+                continue
+            res_f, res_p = jax.vmap(problem.residuals)(reps.fire.aux, params._replace(radii=None))
+            status = np.asarray(reps.status)
+            running = status == Status.RUNNING
+            worst = float(np.max(np.where(running, np.maximum(res_f, res_p), 0.0)))
+            if worst < CALM_RESIDUAL and not tightened:
+                tightened = True
+                if search.oversized(pl, capacity):
+                    s, box = state_of(reps)
+                    pl, capacity = search.allocate(s, box, radii)
+            bar.update(steps_used + np.asarray(reps.fire.step), np.asarray(res_f),
+                       np.asarray(res_p), status)
+            if not running.any():
+                break
+            chunk = int(np.clip(chunk / max(elapsed, 1e-3), 100, 50_000))
+        steps = np.asarray(reps.fire.step)
+        steps_used += np.where(frozen, 0, steps)
+        s, box = state_of(reps)
+        for b, sc in enumerate(schedules):
+            if not frozen[b] and k < len(sc.stages):
+                history[b].append(dict(pressure_reduced=float(params.pressure[b]),
+                                       tolerance=float(params.tol[b]), steps=int(steps[b]),
+                                       status=Status(int(status[b])).name.lower()))
+        final = np.where(status == Status.CONVERGED, final, status)
+        if not np.any(final == Status.RUNNING):
+            break
+    bar.close()
+    status = np.where(final == Status.RUNNING, Status.CONVERGED, final)
+    res_f, res_p = jax.vmap(problem.residuals)(reps.fire.aux, params._replace(radii=None))
+    return BatchResult(np.asarray(s, np.float64), np.asarray(box, np.float64), status, steps_used,
+                       np.asarray(res_f), np.asarray(res_p), np.asarray(reps.fire.aux.energy),
+                       history)
