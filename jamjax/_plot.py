@@ -14,7 +14,8 @@ from . import observables as obs
 from ._io import atomic_write
 from ._packing import Packing
 
-__all__ = ["plot_force_distribution", "plot_force_network"]
+__all__ = ["plot_force_distribution", "plot_pooled_force_distribution", "plot_forces",
+           "plot_force_network"]
 
 PAPER_N = 0.9  # the experiment's fit P(f) ∝ f^0.9 e^{−1.9 f/f̄} (Brujić et al. 2003)
 
@@ -45,8 +46,23 @@ def _title(p: Packing) -> str:
 
 def plot_force_distribution(p: Packing, path: str | Path | None = None, bins: int = 30):
     """P(f/⟨f⟩) on linear and log-linear axes, with the Gamma fit and the experiment's law."""
+    return plot_forces(obs.normalized_forces(p), path, title=_title(p), bins=bins)
+
+
+def plot_pooled_force_distribution(ensemble, path: str | Path | None = None, *, title: str = "",
+                                   bins: int = 30):
+    """P(f/⟨f⟩) pooled over the replicas of an ensemble (each normalised by its own mean)."""
+    p = ensemble[0]
+    head = f"{len(ensemble)} packings pooled; " + _title(p).split(": ", 1)[-1].split(", φ")[0]
+    return plot_forces(ensemble.pooled_forces(), path, title=f"{title}\n{head}" if title else head,
+                       bins=bins)
+
+
+def plot_forces(f, path: str | Path | None = None, *, title: str = "", bins: int = 30):
+    """P(f/⟨f⟩) of normalised forces ``f``: histogram, maximum-likelihood Gamma fit, and the
+    experiment's f^0.9 e^{−1.9 f} (Brujić et al. 2003), on linear and log-linear axes."""
     plt = _pyplot()
-    f = obs.normalized_forces(p)
+    f = np.asarray(f)
     fit = obs.fit_gamma(f)
     fig, axes = plt.subplots(1, 2, figsize=(10, 4.2), constrained_layout=True)
     x = np.linspace(1e-3, max(4.0, float(f.max()) if f.size else 4.0), 400)
@@ -65,7 +81,7 @@ def plot_force_distribution(p: Packing, path: str | Path | None = None, bins: in
             positive = density[density > 0]
             ax.set_ylim(max(positive.min() / 3, 1e-4) if positive.size else 1e-4, 2)
         ax.legend(frameon=False, fontsize=9)
-    fig.suptitle(_title(p), fontsize=11)
+    fig.suptitle(title, fontsize=11)
     return _save(fig, path, plt)
 
 

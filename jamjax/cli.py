@@ -1,4 +1,5 @@
-"""Command line: ``jamjax jam SCENE [--out DIR] [--set section.key=value ...]``.
+"""Command line: ``jamjax jam SCENE [--out DIR] [--set section.key=value ...]`` and
+``jamjax sweep SWEEP.toml --out DIR``.
 
 This is the only module that reads argv or the environment. Errors in the input are printed as
 one line (``jamjax: error: ...``) with exit status 2; a run that does not converge exits 1.
@@ -61,6 +62,18 @@ def _parser() -> argparse.ArgumentParser:
     jam.add_argument("--force", action="store_true",
                      help="replace an output directory that holds a different run")
     jam.add_argument("--quiet", action="store_true", help="no progress line")
+    sw = sub.add_parser("sweep", help="run a grid of scene keys x seeds (resumable)")
+    sw.add_argument("sweep", type=Path, help="sweep TOML file")
+    sw.add_argument("--out", type=Path, required=True, help="results directory")
+    sw.add_argument("--workers", type=int, default=1,
+                    help="local worker processes, one core each (default 1)")
+    where = sw.add_mutually_exclusive_group()
+    where.add_argument("--scheduler", metavar="ADDRESS",
+                       help="submit batches to this Dask scheduler (workers must see --out)")
+    where.add_argument("--dask", action="store_true",
+                       help="start a local Dask cluster with --workers processes")
+    sw.add_argument("--force", action="store_true", help="replace a directory holding another sweep")
+    sw.add_argument("--quiet", action="store_true", help="no progress bar")
     return ap
 
 
@@ -71,6 +84,8 @@ def _error(msg: str, code: int = 2) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
+    if args.command == "sweep":
+        return _sweep(args)
     _pin_to_one_core()
     t_start = time.perf_counter()
     import jamjax
@@ -113,6 +128,50 @@ def main(argv: list[str] | None = None) -> int:
           f"(no rattlers), P = {data['pressure_Pa']:.4g} Pa, n = {data['fit_n']:.3f} "
           f"± {data['fit_n_err']:.3f}")
     return 0 if data["converged"] else 1
+
+
+def _sweep(args) -> int:
+    if args.workers < 1:
+        return _error(f"--workers = {args.workers}: must be >= 1")
+    if args.workers == 1 and not (args.scheduler or args.dask):
+        _pin_to_one_core()
+    import jamjax
+    from jamjax import _io, _sweep as sweep
+
+    _compilation_cache()
+    try:
+        spec = sweep.load_sweep(args.sweep)
+    except jamjax.SceneError as err:
+        return _error(str(err))
+    client = cluster = None
+    try:
+        if args.scheduler or args.dask:
+            try:
+                from distributed import Client, LocalCluster
+            except ImportError:
+                return _error("--scheduler/--dask need dask.distributed "
+                              "(pip install 'jamjax[dask]')")
+            if args.scheduler:
+                client = Client(args.scheduler)
+            else:
+                cluster = LocalCluster(n_workers=args.workers, threads_per_worker=1,
+                                       processes=True, dashboard_address=None)
+                client = Client(cluster)
+        rows = sweep.run_sweep(spec, args.out, force=args.force, workers=args.workers,
+                               client=client, progress=not args.quiet,
+                               on_error=lambda m: print(f"jamjax: warning: {m}", file=sys.stderr))
+    except (_io.ResultsExist, PermissionError, NotADirectoryError) as err:
+        return _error(str(err))
+    except OSError as err:
+        return _error(f"{args.out}: {err.strerror or err}")
+    finally:
+        if client is not None:
+            client.close()
+        if cluster is not None:
+            cluster.close()
+    ok = sum(1 for r in rows if r.get("converged"))
+    print(f"{args.out}: {ok}/{len(rows)} packings converged; table in {args.out / 'results.csv'}")
+    return 0 if ok == len(rows) else 1
 
 
 if __name__ == "__main__":
