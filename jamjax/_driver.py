@@ -21,8 +21,10 @@ from ._minimize import Params, Problem, Status
 from ._neighbors import NEEDS_OUTER
 from ._progress import Progress
 
-__all__ = ["Schedule", "BatchResult", "minimise_batch"]
+__all__ = ["Schedule", "BatchResult", "minimise_batch", "resolution_floor"]
 
+STALL_STEPS = 20_000    # no 2x progress for this long, near the resolution floor: stalled
+STALL_FLOOR_FACTOR = 30.0
 EXPECTED_PHI = 0.68     # lists are sized for this density when a packing is compressed
 START_SLACK = 1.3       # extra list capacity while a random start rearranges
 CALM_RESIDUAL = 1e-2    # below this residual the lists are re-sized tightly, once a stage
@@ -59,11 +61,42 @@ def _state_fn(problem: Problem):
     return jax.jit(jax.vmap(problem.state_of))
 
 
+def resolution_floor(dtype, box_max, mean_force, alpha):
+    """The smallest force residual the precision can resolve.
+
+    Positions are known to eps·L (L the box side), so an overlap δ — and with it a contact
+    force — to a relative eps·L/δ; the net force on a droplet, a sum of such forces, cannot be
+    balanced better than ~2 eps L / δ of ⟨f⟩. With ⟨f⟩ = (π δ)^α (R̃ ≈ 1), δ = ⟨f⟩^(1/α)/π.
+    Near jamming δ ∝ p̂ and the floor rises: ≈ 3e-8 at p̂ = 1e-7 in float64 for L ≈ 7.
+    """
+    eps = float(np.finfo(dtype).eps)
+    delta = np.maximum(np.asarray(mean_force, np.float64), 1e-300) ** (1.0 / alpha) / np.pi
+    return 2.0 * eps * np.asarray(box_max) / delta
+
+
 def _volume_fraction(radii, box, problem: Problem) -> float:
     r = np.asarray(radii)
     r = np.broadcast_to(r[0] if r.ndim == 2 else r, (problem.n,))
     v = np.pi * r**2 if problem.dim == 2 else 4.0 / 3.0 * np.pi * r**3
     return float(np.sum(v) / np.prod(np.asarray(box[0])))
+
+
+def _stall_check(reps, status, residual, best, best_step, box, alpha, dtype):
+    """Stop replicas whose residual has not halved in STALL_STEPS steps while within
+    STALL_FLOOR_FACTOR of the resolution floor (they would otherwise run to the step cap)."""
+    residual = np.asarray(residual, np.float64)
+    step = np.asarray(reps.fire.step)
+    better = residual < 0.5 * best
+    best[better] = residual[better]
+    best_step[better] = step[better]
+    floor = resolution_floor(dtype, np.max(np.asarray(box), axis=1),
+                             np.asarray(reps.fire.aux.mean_force), np.asarray(alpha))
+    stalled = ((status == Status.RUNNING) & (step - best_step > STALL_STEPS)
+               & (best < STALL_FLOOR_FACTOR * floor))
+    if stalled.any():
+        status = np.where(stalled, int(Status.STALLED), status)
+        reps = reps._replace(status=jnp.asarray(status, jnp.int32))
+    return reps, status
 
 
 def minimise_batch(problem: Problem, schedules: Sequence[Schedule], s, box, radii, dtype, *,
@@ -103,6 +136,8 @@ def minimise_batch(problem: Problem, schedules: Sequence[Schedule], s, box, radi
         reps = reps._replace(status=jnp.where(frozen, final, reps.status).astype(jnp.int32))
         bar.start_stage(k, float(np.min(params.pressure)))
         chunk, tightened = 200, False
+        best = np.full(B, np.inf)            # stall detection: best residual so far ...
+        best_step = np.zeros(B, np.int64)    # ... and the step it was reached at
         while True:
             t0 = time.perf_counter()
             reps, pl = run(reps, pl, params, chunk)
@@ -124,6 +159,9 @@ def minimise_batch(problem: Problem, schedules: Sequence[Schedule], s, box, radi
                 if search.oversized(pl, capacity):
                     s, box = state_of(reps)
                     pl, capacity = search.allocate(s, box, radii)
+            reps, status = _stall_check(reps, status, np.maximum(res_f, res_p), best, best_step,
+                                        state_of(reps)[1], alpha, dtype)
+            running = status == Status.RUNNING
             bar.update(steps_used + np.asarray(reps.fire.step), np.asarray(res_f),
                        np.asarray(res_p), status)
             if not running.any():

@@ -21,7 +21,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._driver import BatchResult, Schedule, minimise_batch
+from ._driver import BatchResult, Schedule, minimise_batch, resolution_floor
 from ._minimize import Problem, Status
 from ._neighbors import PairSearch
 from ._packing import Packing, packing_from_positions
@@ -120,7 +120,27 @@ def _setup(scene: Scene, key) -> _Setup:
         raise SceneError(f"particles.n = {scene.particles.n}: too few droplets for a periodic box "
                          f"(a droplet would touch its own image); use more droplets")
     s0 = np.asarray(jax.random.uniform(k_pos, (scene.particles.n, dim), dtype=jnp.float64))
-    return _Setup(units, radii, bool(np.all(radii == radii[0])), s0, np.full(dim, side), seed)
+    setup = _Setup(units, radii, bool(np.all(radii == radii[0])), s0, np.full(dim, side), seed)
+    _check_resolution(scene, setup)
+    return setup
+
+
+def _check_resolution(scene: Scene, setup: _Setup) -> None:
+    """Refuse a tolerance far below what the precision resolves at the target pressure
+    (``_driver.resolution_floor``, with ⟨f⟩ ≈ 3.3 p̂ and the box of a jammed packing); a
+    tolerance just below it is attempted, and stops as 'stalled' if it cannot be reached."""
+    if not scene.fixed_pressure:
+        return
+    p_hat = setup.units.reduced_pressure(scene.state.pressure_Pa)
+    dim = scene.run.dimension
+    side = (np.sum(_sphere_volumes(setup.radii, dim)) / 0.64) ** (1.0 / dim)
+    floor = float(resolution_floor(_dtype(scene), side, 3.3 * p_hat, scene.material.alpha))
+    if scene.run.tolerance < floor / 3:
+        raise SceneError(
+            f"run.tolerance = {scene.run.tolerance:g}: below what {scene.run.precision} resolves "
+            f"at p̂ = {p_hat:.2g} for {scene.particles.n} droplets (about {floor:.1g}: overlaps of "
+            f"~{(3.3 * p_hat) ** (1 / scene.material.alpha) / np.pi:.1g}⟨R⟩ in a box of "
+            f"{side:.0f}⟨R⟩); use run.tolerance >= {floor:.1g}")
 
 
 def _problem(scene: Scene, *setups: _Setup) -> Problem:
@@ -226,6 +246,10 @@ def _status_text(status: int, steps: int, res_f: float, res_p: float) -> str:
         return "converged"
     if status == Status.DIVERGED:
         return f"diverged: non-finite forces or pressure after {steps} steps"
+    if status == Status.STALLED:
+        return (f"not converged: stalled at force residual {res_f:.2e}, pressure residual "
+                f"{res_p:.2e} after {steps} steps, at the resolution of the precision "
+                "(overlaps are only known to eps·L; lower run.tolerance cannot be reached)")
     if status == Status.STEP_CAP:
         return (f"not converged: step cap reached after {steps} steps "
                 f"(force residual {res_f:.2e}, pressure residual {res_p:.2e})")

@@ -42,6 +42,7 @@ class Status(IntEnum):
     CONVERGED = 1
     DIVERGED = 2
     STEP_CAP = 3
+    STALLED = 4     # set by the driver: no progress at the precision's resolution floor
 
 
 class Params(NamedTuple):
