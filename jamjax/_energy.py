@@ -125,13 +125,18 @@ def forces_and_virial(s, box, radii, alpha, pairs) -> ForceResult:
     """Net forces, diagonal virial, energy and contact-force sum in one pass over the pairs.
 
     The virial gives the pressure P = Σ_a W_aa / (d V) = −∂U/∂V and −∂U/∂ln L_a = W_aa.
+    Two droplets at the same point repel along +x (the force is −∇U everywhere else).
     """
     n, _ = s.shape
     g = pair_geometry(s, box, radii, pairs)
     f = pair_force(g.delta, g.rt, alpha)
     touching = f > 0
     inv_r = jnp.where(g.r > 0, 1.0 / jnp.where(g.r > 0, g.r, 1.0), 0.0)
-    fvec = (f * inv_r)[:, None] * g.dr               # force on i from j (repulsive: along r_i − r_j)
+    # unit vector from j to i; for coincident centres (no direction) a fixed one, +x, so the
+    # pair is pushed apart rather than stuck (the energy's gradient there is a subgradient)
+    e_x = jnp.zeros_like(g.dr[:1]).at[0, 0].set(1.0)
+    unit = jnp.where((g.r > 0)[:, None], g.dr * inv_r[:, None], e_x)
+    fvec = f[:, None] * unit                         # force on i from j (repulsive)
     i = jnp.where(g.valid, pairs[0], n)
     j = jnp.where(g.valid, pairs[1], n)
     force = (jax.ops.segment_sum(fvec, i, num_segments=n + 1)

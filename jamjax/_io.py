@@ -154,6 +154,23 @@ def _same_run(directory: Path, marker: dict | None) -> bool:
     return marker is not None and all(old.get(k) == v for k, v in marker.items())
 
 
+def _remove_stale(path: Path) -> None:
+    """Remove temporary directories of ``path`` left by killed processes (their pid is gone)."""
+    for tmp in path.parent.glob(f".{path.name}.*.tmp"):
+        try:
+            pid = int(tmp.name[len(path.name) + 2:].split(".")[0])
+        except ValueError:
+            continue
+        if pid == os.getpid():
+            continue
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            shutil.rmtree(tmp, ignore_errors=True)
+        except PermissionError:
+            pass
+
+
 @contextlib.contextmanager
 def atomic_directory(path: str | Path, *, force: bool = False,
                      same_run: dict | None = None) -> Iterator[Path]:
@@ -173,12 +190,14 @@ def atomic_directory(path: str | Path, *, force: bool = False,
     except FileExistsError:  # some part of the parent path is a file (mkdir says "File exists")
         raise NotADirectoryError(f"{path}: cannot create it; a part of {path.parent} "
                                  "is a file, not a directory") from None
-    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent))
+    _remove_stale(path)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.{os.getpid()}.", suffix=".tmp",
+                                dir=path.parent))
     os.chmod(tmp, 0o777 & ~_umask())
     try:
         yield tmp
         if path.exists():
-            old = path.with_name(f".{path.name}.old-{os.getpid()}")
+            old = path.with_name(f".{path.name}.{os.getpid()}.old.tmp")
             os.replace(path, old)
             os.replace(tmp, path)
             shutil.rmtree(old, ignore_errors=True)
