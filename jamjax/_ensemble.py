@@ -17,11 +17,11 @@ import numpy as np
 
 from . import observables as obs
 from ._driver import minimise_batch
-from ._jam import _dtype, _problem, _setup, _to_packing, schedule_of
+from ._jam import _dtype, _problem, _setup, _to_packing, batch_radii, schedule_of
 from ._packing import Packing
 from ._scene import Scene, SceneError, load_scene
 
-__all__ = ["Ensemble", "ensemble", "replica_keys"]
+__all__ = ["Ensemble", "ensemble", "relax_ensemble", "replica_keys"]
 
 
 def replica_keys(scene: Scene, keys) -> list:
@@ -111,13 +111,7 @@ def ensemble(scene: Scene | str, keys, *, progress: bool | None = None) -> Ensem
     t0 = time.perf_counter()
     setups = [_setup(scene, k) for k in replica_keys(scene, keys)]
     problem = _problem(scene, *setups)
-    radii = np.stack([s.radii for s in setups])
-    if all(s.equal for s in setups) and np.all(radii == radii[0, 0]):
-        radii_arg = radii[0, 0]
-    elif np.all(radii == radii[0]):
-        radii_arg = radii[0]
-    else:
-        radii_arg = radii
+    radii_arg = batch_radii(setups)
     p_hat = [s.units.reduced_pressure(scene.state.pressure_Pa) if scene.fixed_pressure else None
              for s in setups]
     result = minimise_batch(problem, [schedule_of(scene, p) for p in p_hat],
@@ -127,3 +121,26 @@ def ensemble(scene: Scene | str, keys, *, progress: bool | None = None) -> Ensem
     wall = time.perf_counter() - t0
     packings = tuple(_to_packing(scene, s, result, b, wall, p_hat[b]) for b, s in enumerate(setups))
     return Ensemble(packings, wall)
+
+
+def relax_ensemble(scene: Scene | str, packings: Sequence[Packing], *,
+                   progress: bool | None = False) -> Ensemble:
+    """Re-minimise packings under ``scene`` (e.g. another α), each from where it is: one FIRE
+    stage at the scene's target, no continuation; radii, units and seeds are kept."""
+    from ._jam import _Setup  # noqa: PLC0415
+
+    scene = load_scene(scene)
+    t0 = time.perf_counter()
+    setups = [_Setup(p.units, p.radii, bool(np.all(p.radii == p.radii[0])),
+                     np.mod(p.positions / p.box, 1.0), p.box, p.seed) for p in packings]
+    problem = _problem(scene, *setups)
+    radii_arg = batch_radii(setups)
+    p_hat = [s.units.reduced_pressure(scene.state.pressure_Pa) if scene.fixed_pressure else None
+             for s in setups]
+    result = minimise_batch(problem, [schedule_of(scene, p, continuation=False) for p in p_hat],
+                            np.stack([s.s0 for s in setups]), np.stack([s.box0 for s in setups]),
+                            radii_arg, _dtype(scene), label=f"{scene.name} x{len(setups)}",
+                            progress=progress)
+    wall = time.perf_counter() - t0
+    return Ensemble(tuple(_to_packing(scene, s, result, b, wall, p_hat[b])
+                          for b, s in enumerate(setups)), wall)

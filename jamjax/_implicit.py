@@ -18,50 +18,52 @@ differentiated (it is a stop-gradient black box): only its fixed point is.
 
 from __future__ import annotations
 
-from typing import Callable, NamedTuple
+import dataclasses
+import functools
+from typing import Callable
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from . import observables as obs
-from ._energy import energy
+from ._energy import energy, pair_force, pair_geometry
 from ._packing import Packing
 
-__all__ = ["Stationary", "stationary_point", "implicit_grad", "CONTACT_MARGIN"]
+__all__ = ["Stationary", "stationary_point", "implicit_grad", "adjoint_term", "dy_dalpha"]
 
-CONTACT_MARGIN = 1e-9   # pairs closer than contact + margin (reduced) enter the Hessian
 RIDGE = 1e-10           # Tikhonov shift, relative to the mean contact stiffness
 
 
-class Stationary(NamedTuple):
+@functools.partial(jax.tree_util.register_dataclass,
+                   data_fields=["y", "alpha", "pressure", "box0", "mass", "radii", "pairs", "mask"],
+                   meta_fields=["n", "dim", "n_box"])
+@dataclasses.dataclass(frozen=True)
+class Stationary:
     """A packing's minimum as a differentiable function of α (reduced units).
 
-    ``y`` = (positions s·L (N·d), M ln(L/L0) (1 or 0)), flattened; ``mask`` is 1 for the
-    degrees of freedom kept in the solve (non-rattlers, box) and 0 for rattlers."""
+    ``y`` = (positions s·L0 (N·d), M ln(L/L0) (1, fixed pressure only)), flattened; ``mask`` is
+    1 for the degrees of freedom kept in the solve (non-rattlers, box) and 0 for rattlers."""
 
     y: jax.Array
-    alpha: float
-    pressure: float | None     # p̂ at fixed pressure, None at fixed volume
+    alpha: jax.Array
+    pressure: jax.Array        # p̂ (0 at fixed volume)
     box0: jax.Array            # (d,) reference box L0
-    mass: float                # M of the box coordinate
+    mass: jax.Array            # M of the box coordinate
     radii: jax.Array
     pairs: jax.Array           # (2, C) contact pairs
     mask: jax.Array            # (N·d + n_box,)
     n: int
     dim: int
+    n_box: int
 
-    @property
-    def n_box(self) -> int:
-        return 0 if self.pressure is None else 1
+    def replace(self, **kw) -> "Stationary":
+        return dataclasses.replace(self, **kw)
 
     def unpack(self, y):
         """(fractional positions s (N, d), box (d,)) from y."""
         pos = y[: self.n * self.dim].reshape(self.n, self.dim)
-        if self.n_box:
-            box = self.box0 * jnp.exp(y[-1] / self.mass)
-        else:
-            box = self.box0
+        box = self.box0 * jnp.exp(y[-1] / self.mass) if self.n_box else self.box0
         return pos / self.box0, box
 
     def enthalpy(self, y, alpha):
@@ -87,8 +89,10 @@ def stationary_point(p: Packing, *, box_mass: float = 0.05) -> Stationary:
     if fixed_pressure:
         mask = np.concatenate([mask, [1.0]])
     mass = float(np.sqrt(box_mass * n) * np.mean(p.box))
-    return Stationary(y, float(p.alpha), p.pressure_target if fixed_pressure else None, box0,
-                      mass, jnp.asarray(p.radii), pairs, jnp.asarray(mask), n, d)
+    return Stationary(y, jnp.asarray(float(p.alpha)),
+                      jnp.asarray(p.pressure_target if fixed_pressure else 0.0), box0,
+                      jnp.asarray(mass), jnp.asarray(p.radii), pairs, jnp.asarray(mask), n, d,
+                      1 if fixed_pressure else 0)
 
 
 def _project(st: Stationary, v):
@@ -101,13 +105,18 @@ def _project(st: Stationary, v):
     return jnp.concatenate([pos.reshape(-1), v[st.n * st.dim:]])
 
 
-def implicit_grad(st: Stationary, observable: Callable, *, tol: float = 1e-10,
-                  maxiter: int | None = None):
-    """d observable(y*(α), α) / dα at the packing's minimum, and the solve's diagnostics.
+def _padded(st: Stationary) -> Stationary:
+    """Pad the contact list to a multiple of 256 (index N: an empty slot) so that the compiled
+    solve is reused while contacts open and close."""
+    c = st.pairs.shape[1]
+    size = max(256, -(-c // 256) * 256)
+    pad = jnp.full((2, size - c), st.n, st.pairs.dtype)
+    return st.replace(pairs=jnp.concatenate([st.pairs, pad], axis=1))
 
-    ``observable(st, y, alpha) -> scalar`` must be differentiable in y and α. Returns
-    ``(value, gradient, info)`` with info = dict(cg_iterations, residual).
-    """
+
+@jax.jit
+def _solve(st: Stationary, rhs, tol=1e-10):
+    """v with (P H P + ε) v = P rhs, by conjugate gradients on Hessian–vector products."""
     alpha = jnp.asarray(st.alpha)
     y = st.y
     grad_y = jax.grad(st.enthalpy, argnums=0)
@@ -115,24 +124,57 @@ def implicit_grad(st: Stationary, observable: Callable, *, tol: float = 1e-10,
     def hvp(v):
         return jax.jvp(lambda q: grad_y(q, alpha), (y,), (v,))[1]
 
-    # the scale of the Hessian: mean contact stiffness k = α f/δ
-    from ._energy import pair_geometry, pair_force
+    # scale of the Hessian: the mean contact stiffness k = α f / δ
     s, box = st.unpack(y)
     g = pair_geometry(s, box, st.radii, st.pairs)
+    touching = g.delta > 0
     f = pair_force(g.delta, g.rt, alpha)
-    k_mean = jnp.mean(jnp.where(g.delta > 0, alpha * f / jnp.maximum(g.delta, 1e-300), 0.0))
-    ridge = RIDGE * jnp.maximum(k_mean, 1e-300)
+    k = jnp.where(touching, alpha * f / jnp.where(touching, g.delta, 1.0), 0.0)
+    ridge = RIDGE * jnp.maximum(jnp.sum(k) / jnp.maximum(jnp.sum(touching), 1), 1e-300)
 
     def matvec(v):
         v = _project(st, v)
         return _project(st, hvp(v)) + ridge * v
 
-    value, (dO_dy, dO_da) = jax.value_and_grad(lambda q, a: observable(st, q, a),
-                                               argnums=(0, 1))(y, alpha)
-    rhs = _project(st, dO_dy)
-    maxiter = maxiter or 20 * int(y.size)
-    v, _ = jax.scipy.sparse.linalg.cg(matvec, rhs, tol=tol, maxiter=maxiter)
+    rhs = _project(st, rhs)
+    v, _ = jax.scipy.sparse.linalg.cg(matvec, rhs, tol=tol, maxiter=20 * y.size)
     residual = jnp.linalg.norm(matvec(v) - rhs) / jnp.maximum(jnp.linalg.norm(rhs), 1e-300)
-    dg_da = jax.jvp(lambda a: grad_y(y, a), (alpha,), (jnp.ones_like(alpha),))[1]
-    grad = dO_da - jnp.vdot(_project(st, v), dg_da)
-    return value, grad, {"residual": float(residual)}
+    return _project(st, v), residual
+
+
+def _dg_dalpha(st: Stationary):
+    grad_y = jax.grad(st.enthalpy, argnums=0)
+    return jax.jvp(lambda a: grad_y(st.y, a), (st.alpha,), (jnp.ones_like(st.alpha),))[1]
+
+
+@jax.jit
+def _adjoint(st: Stationary, rhs, tol):
+    v, residual = _solve(st, rhs, tol)
+    return -jnp.vdot(v, _dg_dalpha(st)), residual
+
+
+def dy_dalpha(st: Stationary, *, tol: float = 1e-10):
+    """dy*/dα = −H⁻¹ ∂_α g (projected): how the minimum moves with α."""
+    stp = _padded(st)
+    v, _ = _solve(stp, _dg_dalpha(stp), tol)
+    return -v
+
+
+def adjoint_term(st: Stationary, dO_dy, *, tol: float = 1e-10):
+    """−vᵀ ∂_α g with H_yy v = ∂O/∂y: the part of dO/dα that flows through the minimum.
+    Returns (term, relative CG residual)."""
+    term, residual = _adjoint(_padded(st), jnp.asarray(dO_dy), tol)
+    return term, float(residual)
+
+
+def implicit_grad(st: Stationary, observable: Callable, *, tol: float = 1e-10):
+    """d observable(y*(α), α) / dα at the packing's minimum.
+
+    ``observable(st, y, alpha) -> scalar`` must be differentiable in y and α. Returns
+    ``(value, gradient, info)`` with info = dict(residual) of the linear solve.
+    """
+    alpha = jnp.asarray(st.alpha)
+    value, (dO_dy, dO_da) = jax.value_and_grad(lambda q, a: observable(st, q, a),
+                                               argnums=(0, 1))(st.y, alpha)
+    term, residual = adjoint_term(st, dO_dy, tol=tol)
+    return value, dO_da + term, {"residual": residual}

@@ -185,6 +185,15 @@ def schedule_of(scene: Scene, p_hat: float | None, *, continuation: bool = True)
     return Schedule(tuple(stages), alpha, scene.run.max_steps, dt)
 
 
+def batch_radii(setups) -> np.ndarray:
+    """The radii argument of a batch: a scalar when every droplet of every replica is equal,
+    (N,) when the replicas share radii, else (B, N)."""
+    radii = np.stack([s.radii for s in setups])
+    if all(s.equal for s in setups) and np.all(radii == radii[0, 0]):
+        return radii[0, 0]
+    return radii[0] if np.all(radii == radii[0]) else radii
+
+
 def _dtype(scene: Scene):
     return jnp.float64 if scene.run.precision == "float64" else jnp.float32
 

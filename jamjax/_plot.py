@@ -1,7 +1,7 @@
 """Plots of a packing: P(f) with the paper's fit, and the force network (the paper's Fig. 3).
 
-Figures are written with the non-interactive Agg backend, sized for slides (readable at 1/2
-page width), and atomically.
+Figures are sized for slides (readable at half a page width) and written atomically; with no
+path they are returned (and show in a notebook).
 """
 
 from __future__ import annotations
@@ -21,9 +21,8 @@ PAPER_N = 0.9  # the experiment's fit P(f) ∝ f^0.9 e^{−1.9 f/f̄} (Brujić e
 
 
 def _pyplot():
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
+    # The backend is left to the user (inline in notebooks); matplotlib falls back to Agg
+    # without a display, and the CLI chooses Agg itself.
     import matplotlib.pyplot as plt
 
     return plt
@@ -137,3 +136,48 @@ def _save(fig, path, plt):
         fig.savefig(fh, format=path.suffix.lstrip(".") or "png", dpi=150)
     plt.close(fig)
     return path
+
+
+def plot_fit(fit, observed_values, simulated_values, scan=None, path_prefix=None):
+    """Figures of an α fit: the loss and α per iteration, the loss against α for each
+    observation model (identifiability), and the observed against the fitted distribution.
+    Returns the three figures (or writes ``<prefix>loss_history.png``, ``loss_vs_alpha.png``,
+    ``pf_fit.png``)."""
+    plt = _pyplot()
+    hist = fit.history
+    fig1, ax = plt.subplots(figsize=(6, 4), constrained_layout=True)
+    it = [h["iteration"] for h in hist]
+    ax.semilogy(it, [h["loss"] for h in hist], "o-", color="#d62728", label="loss")
+    ax.set_xlabel("iteration")
+    ax.set_ylabel(f"loss (W$_2^2$, {fit.observation})")
+    ax2 = ax.twinx()
+    ax2.plot(it, [h["alpha"] for h in hist], "s--", color="#1f77b4", label="α")
+    ax2.set_ylabel("α", color="#1f77b4")
+    ax.set_title(f"fit: α = {fit.alpha:.3f} ± {fit.alpha_err:.3f}")
+    fig2 = None
+    if scan:
+        fig2, ax = plt.subplots(figsize=(6, 4), constrained_layout=True)
+        for model, losses in scan["loss"].items():
+            ls = np.asarray(losses)
+            ax.plot(scan["alpha"], ls / ls.max(), "o-", label=f"{model} (max {ls.max():.2g})")
+        ax.axvline(fit.alpha, color="k", ls=":", label=f"fit ({fit.observation})")
+        ax.set_xlabel("α")
+        ax.set_ylabel("loss / its maximum over the scan")
+        ax.legend(frameon=False)
+        ax.set_title("identifiability: loss against α")
+    fig3, ax = plt.subplots(figsize=(6, 4), constrained_layout=True)
+    scale = float(np.mean(observed_values))
+    hi = float(np.quantile(np.concatenate([observed_values, simulated_values]) / scale, 0.995))
+    bins = np.linspace(0, hi, 31)
+    ax.hist(observed_values / scale, bins=bins, density=True, alpha=0.5, label="observed")
+    ax.hist(simulated_values / scale, bins=bins, density=True, histtype="step", lw=2,
+            label=f"simulated at α = {fit.alpha:.3f}")
+    what = "σA/R̃" if fit.observation == "areas" else "f"
+    ax.set_xlabel(f"{what} / ⟨{what}⟩$_{{obs}}$")
+    ax.set_ylabel("P")
+    ax.legend(frameon=False)
+    figs = (fig1, fig2, fig3)
+    if path_prefix is None:
+        return figs
+    names = ("loss_history.png", "loss_vs_alpha.png", "pf_fit.png")
+    return [_save(f, f"{path_prefix}{n}", plt) for f, n in zip(figs, names) if f is not None]

@@ -158,7 +158,7 @@ def run_batch(spec_dict: dict, base_dir: str, point_indices: list[int], out: str
     directories. Returns the ids written. Runs in the caller's process or on a worker."""
     from . import _io, _plot
     from ._driver import minimise_batch
-    from ._jam import _dtype, _problem, _setup, _to_packing, schedule_of
+    from ._jam import _dtype, _problem, _setup, _to_packing, batch_radii, schedule_of
 
     _pin_worker()
     spec = _spec_from_dict(spec_dict, base_dir)
@@ -167,9 +167,7 @@ def run_batch(spec_dict: dict, base_dir: str, point_indices: list[int], out: str
     jobs = [(k, sc, sc.run.seed + r) for k, sc in zip(point_indices, scenes) for r in range(spec.seeds)]
     setups = [_setup(sc, seed) for _, sc, seed in jobs]
     problem = _problem(scenes[0], *setups)
-    radii = np.stack([s.radii for s in setups])
-    radii_arg = radii[0, 0] if np.all(radii == radii[0, 0]) and all(s.equal for s in setups) \
-        else (radii[0] if np.all(radii == radii[0]) else radii)
+    radii_arg = batch_radii(setups)
     p_hat = [s.units.reduced_pressure(sc.state.pressure_Pa) if sc.fixed_pressure else None
              for (_, sc, _), s in zip(jobs, setups)]
     import time

@@ -1,5 +1,5 @@
-"""Command line: ``jamjax jam SCENE [--out DIR] [--set section.key=value ...]`` and
-``jamjax sweep SWEEP.toml --out DIR``.
+"""Command line: ``jamjax jam SCENE [--out DIR] [--set section.key=value ...]``,
+``jamjax sweep SWEEP.toml --out DIR`` and ``jamjax fit-alpha OBSERVED --scene SCENE --out DIR``.
 
 This is the only module that reads argv or the environment. Errors in the input are printed as
 one line (``jamjax: error: ...``) with exit status 2; a run that does not converge exits 1.
@@ -62,6 +62,20 @@ def _parser() -> argparse.ArgumentParser:
     jam.add_argument("--force", action="store_true",
                      help="replace an output directory that holds a different run")
     jam.add_argument("--quiet", action="store_true", help="no progress line")
+    fa = sub.add_parser("fit-alpha", help="infer the force-law exponent from observed contacts")
+    fa.add_argument("observed", nargs="+", type=Path,
+                    help="contacts.npz file(s) (pooled): force [N], area [um^2], reduced_radius")
+    fa.add_argument("--scene", required=True,
+                    help="scene giving the pressure, size distribution and sigma; its "
+                         "material.alpha is the starting guess")
+    fa.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    fa.add_argument("--observe", choices=["areas", "forces"], default="areas",
+                    help="what the observations are (default: areas, what an experiment measures)")
+    fa.add_argument("--replicas", type=int, default=4, help="simulated packings (default 4)")
+    fa.add_argument("--out", type=Path, required=True, help="results directory")
+    fa.add_argument("--scan", type=int, default=9, help="alpha values in the loss scan (0: none)")
+    fa.add_argument("--force", action="store_true")
+    fa.add_argument("--quiet", action="store_true")
     sw = sub.add_parser("sweep", help="run a grid of scene keys x seeds (resumable)")
     sw.add_argument("sweep", type=Path, help="sweep TOML file")
     sw.add_argument("--out", type=Path, required=True, help="results directory")
@@ -86,8 +100,13 @@ def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     if args.command == "sweep":
         return _sweep(args)
+    if args.command == "fit-alpha":
+        return _fit_alpha(args)
     _pin_to_one_core()
     t_start = time.perf_counter()
+    import matplotlib
+
+    matplotlib.use("Agg")  # files only, no windows
     import jamjax
     from jamjax import _io, _plot
 
@@ -128,6 +147,54 @@ def main(argv: list[str] | None = None) -> int:
           f"(no rattlers), P = {data['pressure_Pa']:.4g} Pa, n = {data['fit_n']:.3f} "
           f"± {data['fit_n_err']:.3f}")
     return 0 if data["converged"] else 1
+
+
+def _fit_alpha(args) -> int:
+    _pin_to_one_core()
+    import json
+
+    import matplotlib
+    import numpy as np
+
+    matplotlib.use("Agg")
+    import jamjax
+    from jamjax import _io, _plot, inference
+
+    _compilation_cache()
+    if args.replicas < 1:
+        return _error(f"--replicas = {args.replicas}: must be >= 1")
+    try:
+        scene = jamjax.load_scene(args.scene, jamjax.parse_overrides(args.overrides))
+        observed = inference.load_observed(args.observed)
+        say = (lambda m: None) if args.quiet else (lambda m: print(m, file=sys.stderr))
+        with _io.atomic_directory(args.out, force=args.force) as tmp:
+            fit = inference.fit_alpha(observed, scene, observation=args.observe,
+                                      replicas=args.replicas, log=say)
+            data = fit.to_json()
+            scan = None
+            if args.scan:
+                lo, hi = max(0.3, fit.alpha - 0.4), fit.alpha + 0.4
+                alphas = np.linspace(lo, hi, args.scan)
+                say(f"loss scan over alpha in [{lo:.2f}, {hi:.2f}]")
+                scan = {"alpha": alphas.tolist(),
+                        "loss": inference.loss_scan(fit.packings, observed, scene, alphas)}
+                data["scan"] = scan
+            data.update(scene=scene.to_dict(), observed=[str(p) for p in args.observed],
+                        replicas=args.replicas, n_observed=int(observed.values(
+                            args.observe, scene.material.interfacial_tension_N_per_m).size))
+            with _io.atomic_write(tmp / "fit.json", "w") as fh:
+                json.dump(_io.to_json(data), fh, indent=2)
+            _plot.plot_fit(fit, observed.values(args.observe, scene.material.interfacial_tension_N_per_m),
+                           inference.simulated_values(fit.packings, args.observe), scan,
+                           path_prefix=str(tmp) + "/")
+    except jamjax.SceneError as err:
+        return _error(str(err))
+    except (_io.ResultsExist, PermissionError, NotADirectoryError) as err:
+        return _error(str(err))
+    except OSError as err:
+        return _error(f"{args.out}: {err.strerror or err}")
+    print(f"{args.out}: {inference.summary_line(fit)}")
+    return 0 if fit.converged else 1
 
 
 def _sweep(args) -> int:

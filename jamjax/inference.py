@@ -1,0 +1,480 @@
+"""Fit the force-law exponent α back from observed contact data.
+
+Two routes:
+
+* :func:`fit_alpha` — by gradient descent (optax) on a distance between the observed and the
+  simulated P(f), the simulation being a vmapped ensemble of fixed-pressure jammed states at
+  the scene's pressure, size distribution and σ; gradients come from implicit differentiation at
+  the enthalpy minimum (``_implicit``).
+* :func:`fit_force_balance` — from one static configuration (positions, radii, contact areas):
+  the α that best balances the forces on every droplet. No simulation.
+
+Observation models (what the observed numbers are):
+
+* ``"areas"`` (the experiment's case): contact areas A. The experimenter's "forces" are the
+  Princen-apparent forces σ A / R̃; the simulation produces the same apparent quantity from its
+  own areas (σ A/R̃ = π σ δ whatever α is), so α shows only through the geometry: the overlaps a
+  packing needs to carry its load at pressure Π scale like (Π⟨R⟩/σ)^{1/α}.
+* ``"forces"``: true contact forces in newtons. At fixed Π their scale is fixed by the virial
+  theorem whatever α is, and the shape of P(f/⟨f⟩) is nearly universal near jamming: α is only
+  weakly identifiable from forces. The loss-vs-α plot shows it.
+
+The distance is the squared 2-Wasserstein distance between the two distributions, computed from
+K matched quantiles of the values divided by the observed mean (so both scale and shape count):
+L = (1/K) Σ_k (Q_sim(u_k) − Q_obs(u_k))². It needs no bandwidth or binning, is differentiable
+in every simulated value (through the sort), and is pooled over all replicas.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import observables as obs
+from ._energy import pair_force, pair_geometry
+from ._ensemble import Ensemble, ensemble, relax_ensemble
+from ._implicit import adjoint_term, dy_dalpha, stationary_point
+from ._packing import Packing
+from ._scene import Scene, SceneError, load_scene
+
+__all__ = ["Observed", "load_observed", "FitResult", "fit_alpha", "alpha_loss", "loss_scan",
+           "simulated_values", "scale_by_secant", "ForceBalanceFit", "fit_force_balance",
+           "OBSERVATIONS"]
+
+OBSERVATIONS = ("areas", "forces")
+N_QUANTILES = 200
+
+
+@dataclasses.dataclass(frozen=True)
+class Observed:
+    """Observed contacts, pooled over packings (SI units: N, µm², µm)."""
+
+    force_N: np.ndarray | None
+    area_um2: np.ndarray | None
+    reduced_radius_um: np.ndarray | None
+    n_packings: int
+    sigma: float | None = None
+
+    def values(self, observation: str, sigma: float) -> np.ndarray:
+        """The observed quantity in newtons: σ A/R̃ (areas) or the force (forces)."""
+        if observation == "areas":
+            if self.area_um2 is None or self.reduced_radius_um is None:
+                raise SceneError("observed: the 'areas' model needs fields area and "
+                                 "reduced_radius (or radii, i, j) in the contacts file")
+            return sigma * (self.area_um2 * 1e-12) / (self.reduced_radius_um * 1e-6)
+        if self.force_N is None:
+            raise SceneError("observed: the 'forces' model needs a field force (N)")
+        return self.force_N
+
+
+def load_observed(paths: str | Path | Sequence[str | Path]) -> Observed:
+    """Read one or more contacts.npz files (from ``jamjax jam`` or an experiment's table with the
+    same fields: force [N], area [µm²], reduced_radius [µm] — or radii, i, j to derive it).
+    Contacts of several files are pooled; a ``force_bearing`` field, if present, selects
+    contacts between non-rattlers."""
+    if isinstance(paths, (str, Path)):
+        paths = [paths]
+    forces, areas, radii, sigmas = [], [], [], []
+    for path in paths:
+        try:
+            data = np.load(path, allow_pickle=False)
+        except (OSError, ValueError) as err:
+            raise SceneError(f"{path}: not a contacts .npz file ({err})") from None
+        keep = np.asarray(data["force_bearing"], bool) if "force_bearing" in data else None
+        pick = (lambda a: a[keep]) if keep is not None else (lambda a: a)  # noqa: E731
+        if "reduced_radius" in data:
+            rt = np.asarray(data["reduced_radius"], float)
+        elif {"radii", "i", "j"} <= set(data.files):
+            r = np.asarray(data["radii"], float)
+            ri, rj = r[data["i"]], r[data["j"]]
+            rt = 2 * ri * rj / (ri + rj)
+        else:
+            rt = None
+        forces.append(pick(np.asarray(data["force"], float)) if "force" in data else None)
+        areas.append(pick(np.asarray(data["area"], float)) if "area" in data else None)
+        radii.append(pick(rt) if rt is not None else None)
+        sigmas.append(float(data["sigma"]) if "sigma" in data else None)
+    cat = lambda parts: None if any(p is None for p in parts) else np.concatenate(parts)  # noqa: E731
+    obsd = Observed(cat(forces), cat(areas), cat(radii), len(paths),
+                    sigmas[0] if sigmas[0] is not None and len(set(sigmas)) == 1 else None)
+    for name, arr in (("force", obsd.force_N), ("area", obsd.area_um2)):
+        if arr is not None and (arr.size < 10 or not np.all(np.isfinite(arr)) or np.any(arr < 0)):
+            raise SceneError(f"observed {name}: needs at least 10 finite, non-negative values")
+    return obsd
+
+
+# --------------------------------------------------------------------------- the loss
+
+
+def _simulated_values(st, y, alpha, observation: str, force_unit_N: float):
+    """A replica's force-bearing contact values in newtons, as a function of (y, α)."""
+    s, box = st.unpack(y)
+    g = pair_geometry(s, box, st.radii, st.pairs)
+    if observation == "areas":
+        reduced = jnp.pi * g.delta             # σ A / R̃ with A = π R̃ δ
+    else:
+        reduced = pair_force(g.delta, g.rt, alpha)
+    return reduced * force_unit_N
+
+
+def _w2(sim, q_obs, levels):
+    return jnp.mean((jnp.quantile(sim, levels) - q_obs) ** 2)
+
+
+@dataclasses.dataclass(frozen=True)
+class _Problem:
+    observation: str
+    levels: np.ndarray
+    q_obs: np.ndarray        # observed quantiles / observed mean
+    scale: float             # observed mean (N)
+
+
+def _make_problem(observed: Observed, observation: str, sigma: float) -> _Problem:
+    if observation not in OBSERVATIONS:
+        raise SceneError(f"--observe = {observation!r}: must be one of {', '.join(OBSERVATIONS)}")
+    vals = observed.values(observation, sigma)
+    vals = vals[vals > 0]
+    scale = float(np.mean(vals))
+    levels = (np.arange(N_QUANTILES) + 0.5) / N_QUANTILES
+    return _Problem(observation, levels, np.quantile(vals / scale, levels), scale)
+
+
+def _stationaries(packings: Sequence[Packing]):
+    """Stationary points over the force-bearing contacts of each packing."""
+    out = []
+    for p in packings:
+        st = stationary_point(p)
+        keep = obs.force_bearing(p)
+        c = p.contacts
+        out.append(st.replace(pairs=jnp.asarray(np.stack([c.i[keep], c.j[keep]]))))
+    return out
+
+
+def loss_and_grad(packings: Sequence[Packing], prob: _Problem, *, tol: float = 1e-10):
+    """The loss at these packings' α, and dL/dα through their minima (implicit adjoint)."""
+    sts = _stationaries(packings)
+    alpha = jnp.asarray(float(packings[0].alpha))
+    units = [p.units.force_N / prob.scale for p in packings]
+
+    def loss(ys, a):
+        sim = jnp.concatenate([_simulated_values(st, y, a, prob.observation, u)
+                               for st, y, u in zip(sts, ys, units)])
+        return _w2(sim, jnp.asarray(prob.q_obs), jnp.asarray(prob.levels))
+
+    value, (g_ys, g_a) = jax.value_and_grad(loss, argnums=(0, 1))([st.y for st in sts], alpha)
+    total = g_a
+    residuals = []
+    for st, g in zip(sts, g_ys):
+        term, res = adjoint_term(st, g, tol=tol)
+        total = total + term
+        residuals.append(res)
+    return float(value), float(total), max(residuals)
+
+
+def alpha_loss(packings: Sequence[Packing], prob: _Problem) -> float:
+    sts = _stationaries(packings)
+    units = [p.units.force_N / prob.scale for p in packings]
+    sim = jnp.concatenate([_simulated_values(st, st.y, st.alpha, prob.observation, u)
+                           for st, u in zip(sts, units)])
+    return float(_w2(sim, jnp.asarray(prob.q_obs), jnp.asarray(prob.levels)))
+
+
+# --------------------------------------------------------------------------- fitting
+
+
+class _SecantState(NamedTuple):
+    prev_params: jax.Array
+    prev_grad: jax.Array
+    count: jax.Array
+
+
+def scale_by_secant(learning_rate: float, max_step: float = 0.1):
+    """An optax transformation for a smooth one-parameter loss: a Newton step with the
+    curvature estimated from the last two gradients (secant), falling back to a gradient step
+    of size ``learning_rate`` while the curvature is unknown or not positive; every step is
+    clipped to ``max_step``. Each loss evaluation is a relaxation of the whole ensemble, so
+    few iterations matter more than optax's usual adaptive first-order steps (Adam with
+    momentum oscillated for 40 iterations around α = 1.25 in a test)."""
+    import optax
+
+    def init(params):
+        return _SecantState(params, jnp.zeros_like(params), jnp.zeros((), jnp.int32))
+
+    def update(grads, state, params):
+        dp = params - state.prev_params
+        dg = grads - state.prev_grad
+        curvature_ok = (state.count > 0) & (dp * dg > 0)
+        newton = -grads * dp / jnp.where(curvature_ok, dg, 1.0)
+        step = jnp.where(curvature_ok, newton, -learning_rate * grads)
+        step = jnp.clip(step, -max_step, max_step)
+        return step, _SecantState(params, grads, state.count + 1)
+
+    return optax.GradientTransformation(init, update)
+
+
+@dataclasses.dataclass(frozen=True)
+class FitResult:
+    """``alpha`` ± ``alpha_err`` (bootstrap over observed contacts and simulated replicas,
+    propagated through the loss curvature), the final loss, the iterations, and the history."""
+
+    alpha: float
+    alpha_err: float
+    observation: str
+    loss: float
+    iterations: int
+    history: tuple[dict, ...]
+    converged: bool
+    packings: tuple[Packing, ...]
+    wall_s: float
+    timing: dict
+
+    def to_json(self) -> dict:
+        return {"alpha": self.alpha, "alpha_err": self.alpha_err, "observation": self.observation,
+                "loss": self.loss, "iterations": self.iterations, "converged": self.converged,
+                "wall_s": self.wall_s, "timing": self.timing, "history": list(self.history)}
+
+
+def fit_alpha(observed: Observed, scene: Scene | str, *, observation: str = "areas",
+              replicas: int = 4, seed: int | None = None, learning_rate: float = 0.1,
+              max_iterations: int = 40, alpha_tol: float = 2e-3, tolerance: float = 1e-10,
+              progress: bool = False, log=None) -> FitResult:
+    """Fit α by gradient descent on ln α (an optax transformation with secant curvature,
+    :func:`scale_by_secant`) on the P(f) distance.
+
+    The scene gives Π, the size distribution and σ; its ``material.alpha`` is the start.
+    ``replicas`` packings (seeds ``seed`` …, default the scene's run.seed) are jammed once and
+    then relaxed from where they are at each new α. Stops when α moves less than ``alpha_tol``
+    for 3 iterations in a row.
+    """
+    import optax
+
+    scene = load_scene(scene)
+    if not scene.fixed_pressure:
+        raise SceneError("state: fit-alpha needs a fixed-pressure scene (state.pressure_Pa)")
+    sigma = scene.material.interfacial_tension_N_per_m
+    prob = _make_problem(observed, observation, sigma)
+    scene = scene.updated({"run.tolerance": min(scene.run.tolerance, tolerance)})
+    t0 = time.perf_counter()
+    base = seed if seed is not None else scene.run.seed
+    t = time.perf_counter()
+    ens = ensemble(scene, list(range(base, base + replicas)), progress=progress)
+    timing = {"first_ensemble_s": time.perf_counter() - t, "relax_s": 0.0, "gradient_s": 0.0}
+    theta = jnp.log(jnp.asarray(scene.material.alpha))
+    opt = scale_by_secant(learning_rate)
+    state = opt.init(theta)
+    history, still = [], 0
+    for it in range(max_iterations):
+        alpha = float(jnp.exp(theta))
+        if it:
+            t = time.perf_counter()
+            ens = relax_ensemble(scene.updated({"material.alpha": alpha}), ens.packings)
+            timing["relax_s"] += time.perf_counter() - t
+        if not all(p.converged for p in ens):
+            raise RuntimeError(f"fit-alpha: a replica did not converge at alpha = {alpha:.4f}")
+        t = time.perf_counter()
+        value, grad, residual = loss_and_grad(ens.packings, prob)
+        timing["gradient_s"] += time.perf_counter() - t
+        history.append({"iteration": it, "alpha": alpha, "loss": value, "dloss_dalpha": grad,
+                        "cg_residual": residual})
+        if log:
+            log(f"iteration {it}: alpha = {alpha:.4f}, loss = {value:.4e}, dL/dalpha = {grad:.3e}")
+        update, state = opt.update(jnp.asarray(grad * alpha), state, theta)  # d/d ln α = α d/dα
+        new_theta = optax.apply_updates(theta, update)
+        still = still + 1 if abs(float(jnp.exp(new_theta)) - alpha) < alpha_tol else 0
+        theta = new_theta
+        if still >= 3:
+            break
+    alpha = history[-1]["alpha"]
+    err = _bootstrap_error(ens.packings, observed, prob, sigma, alpha, scene)
+    return FitResult(alpha, err, observation, history[-1]["loss"], len(history), tuple(history),
+                     still >= 3, tuple(ens.packings), time.perf_counter() - t0, timing)
+
+
+def _bootstrap_error(packings, observed: Observed, prob: _Problem, sigma: float, alpha: float,
+                     scene: Scene, n_boot: int = 200, h: float = 0.01) -> float:
+    """σ_α = sd(∂L_b/∂α) / (∂²L/∂α²): gradients of the loss with resampled observed contacts and
+    resampled replicas, at the fit (one linear solve per replica and resample is avoided: the
+    adjoint is linear in ∂L/∂y), over the curvature from gradients at α ± h."""
+    sts = _stationaries(packings)
+    units = [p.units.force_N / prob.scale for p in packings]
+    a0 = jnp.asarray(alpha)
+    values = observed.values(prob.observation, sigma)
+    values = values[values > 0] / prob.scale
+    rng = np.random.default_rng(0)
+    levels = jnp.asarray(prob.levels)
+    per_replica = [_simulated_values(st, st.y, a0, prob.observation, u) for st, u in zip(sts, units)]
+
+    # dL/dα = Σ_c ∂L/∂q_c · dq_c/dα, with the total derivative of every contact value
+    # dq_c/dα = ∂_α q_c + ∂_y q_c · dy*/dα (one linear solve per replica, one jvp)
+    dq = []
+    for st, u in zip(sts, units):
+        dy = dy_dalpha(st)
+        q = lambda y, a, st=st, u=u: _simulated_values(st, y, a, prob.observation, u)  # noqa: E731
+        dq.append(np.asarray(jax.jvp(q, (st.y, a0), (dy, jnp.ones_like(a0)))[1]))
+    grads = []
+    for _ in range(n_boot):
+        pick = rng.integers(0, len(sts), len(sts))
+        sim = jnp.concatenate([per_replica[b] for b in pick])
+        dsim = np.concatenate([dq[b] for b in pick])
+        q_obs = jnp.quantile(jnp.asarray(rng.choice(values, values.size)), levels)
+        g = jax.grad(lambda v: _w2(v, q_obs, levels))(sim)
+        grads.append(float(np.dot(np.asarray(g), dsim)))
+    curv = _curvature(packings, prob, scene, alpha, h)
+    return float(np.std(grads, ddof=1) / curv) if curv > 0 else float("nan")
+
+
+def _curvature(packings, prob, scene, alpha, h) -> float:
+    grads = []
+    for a in (alpha - h, alpha + h):
+        ens = relax_ensemble(scene.updated({"material.alpha": a}), packings)
+        grads.append(loss_and_grad(ens.packings, prob)[1])
+    return (grads[1] - grads[0]) / (2 * h)
+
+
+def loss_scan(packings: Sequence[Packing], observed: Observed, scene: Scene,
+              alphas: Sequence[float]) -> dict[str, list[float]]:
+    """The loss of both observation models at each α (identifiability): the packings are
+    relaxed from one α to the next, in the order given."""
+    scene = load_scene(scene)
+    sigma = scene.material.interfacial_tension_N_per_m
+    probs = {}
+    for model in OBSERVATIONS:
+        try:
+            probs[model] = _make_problem(observed, model, sigma)
+        except SceneError:
+            pass
+    out = {m: [] for m in probs}
+    current = list(packings)
+    for a in alphas:
+        current = list(relax_ensemble(scene.updated({"material.alpha": float(a)}), current))
+        for m, prob in probs.items():
+            out[m].append(alpha_loss(current, prob))
+    return out
+
+
+def simulated_values(packings: Sequence[Packing], observation: str) -> np.ndarray:
+    """The simulated counterpart of the observations (N), pooled: π σ δ or f."""
+    vals = []
+    for p in packings:
+        keep = obs.force_bearing(p)
+        c = p.contacts
+        reduced = np.pi * c.overlap[keep] if observation == "areas" else c.force[keep]
+        vals.append(reduced * p.units.force_N)
+    return np.concatenate(vals)
+
+
+# --------------------------------------------------------------------------- force balance
+
+
+@dataclasses.dataclass(frozen=True)
+class ForceBalanceFit:
+    """α (and the prefactor c in f = c σ R̃ (A/R̃²)^α) that best balance a static configuration.
+
+    ``residual(α)`` = Σ_i |Σ_j f_ij n̂_ij|² / Σ_i Σ_j f_ij² (0: perfect balance).
+    ``alpha_naive`` minimises it; noise in the areas biases that low (a relative area error ε
+    adds ≈ α² ε² to the residual, which favours small α), so ``alpha`` is the debiased
+    estimate (see :func:`fit_force_balance`) and ``area_noise`` the relative area noise it
+    implies. ``alpha_err``: bootstrap over droplets. ``prefactor``: from the pressure if given."""
+
+    alpha: float
+    alpha_err: float
+    alpha_naive: float
+    area_noise: float
+    prefactor: float
+    residual: float
+    residual_princen: float
+
+
+class _Balance:
+    """The relative net-force residual of a static configuration as a function of α."""
+
+    def __init__(self, positions_um, radii_um, box_um, i, j, area_um2):
+        pos = np.asarray(positions_um, float)
+        radii = np.asarray(radii_um, float)
+        self.box = np.broadcast_to(np.asarray(box_um, float), pos.shape[1:])
+        self.i, self.j = np.asarray(i), np.asarray(j)
+        b = pos[self.j] - pos[self.i]
+        b -= self.box * np.round(b / self.box)
+        self.dist = np.linalg.norm(b, axis=1)
+        self.n_hat = b / self.dist[:, None]
+        self.rt = 2 * radii[self.i] * radii[self.j] / (radii[self.i] + radii[self.j])
+        x = np.asarray(area_um2, float) / self.rt**2
+        self.keep = x > 0
+        self.log_x = np.log(np.where(self.keep, x, 1.0))
+        self.n, self.d = pos.shape
+
+    def forces(self, alpha):
+        """σ-free forces R̃ (A/R̃²)^α (µm units: multiply by σ·1e-6 for newtons)."""
+        return np.where(self.keep, self.rt * np.exp(alpha * self.log_x), 0.0)
+
+    def residual(self, alpha, rows=None):
+        f = self.forces(alpha)
+        fvec = f[:, None] * self.n_hat
+        net = np.zeros((self.n, self.d))
+        np.add.at(net, self.i, -fvec)
+        np.add.at(net, self.j, fvec)
+        num = np.sum(net**2, axis=1)
+        den = np.bincount(self.i, f**2, self.n) + np.bincount(self.j, f**2, self.n)
+        if rows is not None:
+            num, den = num[rows], den[rows]
+        return float(np.sum(num) / np.sum(den))
+
+
+def _debiased(balance: _Balance, start: float, rows=None, width: float = 0.02):
+    """Iterate a local quadratic fit r(α) ≈ a2 α² + a1 α + a0 around the estimate. With
+    multiplicative area noise r(α) ≈ c (α − α_t)² + ε² α², so α_t = −2 a0 / a1 whatever ε is,
+    and ε² = a2 − a0/α_t²."""
+    a = start
+    for _ in range(50):
+        grid = np.linspace(a - width, a + width, 11)
+        a2, a1, a0 = np.polyfit(grid, [balance.residual(g, rows) for g in grid], 2)
+        new = float(np.clip(-2 * a0 / a1, a - 0.2, a + 0.2)) if a1 < 0 else a
+        if abs(new - a) < 1e-7:
+            a = new
+            break
+        a = new
+    return a, float(np.sqrt(max(a2 - a0 / a**2, 0.0)))
+
+
+def fit_force_balance(positions_um, radii_um, box_um, i, j, area_um2, *,
+                      sigma: float = 9.8e-3, pressure_Pa: float | None = None,
+                      bounds: tuple[float, float] = (0.3, 3.0), n_boot: int = 50) -> ForceBalanceFit:
+    """Find α from one static configuration: positions (N, d), radii (N,), box (d,) in µm, and
+    the contacts (i, j, area A in µm²). The law f = c σ R̃ (A/R̃²)^α is evaluated on the given
+    areas; c cancels in the relative residual and follows from the virial pressure when
+    ``pressure_Pa`` is given. No simulation is needed."""
+    from scipy import optimize
+
+    balance = _Balance(positions_um, radii_um, box_um, i, j, area_um2)
+    naive = optimize.minimize_scalar(balance.residual, bounds=bounds, method="bounded",
+                                     options={"xatol": 1e-8})
+    alpha, noise = _debiased(balance, float(naive.x))
+    rng = np.random.default_rng(0)
+    alive = np.flatnonzero(np.bincount(balance.i, minlength=balance.n)
+                           + np.bincount(balance.j, minlength=balance.n))
+    boots = [_debiased(balance, alpha, rng.choice(alive, alive.size))[0] for _ in range(n_boot)]
+    prefactor = 1.0
+    if pressure_Pa is not None:
+        f = balance.forces(alpha) * sigma * 1e-6   # σ R̃ (A/R̃²)^α in N, R̃ in µm
+        volume = float(np.prod(balance.box)) * 1e-18
+        P = float(np.sum(f * balance.dist * 1e-6) / (balance.d * volume))
+        prefactor = pressure_Pa / P
+    return ForceBalanceFit(alpha, float(np.std(boots, ddof=1)), float(naive.x), noise, prefactor,
+                           balance.residual(alpha), balance.residual(1.0))
+
+
+def summary_line(fit: FitResult) -> str:
+    return (f"alpha = {fit.alpha:.4f} ± {fit.alpha_err:.4f} ({fit.observation}, "
+            f"{fit.iterations} iterations, loss {fit.loss:.3e})")
+
+
+def _isfinite(x) -> bool:
+    return isinstance(x, float) and math.isfinite(x)
