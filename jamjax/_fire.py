@@ -28,7 +28,9 @@ tree_map = jax.tree_util.tree_map
 
 
 class FireConfig(NamedTuple):
-    """FIRE 2.0 constants (Guénolé 2020, Table 1, with dt_start = dt_max / 10)."""
+    """FIRE 2.0 constants (Guénolé 2020, Table 1, with dt_start = dt_max / 10). Bitzek's
+    n_delay = 5, a_start = 0.1 (jax-md's defaults) made no consistent difference here
+    (benchmarks/fire_tuning.py, docs/minimizer.md)."""
 
     n_delay: int = 20
     f_inc: float = 1.1

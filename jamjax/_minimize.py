@@ -3,7 +3,7 @@
 Degrees of freedom of one replica, mass-weighted so FIRE sees unit masses:
 
     pos = s · L_ref                 (N, d)  fractional positions scaled to a length
-    box = M · ln(L / L_ref)         (0,), (1,) isotropic or (d,) orthorhombic,  M = √(c N) ⟨L_ref⟩
+    box = M · ln(L / L_ref)         (0,), (1,) isotropic or (d,) orthorhombic,  M = √(c V_ref)
 
 with L_ref the box at the start of the stage. Their generalised forces are
 −∂H/∂pos = F_i L/L_ref (≈ the real force on droplet i) and −∂H/∂box = (W − d Π V)/M (isotropic)
@@ -78,7 +78,7 @@ class Problem:
     dim: int
     box_dof: str                 # "none" (fixed volume), "isotropic", "orthorhombic"
     search: PairSearch
-    box_mass: float = 0.05       # c in M = √(c N) ⟨L_ref⟩
+    box_mass: float = 0.5        # c in M = √(c V_ref) (see _mass)
     fire: FireConfig = FireConfig()
 
     @property
@@ -87,7 +87,11 @@ class Problem:
 
     # ------------------------------------------------------------------ one replica
     def _mass(self, box_ref):
-        return jnp.sqrt(self.box_mass * self.n) * jnp.mean(box_ref)
+        """M of the box coordinate M ln(L/L_ref). The box mode's stiffness is d² V B / M² (B
+        the bulk modulus, O(1) in σ/⟨R⟩ even at jamming), the droplets' ~π z: M² = c V keeps
+        the two comparable at every N. (M² ∝ N L², which grows like L⁵, made the box too stiff
+        for FIRE at N = 64 or too slow at N = 2000.)"""
+        return jnp.sqrt(self.box_mass * jnp.prod(box_ref))
 
     def coordinates(self, x, box_ref):
         """(s, box) from FIRE coordinates."""

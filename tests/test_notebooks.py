@@ -22,6 +22,8 @@ SMALL = {
     "01_quickstart.ipynb": {"JAMJAX_NB_N": "64"},
     "02_pressure_sweep.ipynb": {"JAMJAX_NB_N": "64", "JAMJAX_NB_SEEDS": "2",
                                 "JAMJAX_NB_PRESSURES": "30,1000"},
+    "03_force_law_inference.ipynb": {"JAMJAX_NB_N": "64", "JAMJAX_NB_REPLICAS": "2",
+                                     "JAMJAX_NB_SCAN": "3"},
     "05_theory.ipynb": {"JAMJAX_NB_N": "64", "JAMJAX_NB_POPULATION": "5000",
                         "JAMJAX_NB_SWEEPS": "40"},
 }
