@@ -1,5 +1,8 @@
 """Steps to jam for FIRE settings: bidisperse preset, N = 500, from the default random start.
 
+Runs are capped at 300,000 steps. (A light box, M² = 0.1 V, was measured separately: at N = 64,
+p̂ = 1e-6 its median was 434k steps, one seed hit 2M; it is not in the default set.)
+
 Each configuration is a JSON object overriding FireConfig fields ("fire"), the box mass
 ("box_mass"), the continuation constants of jamjax._jam (CONTINUATION_START, STAGE_FACTOR,
 STAGE_TOLERANCE), a dt_max scale ("dt_scale") or the pressure ("P", Pa). Step counts do not
@@ -27,8 +30,8 @@ ROOT = Path(__file__).resolve().parents[1]
 DEFAULT = [
     # box mass M² = c N L² (the first scaling, c = 0.05) against M² = c V; FIRE constants
     {"box_scaling": "NL2", "box_mass": 0.05},
-    {"box_mass": 0.1}, {"box_mass": 0.35}, {"box_mass": 0.5}, {"box_mass": 1.0},
-    {"box_mass": 0.35, "fire": {"n_delay": 5, "a_start": 0.1}},
+    {"box_mass": 0.35}, {"box_mass": 0.5}, {"box_mass": 1.0},
+    {"box_mass": 0.5, "fire": {"n_delay": 5, "a_start": 0.1}},
 ]
 
 
@@ -54,7 +57,8 @@ def run(cfg: dict, seeds: list[int], n: int, pressure: float = 1.0) -> dict:
             if k in cfg:
                 setattr(_jam, k, cfg[k])
         scene = jamjax.Scene.preset("bidisperse").updated(
-            {"particles.n": n, "state.pressure_Pa": cfg.get("P", pressure)})
+            {"particles.n": n, "state.pressure_Pa": cfg.get("P", pressure),
+             "run.max_steps": 300_000})
         rows = []
         for seed in seeds:
             t = time.perf_counter()

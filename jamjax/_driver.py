@@ -37,6 +37,8 @@ class Schedule(NamedTuple):
     alpha: float
     max_steps: int
     dt_max: tuple[float, ...]                 # per stage
+    force_tol: float = 0.0                    # absolute max|F| criterion of the last stage
+    pressure_tol: float | None = None         # |P/Π − 1| of the last stage (default: its tol)
 
 
 class BatchResult(NamedTuple):
@@ -52,7 +54,7 @@ class BatchResult(NamedTuple):
 
 @functools.lru_cache(maxsize=32)
 def _init_fn(problem: Problem, batched_radii: bool):
-    p_axes = Params(0, 0, 0, 0, 0, 0 if batched_radii else None)
+    p_axes = Params(0, 0, 0, 0, 0, 0 if batched_radii else None, 0, 0)
     return jax.jit(jax.vmap(problem.init_replica, in_axes=(0, 0, p_axes)))
 
 
@@ -128,9 +130,14 @@ def minimise_batch(problem: Problem, schedules: Sequence[Schedule], s, box, radi
     pl, capacity = search.allocate(s, box, radii, shrink=shrink, slack=START_SLACK)
     for k in range(n_stages):
         remaining = np.maximum(max_steps - steps_used, 0)
+        last = [k >= len(sc.stages) - 1 for sc in schedules]
+        tols = [tol for _, tol in stages[k]]
         params = Params(jnp.asarray([p for p, _ in stages[k]], dtype), alpha,
-                        jnp.asarray([tol for _, tol in stages[k]], dtype),
-                        jnp.asarray(dts[k], dtype), jnp.asarray(remaining, jnp.int32), radii)
+                        jnp.asarray(tols, dtype), jnp.asarray(dts[k], dtype),
+                        jnp.asarray(remaining, jnp.int32), radii,
+                        jnp.asarray([sc.force_tol if l else 0.0 for sc, l in zip(schedules, last)], dtype),
+                        jnp.asarray([sc.pressure_tol if l and sc.pressure_tol is not None else tol
+                                     for sc, l, tol in zip(schedules, last, tols)], dtype))
         reps = init(s, box, params)
         frozen = final != Status.RUNNING
         reps = reps._replace(status=jnp.where(frozen, final, reps.status).astype(jnp.int32))

@@ -220,10 +220,15 @@ def jam(scene: Scene | str, key=None, *, progress: bool | None = None) -> Packin
 
 
 def relax(scene: Scene | str, positions_um, box_um, radii_um, *,
-          progress: bool | None = None) -> Packing:
+          progress: bool | None = None, force_tolerance: float = 0.0,
+          pressure_tolerance: float | None = None) -> Packing:
     """Minimise from a given configuration (one FIRE stage at the scene's target, no
     continuation): positions (N, d), box side lengths (d,) or scalar, radii (N,), all in µm.
-    The scene's particle count and dimension must match; its size distribution is not used."""
+    The scene's particle count and dimension must match; its size distribution is not used.
+
+    ``force_tolerance`` (reduced, σ⟨R⟩) also accepts max_i |F_i| below it as force balance, and
+    ``pressure_tolerance`` replaces run.tolerance for |P/Π − 1| — as other codes' absolute
+    force criteria do (benchmarks/lammps_peer.py)."""
     scene = load_scene(scene)
     t0 = time.perf_counter()
     positions = np.asarray(positions_um, np.float64)
@@ -244,9 +249,11 @@ def relax(scene: Scene | str, positions_um, box_um, radii_um, *,
                    np.mod(positions / box_um, 1.0), box_um / mean_um, None)
     problem = _problem(scene, setup)
     p_hat = units.reduced_pressure(scene.state.pressure_Pa) if scene.fixed_pressure else None
-    result = minimise_batch(problem, [schedule_of(scene, p_hat, continuation=False)],
-                            setup.s0[None], setup.box0[None], radii[0] if setup.equal else radii,
-                            _dtype(scene), label=scene.name, progress=progress)
+    schedule = schedule_of(scene, p_hat, continuation=False)._replace(
+        force_tol=force_tolerance, pressure_tol=pressure_tolerance)
+    result = minimise_batch(problem, [schedule], setup.s0[None], setup.box0[None],
+                            radii[0] if setup.equal else radii, _dtype(scene), label=scene.name,
+                            progress=progress)
     return _to_packing(scene, setup, result, 0, time.perf_counter() - t0, p_hat)
 
 

@@ -10,7 +10,8 @@ with L_ref the box at the start of the stage. Their generalised forces are
 or (W_aa − Π V)/M (orthorhombic), W the virial; they vanish exactly at force balance and P = Π.
 
 Convergence (SPEC §1): max_i |F_i| / ⟨f⟩ < tol and |P/Π − 1| < tol, with ⟨f⟩ the mean contact
-force. At fixed volume only the first applies; a state whose mean contact force falls below
+force (benchmarks against other codes may ask instead for an absolute max_i |F_i| and a
+separate pressure tolerance). At fixed volume only the first applies; a state whose mean contact force falls below
 ``UNJAMMED_FORCE`` (σ⟨R⟩) is reported as converged and unjammed.
 
 ``run_chunk`` runs many replicas together (``vmap`` inside ``lax.while_loop``), each stopping on its
@@ -50,10 +51,12 @@ class Params(NamedTuple):
 
     pressure: jax.Array   # () reduced target pressure p̂ (ignored at fixed volume)
     alpha: jax.Array      # () force-law exponent
-    tol: jax.Array        # () convergence tolerance
+    tol: jax.Array        # () convergence tolerance (relative force residual)
     dt_max: jax.Array     # () FIRE's largest time step
     max_steps: jax.Array  # () int32 step cap of this stage
     radii: jax.Array      # () equal droplets, or (N,) radii (reduced)
+    force_tol: jax.Array  # () alternatively, converged when max|F| < this (absolute; 0: unused)
+    pressure_tol: jax.Array  # () |P/Π − 1| tolerance
 
 
 class Aux(NamedTuple):
@@ -147,7 +150,8 @@ class Problem:
         aux = rep.fire.aux
         res_f, res_p = self.residuals(aux, params)
         finite = jnp.isfinite(aux.energy) & jnp.isfinite(aux.max_force) & jnp.isfinite(aux.pressure)
-        converged = (res_f < params.tol) & (res_p < params.tol)
+        converged = (((res_f < params.tol) | (aux.max_force < params.force_tol))
+                     & (res_p < params.pressure_tol))
         if not self.n_box:
             converged = converged | (aux.mean_force < UNJAMMED_FORCE)
         status = jnp.where(~finite, Status.DIVERGED,
@@ -195,7 +199,7 @@ class Problem:
 
         def run(reps, pl: PairList, params: Params, n_steps):
             ra = 0 if params.radii.ndim > 1 else None
-            p_axes = Params(0, 0, 0, 0, 0, ra)
+            p_axes = Params(0, 0, 0, 0, 0, ra, 0, 0)
             vmap_p = lambda f: jax.vmap(f, in_axes=(0, p_axes, 0))  # noqa: E731
 
             def with_status(reps, ok=True):

@@ -1,0 +1,109 @@
+"""Ensembles: packings per second for a vmapped ensemble against a Python loop over the same
+seeds, and two cores (two processes, one core each) against one.
+
+Cases: bidisperse N = 256 × 64 replicas and N = 2000 × 8, at Π = 100 Pa (p̂ ≈ 0.01: one FIRE
+stage, so replicas differ only by their seeds). Compilation is excluded: every timed call is
+preceded by an identical untimed one.
+
+    python benchmarks/ensembles.py            # ~20 min on the 2-core CI machine
+    python benchmarks/ensembles.py --quick    # N = 256 x 16, N = 2000 x 2
+
+Writes benchmarks/results/ensembles.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import multiprocessing as mp
+import os
+import platform
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+PRESSURE = 100.0
+
+
+def _pin(core):
+    if hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[core % os.cpu_count()]})
+
+
+def _scene(n):
+    import jamjax
+
+    return jamjax.Scene.preset("bidisperse").updated({"particles.n": n, "state.pressure_Pa": PRESSURE})
+
+
+def _ensemble_seconds(n, seeds, core=0, queue=None):
+    _pin(core)
+    import jamjax
+
+    scene = _scene(n)
+    jamjax.ensemble(scene, seeds, progress=False)
+    t0 = time.perf_counter()
+    ens = jamjax.ensemble(scene, seeds, progress=False)
+    t = time.perf_counter() - t0
+    if queue is not None:
+        queue.put((t, int(ens.converged.sum())))
+    return t, int(ens.converged.sum())
+
+
+def _loop_seconds(n, seeds, core=0, queue=None):
+    _pin(core)
+    import jamjax
+
+    scene = _scene(n)
+    jamjax.jam(scene, seeds[0], progress=False)
+    t0 = time.perf_counter()
+    ok = sum(jamjax.jam(scene, s, progress=False).converged for s in seeds)
+    t = time.perf_counter() - t0
+    if queue is not None:
+        queue.put((t, ok))
+    return t, ok
+
+
+def _in_processes(fn, n, seeds, cores):
+    """Split the seeds over processes pinned to different cores; wall time of the whole."""
+    ctx = mp.get_context("spawn")
+    q = ctx.Queue()
+    parts = [seeds[k::cores] for k in range(cores)]
+    procs = [ctx.Process(target=fn, args=(n, part, k, q)) for k, part in enumerate(parts)]
+    t0 = time.perf_counter()
+    for p in procs:
+        p.start()
+    results = [q.get() for _ in procs]
+    for p in procs:
+        p.join()
+    # each process times itself after its own warm-up; the slower one sets the pace
+    return max(r[0] for r in results), sum(r[1] for r in results), time.perf_counter() - t0
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--quick", action="store_true")
+    args = ap.parse_args()
+    cases = [(256, 16), (2000, 2)] if args.quick else [(256, 64), (2000, 8)]
+    machine = f"{platform.machine()}, {os.cpu_count()} CPUs, {platform.system()}"
+    print(f"# machine: {machine}; bidisperse at {PRESSURE:g} Pa; compile excluded")
+    rows = []
+    for n, b in cases:
+        seeds = list(range(b))
+        t_ens, ok_e = _in_processes(_ensemble_seconds, n, seeds, 1)[:2]
+        t_loop, ok_l = _in_processes(_loop_seconds, n, seeds, 1)[:2]
+        t_two, ok_2 = _in_processes(_ensemble_seconds, n, seeds, 2)[:2]
+        row = {"n": n, "replicas": b, "ensemble_s": t_ens, "loop_s": t_loop, "two_cores_s": t_two,
+               "ensemble_over_loop": t_loop / t_ens, "two_over_one": t_ens / t_two,
+               "converged": [ok_e, ok_l, ok_2]}
+        rows.append(row)
+        print(f"N = {n:>5} x {b:>3}: ensemble {b / t_ens:.3f} packings/s, loop {b / t_loop:.3f}/s "
+              f"(vmap/loop = {row['ensemble_over_loop']:.2f}); two cores (two processes, half the "
+              f"replicas each) {b / t_two:.3f}/s ({row['two_over_one']:.2f} x one core); "
+              f"converged {ok_e}/{ok_l}/{ok_2} of {b}", flush=True)
+    (ROOT / "benchmarks" / "results" / ("ensembles_quick.json" if args.quick else "ensembles.json")).write_text(
+        json.dumps({"machine": machine, "pressure_Pa": PRESSURE, "rows": rows}, indent=1) + "\n")
+
+
+if __name__ == "__main__":
+    main()

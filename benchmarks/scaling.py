@@ -1,0 +1,102 @@
+"""Scaling: time per FIRE step and time to converge against N, and steps against pressure.
+
+* N = 500 … 32 000, bidisperse, one core: fixed φ = 0.66 (random start, tol 1e-8) and fixed
+  Π = 10 Pa (the default protocol). Time per step is the whole minimisation's run time over its
+  steps (list rebuilds included, compilation excluded: each size is compiled by a first run
+  and timed on a second one with the same seed). The exponent of time per step in N is a
+  least-squares fit of log t against log N.
+* Steps to converge against p̂ = 1e-6 … 1e-1 at N = 500 (3 seeds).
+
+    python benchmarks/scaling.py                 # ~30 min on the 2-core CI machine
+    python benchmarks/scaling.py --quick         # N up to 4000, 1 seed
+
+Writes benchmarks/results/scaling.json and docs/figures/scaling.png.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def timed(scene, seed):
+    import jamjax
+
+    jamjax.jam(scene, seed, progress=False)       # compile (same shapes as the timed run)
+    t0 = time.perf_counter()
+    p = jamjax.jam(scene, seed, progress=False)
+    return p, time.perf_counter() - t0
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--quick", action="store_true")
+    args = ap.parse_args()
+    if hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
+    import jamjax
+
+    sizes = [500, 1000, 2000, 4000] if args.quick else [500, 1000, 2000, 4000, 8000, 16000, 32000]
+    machine = f"{platform.machine()}, {os.cpu_count()} CPUs, {platform.system()}, one core"
+    print(f"# machine: {machine}")
+    base = jamjax.Scene.preset("bidisperse")
+    rows = []
+    print(f"{'N':>6} {'mode':>12} {'steps':>7} {'run s':>8} {'ms/step':>8} {'us/step/N':>10} {'conv':>5}")
+    for n in sizes:
+        for mode, over in (("phi=0.66", {"state.volume_fraction": 0.66}),
+                           ("Pi=10Pa", {"state.pressure_Pa": 10.0})):
+            scene = base.updated({"particles.n": n, **over})
+            p, t = timed(scene, 0)
+            row = {"n": n, "mode": mode, "steps": p.steps, "run_s": t, "ms_per_step": 1e3 * t / p.steps,
+                   "converged": p.converged}
+            rows.append(row)
+            print(f"{n:>6} {mode:>12} {p.steps:>7} {t:>8.2f} {row['ms_per_step']:>8.3f} "
+                  f"{1e6 * t / p.steps / n:>10.4f} {str(p.converged):>5}", flush=True)
+    fits = {}
+    for mode in ("phi=0.66", "Pi=10Pa"):
+        r = [x for x in rows if x["mode"] == mode]
+        k, _ = np.polyfit(np.log([x["n"] for x in r]), np.log([x["ms_per_step"] for x in r]), 1)
+        fits[mode] = k
+        print(f"time per step ∝ N^{k:.3f} ({mode})")
+    pressures = [1e-6, 1e-5, 1e-4, 1e-3, 1e-2, 1e-1]
+    seeds = [0] if args.quick else [0, 1, 2]
+    prow = []
+    print(f"\n{'p_hat':>8} {'median steps':>13} {'steps':>30}")
+    for p_hat in pressures:
+        scene = base.updated({"particles.n": 500, "state.pressure_Pa": p_hat * 9.8e3})
+        steps = [jamjax.jam(scene, s, progress=False).steps for s in seeds]
+        prow.append({"p_hat": p_hat, "steps": steps})
+        print(f"{p_hat:>8.0e} {np.median(steps):>13.0f} {str(steps):>30}", flush=True)
+    out = {"machine": machine, "sizes": rows, "exponent": fits, "pressure": prow}
+    (ROOT / "benchmarks" / "results" / ("scaling_quick.json" if args.quick else "scaling.json")).write_text(
+        json.dumps(out, indent=1) + "\n")
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4), constrained_layout=True)
+    for mode in fits:
+        r = [x for x in rows if x["mode"] == mode]
+        axes[0].loglog([x["n"] for x in r], [x["ms_per_step"] for x in r], "o-",
+                       label=f"{mode}: ∝ N^{fits[mode]:.2f}")
+    axes[0].set_xlabel("N")
+    axes[0].set_ylabel("ms per FIRE step (rebuilds included)")
+    axes[0].legend(frameon=False)
+    axes[1].loglog([r["p_hat"] for r in prow], [np.median(r["steps"]) for r in prow], "o-")
+    axes[1].set_xlabel("p̂ = Π⟨R⟩/σ")
+    axes[1].set_ylabel("FIRE steps to converge (N = 500, median)")
+    fig.suptitle(machine, fontsize=9)
+    fig.savefig(ROOT / "docs" / "figures" / "scaling.png", dpi=150)
+
+
+if __name__ == "__main__":
+    main()
