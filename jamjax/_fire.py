@@ -7,9 +7,8 @@ v ← (1 − a) v + a |v| F/|F| are plain Euclidean sums over all leaves.
 Per step: (1) P = F·v; if P > 0 for more than ``n_delay`` steps, dt ← min(f_inc dt, dt_max) and
 a ← f_a a; if P ≤ 0 (after the initial delay) dt ← max(f_dec dt, dt_min), a ← a_start, the
 coordinates go back half a step and v ← 0. (2) Semi-implicit Euler: v ← v + dt F, mixing,
-x ← x + dt v, with the step scaled down so that no droplet moves more than ``max_step`` and the
-box log-size changes by at most ``max_box_step`` (keeps heavily overlapped starts from blowing
-up). (3) New forces.
+x ← x + dt v, with each droplet's step clipped to ``max_step`` and the box's log-size change to
+``max_box_step`` (keeps heavily overlapped starts from blowing up). (3) New forces.
 
 Why our own FIRE rather than jax-md's ``minimize.fire_descent_box``: see docs/minimizer.md
 (measured with benchmarks/fire_vs_jaxmd.py).
@@ -56,9 +55,12 @@ class FireState(NamedTuple):
     step: jax.Array
 
 
-def _dot(a, b):
-    return sum(jnp.vdot(x, y) for x, y in zip(jax.tree_util.tree_leaves(a),
-                                                jax.tree_util.tree_leaves(b)))
+def _dots(F, v):
+    """(F·v, v·v, F·F) over all leaves, in one pass per leaf (one fused reduction)."""
+    out = 0.0
+    for f, u in zip(jax.tree_util.tree_leaves(F), jax.tree_util.tree_leaves(v)):
+        out = out + jnp.sum(jnp.stack([f * u, u * u, f * f]).reshape(3, -1), axis=1)
+    return out[0], out[1], out[2]
 
 
 def fire_init(x, force, aux, dt_max, cfg: FireConfig = FireConfig()) -> FireState:
@@ -72,11 +74,18 @@ def fire_init(x, force, aux, dt_max, cfg: FireConfig = FireConfig()) -> FireStat
 
 def fire_step(state: FireState, force_fn: Callable, dt_max, step_limit: Callable,
               cfg: FireConfig = FireConfig()) -> FireState:
-    """One FIRE 2.0 step. ``step_limit(dx) -> scale`` bounds the displacement of this step."""
+    """One FIRE 2.0 step. ``step_limit(dx) -> scale`` (a pytree of per-element factors ≤ 1)
+    bounds the displacement of this step.
+
+    The three scalar products the step needs (F·v, |v|², |F|²) are taken in one pass before
+    anything moves: after the uphill reset v' = 0 or v, the Euler velocity v1 = v' + dt F has
+    |v1|² = |v'|² + 2 dt F·v' + dt² |F|², and the mixed velocity is c_v v' + c_f F. So a step is
+    one reduction and one elementwise update, not five passes (a third of the step's cost at
+    N = 2000 on CPU went into those passes)."""
     x, v, F = state.x, state.v, state.force
     dt, a, n_pos = state.dt, state.a, state.n_pos
-    power = _dot(F, v)
-    uphill = power <= 0
+    fv, vv, ff = _dots(F, v)
+    uphill = fv <= 0
     past_delay = state.step >= cfg.n_delay
     n_pos = jnp.where(uphill, 0, n_pos + 1)
     grow = (~uphill) & (n_pos > cfg.n_delay)
@@ -84,19 +93,16 @@ def fire_step(state: FireState, force_fn: Callable, dt_max, step_limit: Callable
     dt = jnp.where(grow, jnp.minimum(dt * cfg.f_inc, dt_max),
                    jnp.where(shrink, jnp.maximum(dt * cfg.f_dec, dt_max * cfg.dt_min_fraction), dt))
     a = jnp.where(grow, a * cfg.f_a, jnp.where(shrink, cfg.a_start, a))
-    # Uphill: back off half a step and stop.
-    x = tree_map(lambda xi, vi: jnp.where(uphill, xi - 0.5 * dt * vi, xi), x, v)
-    v = tree_map(lambda vi: jnp.where(uphill, jnp.zeros_like(vi), vi), v)
-    # Semi-implicit Euler with FIRE mixing.
-    v = tree_map(lambda vi, fi: vi + dt * fi, v, F)
-    v_norm = jnp.sqrt(_dot(v, v))
-    f_norm2 = _dot(F, F)
-    f_norm = jnp.sqrt(jnp.where(f_norm2 > 0, f_norm2, 1.0))
-    mix = jnp.where(f_norm2 > 0, a * v_norm / f_norm, 0.0)
-    v = tree_map(lambda vi, fi: (1.0 - a) * vi + mix * fi, v, F)
-    dx = tree_map(lambda vi: dt * vi, v)
-    scale = step_limit(dx)
-    x = tree_map(lambda xi, di: xi + scale * di, x, dx)
-    v = tree_map(lambda vi: scale * vi, v)
+    keep = jnp.where(uphill, 0.0, 1.0)                    # v' = keep · v
+    v1_norm = jnp.sqrt(jnp.maximum(keep * vv + 2.0 * dt * keep * fv + dt * dt * ff, 0.0))
+    f_norm = jnp.sqrt(jnp.where(ff > 0, ff, 1.0))
+    mix = jnp.where(ff > 0, a * v1_norm / f_norm, 0.0)
+    c_v = (1.0 - a) * keep                                 # v_new = c_v v + c_f F
+    c_f = (1.0 - a) * dt + mix
+    back = jnp.where(uphill, -0.5 * dt, 0.0)               # uphill: back off half a step
+    v = tree_map(lambda vi, fi: c_v * vi + c_f * fi, v, F)
+    scale = step_limit(tree_map(lambda vi: dt * vi, v))
+    x = tree_map(lambda xi, vi, vn, si: xi + back * vi + si * dt * vn, x, state.v, v, scale)
+    v = tree_map(lambda vi, si: si * vi, v, scale)
     F, aux = force_fn(x)
     return FireState(x, v, F, aux, dt, a, n_pos, state.step + 1)

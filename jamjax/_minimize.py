@@ -81,7 +81,7 @@ class Problem:
     dim: int
     box_dof: str                 # "none" (fixed volume), "isotropic", "orthorhombic"
     search: PairSearch
-    box_mass: float = 0.5        # c in M = √(c V_ref) (see _mass)
+    box_mass: float = 0.35       # c in M = √(c V_ref) (see _mass)
     fire: FireConfig = FireConfig()
 
     @property
@@ -125,15 +125,18 @@ class Problem:
         return force
 
     def step_limit(self, box_ref):
+        """Per-element step factors: each droplet moves at most ``max_step`` (reduced length),
+        the box's ln L at most ``max_box_step``."""
         cfg = self.fire
 
         def limit(dx):
-            d_pos = jnp.sqrt(jnp.max(jnp.sum(dx["pos"] ** 2, axis=-1)))
-            scale = jnp.minimum(1.0, cfg.max_step / jnp.maximum(d_pos, 1e-300))
+            d_pos = jnp.sqrt(jnp.sum(dx["pos"] ** 2, axis=-1, keepdims=True))
+            pos = jnp.minimum(1.0, cfg.max_step / jnp.maximum(d_pos, 1e-300))
+            out = {"pos": pos, "box": jnp.ones_like(dx["box"])}
             if self.n_box:
-                d_box = jnp.max(jnp.abs(dx["box"])) / self._mass(box_ref)
-                scale = jnp.minimum(scale, cfg.max_box_step / jnp.maximum(d_box, 1e-300))
-            return scale
+                d_box = jnp.abs(dx["box"]) / self._mass(box_ref)
+                out["box"] = jnp.minimum(1.0, cfg.max_box_step / jnp.maximum(d_box, 1e-300))
+            return out
         return limit
 
     def residuals(self, aux: Aux, params: Params):
