@@ -135,8 +135,9 @@ def test_summary_holds_the_spec_keys_and_the_target_pressure(jammed):
     assert isinstance(s["steps"], int) and s["steps"] > 0 and s["wall_s"] > 0
     assert s["max_force_residual"] <= 1e-8  # the scene's relative tolerance
     assert 0 <= s["n_rattlers"] < 64
-    # compressed discs: above random close packing (~0.84) and isostatic or more (4 - O(1/N))
-    assert 0.84 < s["phi"] < 1.0
+    # compressed discs: near-monodisperse discs jam at φ ≈ 0.82–0.84 (higher where they order),
+    # and are isostatic or more (4 - O(1/N))
+    assert 0.80 < s["phi"] < 1.0
     assert s["Z_no_rattlers"] >= 4 - 2 / 64 and s["Z_no_rattlers"] >= s["Z"] - 1e-12
     assert s["pressure_reduced"] == pytest.approx(100.0 * 1e-6 / 9.8e-3, rel=1e-6)  # Π⟨R⟩/σ
     assert np.isfinite(s["fit_n"]) and s["fit_n_err"] > 0
