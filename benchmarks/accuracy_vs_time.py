@@ -1,0 +1,124 @@
+"""What each digit of accuracy costs: tolerance × precision × pair method, against time.
+
+Bidisperse preset, seed 0, the default protocol. For each Π and tolerance one run; its φ, Z
+(no rattlers), P and fitted n are compared with the reference run (the tightest tolerance the
+precision resolves there, ≥ 1e-12). Compile time is measured separately: every configuration
+is run twice in this process and compile = first − second wall time. float32 runs below its
+resolution are refused by jamjax at set-up; the refusal message is recorded. All pairs
+("dense") costs O(N²) per step, so it is measured at N = 500 only.
+
+    python benchmarks/accuracy_vs_time.py            # N = 2000; ~1 h on the 2-core CI machine
+    python benchmarks/accuracy_vs_time.py --quick    # N = 500, Π = 10 Pa only
+
+Writes benchmarks/results/accuracy_vs_time.json and docs/figures/accuracy_vs_time.png.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+TOLERANCES = [1e-2, 1e-4, 1e-6, 1e-8, 1e-10, 1e-12]
+
+
+def measure(scene, tol, precision, pairs):
+    import jamjax
+    import jamjax.observables as obs
+
+    s = scene.updated({"run.tolerance": tol, "run.precision": precision, "run.pairs": pairs})
+    try:
+        t0 = time.perf_counter()
+        jamjax.jam(s, progress=False)
+        first = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        p = jamjax.jam(s, progress=False)
+        run = time.perf_counter() - t0
+    except jamjax.SceneError as err:
+        return {"tolerance": tol, "precision": precision, "pairs": pairs, "refused": str(err)}
+    fit = obs.fit_force_distribution(p)
+    return {"tolerance": tol, "precision": precision, "pairs": pairs, "converged": p.converged,
+            "status": p.status, "steps": p.steps, "run_s": run, "compile_s": max(first - run, 0.0),
+            "phi": obs.volume_fraction(p), "Z": obs.coordination(p),
+            "P_Pa": obs.pressure(p) * p.units.pressure_Pa, "n": fit.n}
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--quick", action="store_true")
+    args = ap.parse_args()
+    if hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
+    import jamjax
+
+    n = 500 if args.quick else 2000
+    pressures = [10.0] if args.quick else [1.0, 10.0, 1000.0]
+    machine = f"{platform.machine()}, {os.cpu_count()} CPUs, {platform.system()}, one core"
+    print(f"# machine: {machine}; bidisperse N = {n}, seed 0")
+    out = {"machine": machine, "n": n, "runs": []}
+    configs = [("float64", "cell_list"), ("float32", "cell_list")]
+    for P in pressures:
+        scene = jamjax.Scene.preset("bidisperse").updated({"particles.n": n, "state.pressure_Pa": P})
+        rows = []
+        for precision, pairs in configs:
+            for tol in TOLERANCES:
+                r = measure(scene, tol, precision, pairs)
+                r["pressure_Pa"] = P
+                rows.append(r)
+        if not args.quick and P == 10.0:  # all pairs, at N = 500
+            small = scene.updated({"particles.n": 500})
+            for pairs in ("dense", "cell_list"):
+                for tol in TOLERANCES[:4]:
+                    r = measure(small, tol, "float64", pairs)
+                    r.update(pressure_Pa=P, n_particles=500)
+                    rows.append(r)
+        ok = [r for r in rows if "refused" not in r and r["converged"] and r.get("n_particles") is None
+              and r["precision"] == "float64"]
+        ref = min(ok, key=lambda r: r["tolerance"])
+        print(f"\nΠ = {P:g} Pa; reference: float64 tol {ref['tolerance']:g}")
+        print(f"{'prec':>8} {'pairs':>9} {'N':>5} {'tol':>7} {'steps':>7} {'run s':>7} {'compile s':>9} "
+              f"{'|dphi|':>8} {'|dZ|':>7} {'|dP/P|':>8} {'|dn|':>7}  status")
+        for r in rows:
+            if "refused" in r:
+                print(f"{r['precision']:>8} {r['pairs']:>9} {r.get('n_particles', n):>5} {r['tolerance']:>7.0e}  "
+                      f"refused: {r['refused']}")
+                continue
+            for k in ("phi", "Z", "n"):
+                r[f"err_{k}"] = abs(r[k] - ref[k])
+            r["err_P"] = abs(r["P_Pa"] / ref["P_Pa"] - 1)
+            print(f"{r['precision']:>8} {r['pairs']:>9} {r.get('n_particles', n):>5} {r['tolerance']:>7.0e} "
+                  f"{r['steps']:>7} {r['run_s']:>7.1f} {r['compile_s']:>9.1f} {r['err_phi']:>8.1e} "
+                  f"{r['err_Z']:>7.1e} {r['err_P']:>8.1e} {r['err_n']:>7.1e}  {r['status'][:40]}", flush=True)
+        out["runs"] += rows
+    (ROOT / "benchmarks" / "results" / ("accuracy_vs_time_quick.json" if args.quick
+                                        else "accuracy_vs_time.json")).write_text(json.dumps(out, indent=1) + "\n")
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 4, figsize=(15, 3.8), constrained_layout=True)
+    for ax, key in zip(axes, ("err_phi", "err_Z", "err_P", "err_n")):
+        for P in pressures:
+            for precision in ("float64", "float32"):
+                rs = [r for r in out["runs"] if r["pressure_Pa"] == P and r["precision"] == precision
+                      and key in r and r.get("n_particles") is None and r[key] > 0]
+                if rs:
+                    ax.loglog([r["run_s"] for r in rs], [r[key] for r in rs],
+                              "o-" if precision == "float64" else "s--",
+                              label=f"{P:g} Pa, {precision}")
+        ax.set_xlabel("run time (s, compile excluded)")
+        ax.set_ylabel(key.replace("err_", "error of "))
+    axes[0].legend(frameon=False, fontsize=8)
+    fig.suptitle(f"bidisperse N = {n}: error against the reference vs time ({machine})", fontsize=9)
+    fig.savefig(ROOT / "docs" / "figures" / "accuracy_vs_time.png", dpi=150)
+
+
+if __name__ == "__main__":
+    main()
