@@ -1,0 +1,131 @@
+"""docs/paper.md: every quantitative statement of Brujić et al. (2003) against jamjax's figure.
+
+Reads the results of the scripts that produce them (each row names its command):
+benchmarks/results/{core_figures,sweep_figures,theory_population,inference_fits}.json.
+
+    python benchmarks/paper_table.py        # rewrites docs/paper.md (seconds; no simulation)
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+RES = ROOT / "benchmarks" / "results"
+
+
+def load(name):
+    path = RES / name
+    return json.loads(path.read_text()) if path.exists() else None
+
+
+def pm(x, digits=3):
+    if x is None:
+        return "—"
+    m, s = x
+    if s is None or (isinstance(s, float) and math.isnan(s)):
+        return f"{m:.{digits}f}"
+    return f"{m:.{digits}f} ± {s:.{digits}f}"
+
+
+def main():
+    core = load("core_figures.json")
+    sweep = load("sweep_figures.json")
+    theory = load("theory_population.json")
+    fits = load("inference_fits.json")
+    rows = []
+
+    def row(claim, paper, ours, command):
+        rows.append(f"| {claim} | {paper} | {ours} | `{command}` |")
+
+    # the force law
+    sigma = 9.8e-3
+    row("Princen force f = (σ/R̃)·A; small deformations A = π R̃ δ", "f = π σ δ",
+        f"f = π σ δ to 1e-12 (δ = 0.05 µm: f = {math.pi * sigma * 0.05e-6:.3e} N); force = −∇U and "
+        "P = −dU/dV by autodiff", "python -m pytest tests/test_energy.py")
+    # the experiment
+    if core:
+        exp = [r for r in core["rows"] if r["case"].startswith("experiment")]
+        if exp:
+            ns = [r["fit_n"] for r in exp]
+            n_mean = sum(ns) / len(ns)
+            n_sd = (sum((x - n_mean) ** 2 for x in ns) / max(len(ns) - 1, 1)) ** 0.5
+            row("Experiment: P(f) ∝ f^n e^{−(n+1) f/f̄}, 1234 forces of 450 droplets, Π ≈ 125 Pa",
+                "n = 0.9, coefficient 1.9",
+                f"`experiment` preset (N = 2000, Gaussian 3.4 ± 1.44 µm, 125 Pa, α = 1): n = "
+                f"{n_mean:.2f} ± {n_sd:.2f} over {len(ns)} seeds (coefficient {n_mean + 1:.2f}); "
+                f"φ = {exp[0]['phi']:.3f}, Z = {exp[0]['Z_no_rattlers']:.2f}",
+                "python benchmarks/core_figures.py")
+    row("Simulation set-up: N = 2000 in a periodic cube; 1000 × 1.05 µm + 1000 × 0.95 µm; "
+        "Gaussian ⟨R⟩ = 3.4 µm, sd 1.44 µm, truncated to [1, 6.6] µm", "as stated",
+        "presets `bidisperse`, `polydisperse` (exact counts 1000/1000; truncated normal per seed)",
+        "python -m pytest tests/test_scene.py")
+    if sweep:
+        for preset in ("bidisperse", "polydisperse"):
+            pts = sweep["presets"][preset]["points"]
+            lo, hi = pts[0], pts[-1]
+            row(f"{preset}: Π from 1 Pa to 1 kPa", "Π = 1 Pa … 1 kPa",
+                ", ".join(f"{p['pressure_Pa']:g} Pa: φ = {pm(p['phi'])}" for p in pts),
+                "python benchmarks/sweep_figures.py")
+            row(f"{preset}: near jamming φ ≈ 0.64 and ⟨N⟩ ≈ 6", "φ ≈ 0.64, Z ≈ 6",
+                f"Π = {lo['pressure_Pa']:g} Pa: φ = {pm(lo['phi'])}, Z = {pm(lo['Z_no_rattlers'])} "
+                f"(rattlers removed; {sweep['seeds']} seeds, N = {sweep['n']})",
+                "python benchmarks/sweep_figures.py")
+            row(f"{preset}: Z rises with Π", "Z > 6 at high Π",
+                f"Π = {hi['pressure_Pa']:g} Pa: Z = {pm(hi['Z_no_rattlers'])}",
+                "python benchmarks/sweep_figures.py")
+            tail = ", ".join(f"{p['pressure_Pa']:g} Pa: n = {p['pooled_fit_n'][0]:.2f}, tail {p['tail_depletion']:.2f}"
+                             for p in pts)
+            claim = ("bidisperse: P(f) Gaussian-like at high Π" if preset == "bidisperse"
+                     else "polydisperse: P(f) loses its exponential tail at high Π")
+            row(claim, "qualitative", f"pooled fit n and tail depletion (observed / fitted-Gamma count "
+                f"above 3⟨f⟩; 1 = exponential tail): {tail}", "python benchmarks/sweep_figures.py")
+    if core:
+        aniso = [r["stress_anisotropy"] for r in core["rows"] if r.get("stress_anisotropy") is not None]
+        if aniso:
+            row("Average stress is isotropic", "isotropic",
+                f"|σ − P·1|/P = {min(aniso):.3f} … {max(aniso):.3f} per packing (N = 2000)",
+                "python benchmarks/core_figures.py")
+        res = [r["max_force_residual"] for r in core["rows"]]
+        row("Forces on every droplet balance (the paper's check of its model)", "balanced",
+            f"max_i |Σ_j f_ij|/⟨f⟩ ≤ {max(res):.1e} in every packing", "python benchmarks/core_figures.py")
+    if theory:
+        by_n = {r["N"]: r for r in theory.get("results", [])}
+        if 4 in by_n:
+            r4 = by_n[4]
+            row("Theory, N = 4: P(f) = (2/√π) f^{1/2} p^{−3/2} e^{−f/p}", "exact",
+                f"population dynamics: n = {r4['n']:.4f} ± {r4['n_err']:.4f} (0.5 exact), KS distance "
+                f"{r4['ks_distance']:.4f} (noise floor {r4['ks_noise_floor']:.4f})", "python benchmarks/theory_population.py")
+        claim = []
+        for N in (5, 6, 7, 8):
+            if N in by_n:
+                claim.append(f"N = {N}: claim {1 / (N - 2):.3f}, measured {by_n[N]['n']:.2f}")
+        if claim:
+            row("Theory, general N: P(f) ∝ f^{1/(N−2)} e^{−f/p}", "n = 1/(N − 2)", "; ".join(claim) +
+                " — the claim fails for N ≠ 4 (docs/theory.md)", "python benchmarks/theory_population.py")
+    if fits:
+        areas = [r for r in fits["rows"] if r["observation"] == "areas"]
+        if areas:
+            row("Force law from the data (beyond the paper): α by gradients through jammed states",
+                "Princen α = 1 assumed",
+                "; ".join(f"α_true {r['alpha_true']:g} → {r['alpha']:.3f} ± {r['alpha_err']:.3f}" for r in areas)
+                + " (areas)", "python benchmarks/inference_fits.py")
+    text = ["# The paper against jamjax",
+            "",
+            "Brujić, Edwards, Hopkinson & Makse, *Measuring the distribution of interdroplet forces in "
+            "a compressed emulsion system*, Physica A 327, 201 (2003). Each row: what the paper says, "
+            "what jamjax measures, and the command that produced it (regenerate this page with "
+            "`python benchmarks/paper_table.py`).",
+            ""]
+    machines = {d["machine"] for d in (core, sweep, fits) if d and "machine" in d}
+    if machines:
+        text += [f"Measured on: {'; '.join(sorted(machines))}.", ""]
+    text += ["| statement | paper | jamjax | command |", "|---|---|---|---|", *rows, ""]
+    (ROOT / "docs" / "paper.md").write_text("\n".join(text) + "\n")
+    print("\n".join(text))
+
+
+if __name__ == "__main__":
+    main()
