@@ -76,7 +76,7 @@ class SweepSpec:
     def scene_of(self, point: dict[str, Any]) -> Scene:
         spec = self.scene
         path = Path(self.base_dir) / spec
-        base = load_scene(str(path) if spec.endswith(".toml") or path.exists() else spec)
+        base = load_scene(str(path) if path.is_file() else spec)  # a preset name, or an error
         return base.updated({**dict(self.fixed), **point})
 
 
