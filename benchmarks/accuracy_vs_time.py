@@ -3,11 +3,12 @@
 Bidisperse preset, seed 0, the default protocol. For each Π and tolerance one run; its φ, Z
 (no rattlers), P and fitted n are compared with the reference run (the tightest tolerance the
 precision resolves there, ≥ 1e-12). Compile time is measured separately: every configuration
-is run twice in this process and compile = first − second wall time. float32 runs below its
+is run twice in this process at its first tolerance and compile = first − second wall time
+(the tolerance is traced, so its other tolerances reuse the compiled code). float32 runs below its
 resolution are refused by jamjax at set-up; the refusal message is recorded. All pairs
 ("dense") costs O(N²) per step, so it is measured at N = 500 only.
 
-    python benchmarks/accuracy_vs_time.py            # N = 2000; ~1 h on the 2-core CI machine
+    python benchmarks/accuracy_vs_time.py            # N = 2000; ~40 min on the 2-core CI machine
     python benchmarks/accuracy_vs_time.py --quick    # N = 500, Π = 10 Pa only
 
 Writes benchmarks/results/accuracy_vs_time.json and docs/figures/accuracy_vs_time.png.
@@ -28,25 +29,34 @@ ROOT = Path(__file__).resolve().parents[1]
 TOLERANCES = [1e-2, 1e-4, 1e-6, 1e-8, 1e-10, 1e-12]
 
 
-def measure(scene, tol, precision, pairs):
+def measure(scene, tol, precision, pairs, twice):
+    """One run; with ``twice`` a second identical one, and compile = first − second. The
+    tolerance is a traced parameter, so the other tolerances of a configuration reuse the
+    compiled code (their compile_s is None)."""
     import jamjax
     import jamjax.observables as obs
 
     s = scene.updated({"run.tolerance": tol, "run.precision": precision, "run.pairs": pairs})
     try:
         t0 = time.perf_counter()
-        jamjax.jam(s, progress=False)
-        first = time.perf_counter() - t0
-        t0 = time.perf_counter()
         p = jamjax.jam(s, progress=False)
-        run = time.perf_counter() - t0
+        first = run = time.perf_counter() - t0
+        if twice:
+            t0 = time.perf_counter()
+            p = jamjax.jam(s, progress=False)
+            run = time.perf_counter() - t0
     except jamjax.SceneError as err:
         return {"tolerance": tol, "precision": precision, "pairs": pairs, "refused": str(err)}
     fit = obs.fit_force_distribution(p)
     return {"tolerance": tol, "precision": precision, "pairs": pairs, "converged": p.converged,
-            "status": p.status, "steps": p.steps, "run_s": run, "compile_s": max(first - run, 0.0),
+            "status": p.status, "steps": p.steps, "run_s": run,
+            "compile_s": max(first - run, 0.0) if twice else None,
             "phi": obs.volume_fraction(p), "Z": obs.coordination(p),
             "P_Pa": obs.pressure(p) * p.units.pressure_Pa, "n": fit.n}
+
+
+def _opt(x):
+    return "shared" if x is None else f"{x:.1f}"
 
 
 def main():
@@ -67,15 +77,15 @@ def main():
         scene = jamjax.Scene.preset("bidisperse").updated({"particles.n": n, "state.pressure_Pa": P})
         rows = []
         for precision, pairs in configs:
-            for tol in TOLERANCES:
-                r = measure(scene, tol, precision, pairs)
+            for k, tol in enumerate(TOLERANCES):
+                r = measure(scene, tol, precision, pairs, twice=k == 0)
                 r["pressure_Pa"] = P
                 rows.append(r)
         if not args.quick and P == 10.0:  # all pairs, at N = 500
             small = scene.updated({"particles.n": 500})
             for pairs in ("dense", "cell_list"):
-                for tol in TOLERANCES[:4]:
-                    r = measure(small, tol, "float64", pairs)
+                for k, tol in enumerate(TOLERANCES[:4]):
+                    r = measure(small, tol, "float64", pairs, twice=k == 0)
                     r.update(pressure_Pa=P, n_particles=500)
                     rows.append(r)
         ok = [r for r in rows if "refused" not in r and r["converged"] and r.get("n_particles") is None
@@ -93,7 +103,7 @@ def main():
                 r[f"err_{k}"] = abs(r[k] - ref[k])
             r["err_P"] = abs(r["P_Pa"] / ref["P_Pa"] - 1)
             print(f"{r['precision']:>8} {r['pairs']:>9} {r.get('n_particles', n):>5} {r['tolerance']:>7.0e} "
-                  f"{r['steps']:>7} {r['run_s']:>7.1f} {r['compile_s']:>9.1f} {r['err_phi']:>8.1e} "
+                  f"{r['steps']:>7} {r['run_s']:>7.1f} {_opt(r['compile_s']):>9} {r['err_phi']:>8.1e} "
                   f"{r['err_Z']:>7.1e} {r['err_P']:>8.1e} {r['err_n']:>7.1e}  {r['status'][:40]}", flush=True)
         out["runs"] += rows
     (ROOT / "benchmarks" / "results" / ("accuracy_vs_time_quick.json" if args.quick

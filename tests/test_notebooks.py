@@ -24,6 +24,7 @@ SMALL = {
                                 "JAMJAX_NB_PRESSURES": "30,1000"},
     "03_force_law_inference.ipynb": {"JAMJAX_NB_N": "64", "JAMJAX_NB_REPLICAS": "2",
                                      "JAMJAX_NB_SCAN": "3"},
+    "04_accuracy_vs_time.ipynb": {"JAMJAX_NB_N": "64"},
     "05_theory.ipynb": {"JAMJAX_NB_N": "64", "JAMJAX_NB_POPULATION": "5000",
                         "JAMJAX_NB_SWEEPS": "40"},
 }
@@ -78,6 +79,8 @@ def test_notebook_runs(name, tmp_path, monkeypatch):
     if name == "02_pressure_sweep.ipynb":
         assert "all 8 packings converged" in text
         assert text.count("PASS") + text.count("CHECK") >= 10
+    if name == "04_accuracy_vs_time.ipynb":
+        assert "float32 refused" in text and "below what float32" in text
     if name == "05_theory.ipynb":
         assert "PASS   N = 4: the claim holds" in text
         assert "PASS   N = 4: population dynamics gives n = 1/2" in text
