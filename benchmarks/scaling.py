@@ -8,6 +8,8 @@
 * Steps to converge against p̂ = 1e-6 … 1e-1 at N = 500 (3 seeds).
 
     python benchmarks/scaling.py                 # ~30 min on the 2-core CI machine
+    (time per step from runs capped at --cap steps at every N; runs to convergence up to
+    --converge-max-n)
     python benchmarks/scaling.py --quick         # N up to 4000, 1 seed
 
 Writes benchmarks/results/scaling.json and docs/figures/scaling.png.
@@ -36,30 +38,60 @@ def timed(scene, seed):
     return p, time.perf_counter() - t0
 
 
+def per_step(scene, seed, steps):
+    """Time per step of the first ``steps`` steps from the random start, set-up excluded:
+    t(run capped at ``steps``) − t(run capped at 1 step), each timed on a repeat of itself (an
+    identical run, so it compiles nothing), over steps − 1. The same cap at every N, so the
+    exponent compares like with like; list rebuilds in those steps are included."""
+    import jamjax
+
+    out = []
+    for cap in (1, steps):
+        s = scene.updated({"run.max_steps": cap})
+        jamjax.jam(s, seed, progress=False)
+        t0 = time.perf_counter()
+        p = jamjax.jam(s, seed, progress=False)
+        out.append((p.steps, time.perf_counter() - t0))
+    (s1, t1), (s2, t2) = out
+    return s2 - s1, t2 - t1
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--cap", type=int, default=3000, help="steps of the per-step timing runs")
+    ap.add_argument("--converge-max-n", type=int, default=8000,
+                    help="largest N that is also run to convergence")
     args = ap.parse_args()
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
+    import warnings
+
     import jamjax
 
+    warnings.simplefilter("ignore", jamjax.JamWarning)   # the capped runs stop at the cap
     sizes = [500, 1000, 2000, 4000] if args.quick else [500, 1000, 2000, 4000, 8000, 16000, 32000]
     machine = f"{platform.machine()}, {os.cpu_count()} CPUs, {platform.system()}, one core"
-    print(f"# machine: {machine}")
+    print(f"# machine: {machine}; time per step over the first {args.cap} steps (set-up excluded); runs to "
+          f"convergence up to N = {args.converge_max_n}")
     base = jamjax.Scene.preset("bidisperse")
     rows = []
-    print(f"{'N':>6} {'mode':>12} {'steps':>7} {'run s':>8} {'ms/step':>8} {'us/step/N':>10} {'conv':>5}")
+    print(f"{'N':>6} {'mode':>12} {'ms/step':>8} {'us/step/N':>10} {'conv steps':>10} {'conv s':>8} {'conv':>5}")
     for n in sizes:
         for mode, over in (("phi=0.66", {"state.volume_fraction": 0.66}),
                            ("Pi=10Pa", {"state.pressure_Pa": 10.0})):
             scene = base.updated({"particles.n": n, **over})
-            p, t = timed(scene, 0)
-            row = {"n": n, "mode": mode, "steps": p.steps, "run_s": t, "ms_per_step": 1e3 * t / p.steps,
-                   "converged": p.converged}
+            dsteps, t = per_step(scene, 0, args.cap)
+            row = {"n": n, "mode": mode, "marginal_steps": dsteps, "marginal_s": t,
+                   "ms_per_step": 1e3 * t / dsteps}
+            if n <= args.converge_max_n:
+                q, tc = timed(scene, 0)
+                row.update(steps=q.steps, run_s=tc, converged=q.converged,
+                           ms_per_step_converge=1e3 * tc / q.steps)
             rows.append(row)
-            print(f"{n:>6} {mode:>12} {p.steps:>7} {t:>8.2f} {row['ms_per_step']:>8.3f} "
-                  f"{1e6 * t / p.steps / n:>10.4f} {str(p.converged):>5}", flush=True)
+            print(f"{n:>6} {mode:>12} {row['ms_per_step']:>8.3f} {1e6 * t / dsteps / n:>10.4f} "
+                  f"{row.get('steps', '-'):>10} {row.get('run_s', float('nan')):>8.2f} "
+                  f"{str(row.get('converged', '-')):>5}", flush=True)
     fits = {}
     for mode in ("phi=0.66", "Pi=10Pa"):
         r = [x for x in rows if x["mode"] == mode]
@@ -72,9 +104,15 @@ def main():
     print(f"\n{'p_hat':>8} {'median steps':>13} {'steps':>30}")
     for p_hat in pressures:
         scene = base.updated({"particles.n": 500, "state.pressure_Pa": p_hat * 9.8e3})
+        tol = scene.run.tolerance
+        try:
+            jamjax.jam(scene.updated({"run.max_steps": 1}), 0, progress=False)
+        except jamjax.SceneError:          # below float64's resolution at this p̂ and N
+            tol = 1e-7
+            scene = scene.updated({"run.tolerance": tol})
         steps = [jamjax.jam(scene, s, progress=False).steps for s in seeds]
-        prow.append({"p_hat": p_hat, "steps": steps})
-        print(f"{p_hat:>8.0e} {np.median(steps):>13.0f} {str(steps):>30}", flush=True)
+        prow.append({"p_hat": p_hat, "steps": steps, "tolerance": tol})
+        print(f"{p_hat:>8.0e} {np.median(steps):>13.0f} {str(steps):>30}  tol {tol:g}", flush=True)
     out = {"machine": machine, "sizes": rows, "exponent": fits, "pressure": prow}
     (ROOT / "benchmarks" / "results" / ("scaling_quick.json" if args.quick else "scaling.json")).write_text(
         json.dumps(out, indent=1) + "\n")
@@ -89,7 +127,7 @@ def main():
         axes[0].loglog([x["n"] for x in r], [x["ms_per_step"] for x in r], "o-",
                        label=f"{mode}: ∝ N^{fits[mode]:.2f}")
     axes[0].set_xlabel("N")
-    axes[0].set_ylabel("ms per FIRE step (rebuilds included)")
+    axes[0].set_ylabel(f"ms per FIRE step, first {args.cap} steps (rebuilds incl.)")
     axes[0].legend(frameon=False)
     axes[1].loglog([r["p_hat"] for r in prow], [np.median(r["steps"]) for r in prow], "o-")
     axes[1].set_xlabel("p̂ = Π⟨R⟩/σ")
