@@ -3,7 +3,7 @@
 Reads the results of the scripts that produce them (each row names its command):
 benchmarks/results/{core_figures,sweep_figures,theory_population,inference_fits}.json.
 
-    python benchmarks/paper_table.py        # rewrites docs/paper.md (seconds; no simulation)
+    python benchmarks/paper_table.py        # rewrites docs/paper.md and docs/results.md (no simulation)
 """
 
 from __future__ import annotations
@@ -127,5 +127,48 @@ def main():
     print("\n".join(text))
 
 
+def results_page():
+    """docs/results.md: the core presets (core_figures.json), one row per case, mean ± sd over
+    seeds, and the per-seed table."""
+    core = load("core_figures.json")
+    if not core:
+        return
+    stat = lambda xs: (float(sum(xs) / len(xs)),  # noqa: E731
+                       float((sum((x - sum(xs) / len(xs)) ** 2 for x in xs) / max(len(xs) - 1, 1)) ** 0.5))
+    cases = {}
+    for r in core["rows"]:
+        cases.setdefault(r["case"], []).append(r)
+    out = ["# The presets jammed with the default protocol",
+           "",
+           "`python benchmarks/core_figures.py` (each run a separate `jamjax jam` process, pinned to one "
+           f"core, import and compilation included in the wall time; regenerate this page with "
+           f"`python benchmarks/paper_table.py`). Measured on: {core['machine']}. float64, "
+           "run.tolerance = 1e-8 (force residual relative to ⟨f⟩ and |P/Π − 1|).",
+           "",
+           "| case | seeds | converged | φ | Z (no rattlers) | rattlers | n (fit) | tail slope | stress anisotropy | steps (median) | wall s (median) |",
+           "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for case, rs in cases.items():
+        med = lambda k: sorted(r[k] for r in rs)[len(rs) // 2]  # noqa: E731
+        out.append(f"| {case} | {len(rs)} | {sum(r['converged'] for r in rs)}/{len(rs)} | "
+                   f"{pm(stat([r['phi'] for r in rs]), 4)} | {pm(stat([r['Z_no_rattlers'] for r in rs]))} | "
+                   f"{pm(stat([r['rattler_fraction'] for r in rs]))} | {pm(stat([r['fit_n'] for r in rs]))} | "
+                   f"{pm(stat([r['tail_slope'] for r in rs]), 2)} | "
+                   f"{pm(stat([r['stress_anisotropy'] for r in rs]))} | {med('steps')} | {med('wall_s'):.0f} |")
+    out += ["", "Per run:", "",
+            "| command | steps | wall s | φ | Z (no rattlers) | \|P/Π − 1\| | max residual | n |",
+            "|---|---|---|---|---|---|---|---|"]
+    for r in core["rows"]:
+        out.append(f"| `{r['command']}` | {r['steps']} | {r['wall_s']:.1f} | {r['phi']:.4f} | "
+                   f"{r['Z_no_rattlers']:.3f} | {abs(r['pressure_Pa'] / r['pressure_target_Pa'] - 1):.1e} | "
+                   f"{r['max_force_residual']:.1e} | {r['fit_n']:.3f} ± {r['fit_n_err']:.3f} |")
+    figs = sorted({r["case"].split()[0] + ("_" + r["case"].split()[1] if len(r["case"].split()) > 1 else "")
+                   for r in core["rows"]})
+    out += ["", "P(f) and force networks of seed 0 (from the same runs):", ""]
+    for f in figs:
+        out += [f"![{f} P(f)](figures/{f}_pf.png)", f"![{f} network](figures/{f}_network.png)", ""]
+    (ROOT / "docs" / "results.md").write_text("\n".join(out) + "\n")
+
+
 if __name__ == "__main__":
     main()
+    results_page()
