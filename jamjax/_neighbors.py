@@ -78,6 +78,7 @@ class PairSearch:
       headroom: the box may shrink to this fraction of its size at allocation before jax-md's
         cell grid is too fine and the lists are reallocated.
       capacity_factor: inner capacity over the pair count at allocation.
+      host_outer: rebuild the outer list with a k-d tree on the host (see ``rebuild_lists``).
     """
 
     method: str
@@ -88,6 +89,7 @@ class PairSearch:
     outer_skin: float = 0.7
     headroom: float = 0.85
     capacity_factor: float = 1.25
+    host_outer: bool = True
 
     @property
     def jaxmd_cutoff(self) -> float:
@@ -149,11 +151,20 @@ class PairSearch:
 
     # ------------------------------------------------------------------ in the loop (jittable)
     def rebuild_lists(self, s, box, radii, pl: PairList) -> PairList:
-        """Rebuild the outer (jax-md) and inner lists of a batch at fixed capacity (Python level,
-        jitted pieces). Clears NEEDS_OUTER; other error bits mean: reallocate."""
+        """Rebuild the outer and inner lists of a batch at fixed capacity (Python level, jitted
+        pieces). Clears NEEDS_OUTER; other error bits mean: reallocate.
+
+        With ``host_outer`` (the default) the outer pairs come from a periodic k-d tree on the
+        host (scipy's cKDTree, ~2 ms at N = 2000) written into the jax-md list's index array;
+        jax-md's own build (``host_outer=False``) costs ~20–40 ms at N = 2000 on this CPU, and a
+        random start needs one every ~40 steps (benchmarks/lammps_peer.py, docs/performance.md).
+        """
         in_r = 0 if jnp.ndim(radii) > 1 else None
         pl = pl._replace(error=pl.error & ~NEEDS_OUTER)
-        pl = _outer_batched(self, s, box, pl)
+        if self.host_outer and self.method != "dense":
+            pl = _outer_host(self, s, box, pl)
+        else:
+            pl = _outer_batched(self, s, box, pl)
         return _prune_batched(self, s, box, radii, pl, in_r)
 
     def margin(self, s, box, ref_s, ref_box, skin):
@@ -244,6 +255,34 @@ def _outer_batched(search, s, box, pl):
     inner = pl.idx, pl.ref_s, pl.ref_box
     pl = _outer_jit(search, s, box, pl._replace(idx=None, ref_s=None, ref_box=None))
     return pl._replace(idx=inner[0], ref_s=inner[1], ref_box=inner[2])
+
+
+def _outer_host(search, s, box, pl):
+    """The outer lists of a batch from a periodic k-d tree: every pair closer than
+    contact_max + outer_skin (the range the margin argument needs), i < j, padded with N. More
+    pairs than the list holds sets ERROR_JAXMD (reallocate)."""
+    from scipy.spatial import cKDTree
+
+    s_np = np.mod(np.asarray(s, np.float64), 1.0)
+    box_np = np.asarray(box, np.float64)
+    B, capacity = s_np.shape[0], pl.nbrs.idx.shape[-1]
+    idx = np.full((B, 2, capacity), search.n, np.int32)
+    err = np.asarray(pl.error).copy()
+    cutoff = search.contact_max + search.outer_skin
+    for b in range(B):
+        x = np.mod(s_np[b] * box_np[b], box_np[b])
+        x = np.where(x >= box_np[b], 0.0, x)       # mod can round up to the box side
+        pairs = cKDTree(x, boxsize=box_np[b]).query_pairs(cutoff, output_type="ndarray")
+        if len(pairs) > capacity:
+            err[b] |= ERROR_JAXMD
+            continue
+        pairs = pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]   # deterministic, and i-ordered
+        idx[b, :, :len(pairs)] = pairs.T
+    s_mod = jnp.mod(s, 1.0)
+    nbrs = pl.nbrs.set(idx=jnp.asarray(idx, pl.nbrs.idx.dtype))
+    return pl._replace(outer_s=s_mod.astype(pl.outer_s.dtype), outer_box=box.astype(pl.outer_box.dtype),
+                       nbrs=nbrs, error=jnp.asarray(err, jnp.int32),
+                       builds=pl.builds.at[:, 1].add(1))
 
 
 @functools.partial(jax.jit, static_argnums=(0,))

@@ -46,6 +46,28 @@ def test_list_equals_all_pairs(system):
     assert_same(list_forces(s[0], box[0], radii, pl), all_pairs_forces(s[0], box[0], radii))
 
 
+def test_host_outer_list_gives_jaxmds_inner_list(system):
+    """The k-d tree outer build (default) and jax-md's build prune to the same inner pairs, in
+    an orthorhombic box after the droplets moved, for each replica of a batch of two."""
+    import dataclasses
+
+    s, box, radii = system
+    s2 = jnp.concatenate([s, jnp.mod(s[::-1] + 0.013, 1.0)])
+    box2 = jnp.concatenate([box, box * jnp.asarray([[0.97, 1.02, 1.0]])])
+    host = PairSearch("cell_list", N, 3, 2.1)
+    pl, _ = host.allocate(s2, box2, radii)
+    moved = jnp.mod(s2 + 0.004 * jax.random.normal(jax.random.PRNGKey(1), s2.shape), 1.0)
+    a = host.rebuild_lists(moved, box2 * 0.99, radii, pl)
+    b = dataclasses.replace(host, host_outer=False).rebuild_lists(moved, box2 * 0.99, radii, pl)
+    assert not np.any(np.asarray(a.error)) and not np.any(np.asarray(b.error))
+    for r in range(2):
+        ia, ib = np.asarray(a.idx[r]), np.asarray(b.idx[r])
+        pairs = lambda x: set(map(tuple, x[:, x[0] < N].T.tolist()))  # noqa: E731
+        assert pairs(ia) == pairs(ib) and len(pairs(ia)) > N
+    assert_same(list_forces(moved[1], box2[1] * 0.99, radii, jax.tree_util.tree_map(lambda x: x[1:], a)),
+                all_pairs_forces(moved[1], box2[1] * 0.99, radii))
+
+
 def test_small_box_change_keeps_the_list_complete(system):
     """A 3 % shrink stays inside the margin: no rebuild is needed and none is asked for."""
     s, box, radii = system
