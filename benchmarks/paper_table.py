@@ -86,11 +86,11 @@ def main():
         aniso = [r["stress_anisotropy"] for r in core["rows"] if r.get("stress_anisotropy") is not None]
         if aniso:
             row("Average stress is isotropic", "isotropic",
-                f"|σ − P·1|/P = {min(aniso):.3f} … {max(aniso):.3f} per packing (N = 2000)",
+                f"‖σ − P·1‖/P = {min(aniso):.3f} … {max(aniso):.3f} per packing (N = 2000)",
                 "python benchmarks/core_figures.py")
         res = [r["max_force_residual"] for r in core["rows"]]
         row("Forces on every droplet balance (the paper's check of its model)", "balanced",
-            f"max_i |Σ_j f_ij|/⟨f⟩ ≤ {max(res):.1e} in every packing", "python benchmarks/core_figures.py")
+            f"max_i ‖Σ_j f_ij‖/⟨f⟩ ≤ {max(res):.1e} in every packing", "python benchmarks/core_figures.py")
     if theory:
         by_n = {r["N"]: r for r in theory.get("results", [])}
         if 4 in by_n:
