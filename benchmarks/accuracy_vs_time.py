@@ -36,8 +36,8 @@ def measure(scene, tol, precision, pairs, twice):
     import jamjax
     import jamjax.observables as obs
 
-    s = scene.updated({"run.tolerance": tol, "run.precision": precision, "run.pairs": pairs})
     try:
+        s = scene.updated({"run.tolerance": tol, "run.precision": precision, "run.pairs": pairs})
         t0 = time.perf_counter()
         p = jamjax.jam(s, progress=False)
         first = run = time.perf_counter() - t0

@@ -17,7 +17,7 @@ import numpy as np
 
 from . import observables as obs
 from ._driver import minimise_batch
-from ._jam import _dtype, _problem, _setup, _to_packing, batch_radii, schedule_of
+from ._jam import _dtype, _problem, _setup, _to_packing, batch_radii, run_protocol, schedule_of
 from ._packing import Packing
 from ._scene import Scene, SceneError, load_scene
 
@@ -114,10 +114,9 @@ def ensemble(scene: Scene | str, keys, *, progress: bool | None = None) -> Ensem
     radii_arg = batch_radii(setups)
     p_hat = [s.units.reduced_pressure(scene.state.pressure_Pa) if scene.fixed_pressure else None
              for s in setups]
-    result = minimise_batch(problem, [schedule_of(scene, p) for p in p_hat],
-                            np.stack([s.s0 for s in setups]), np.stack([s.box0 for s in setups]),
-                            radii_arg, _dtype(scene), label=f"{scene.name} x{len(setups)}",
-                            progress=progress)
+    result = run_protocol(scene, problem, setups, [schedule_of(scene, p) for p in p_hat],
+                          np.stack([s.s0 for s in setups]), np.stack([s.box0 for s in setups]),
+                          radii_arg, label=f"{scene.name} x{len(setups)}", progress=progress)
     wall = time.perf_counter() - t0
     packings = tuple(_to_packing(scene, s, result, b, wall, p_hat[b]) for b, s in enumerate(setups))
     return Ensemble(packings, wall)

@@ -21,7 +21,7 @@ from typing import Callable, NamedTuple
 import jax
 import jax.numpy as jnp
 
-__all__ = ["FireConfig", "FireState", "fire_init", "fire_step"]
+__all__ = ["FireConfig", "FireState", "fire_init", "fire_step", "damped_step"]
 
 tree_map = jax.tree_util.tree_map
 
@@ -106,3 +106,19 @@ def fire_step(state: FireState, force_fn: Callable, dt_max, step_limit: Callable
     v = tree_map(lambda vi, si: si * vi, v, scale)
     F, aux = force_fn(x)
     return FireState(x, v, F, aux, dt, a, n_pos, state.step + 1)
+
+
+def damped_step(state: FireState, force_fn: Callable, dt, step_limit: Callable, mass, drag
+                ) -> FireState:
+    """One step of Newtonian dynamics with a viscous drag −γ v (the ``damped_md`` protocol):
+    semi-implicit Euler with the drag taken implicitly, v ← (v + dt F/m) / (1 + dt γ/m),
+    x ← x + dt v (stable for any γ dt/m), with the same per-step displacement clip as FIRE.
+    ``mass`` and ``drag`` are pytrees like x (per element, broadcastable). FIRE's dt/a/n_pos
+    fields are carried unchanged."""
+    v = tree_map(lambda vi, fi, mi, gi: (vi + dt * fi / mi) / (1.0 + dt * gi / mi),
+                 state.v, state.force, mass, drag)
+    scale = step_limit(tree_map(lambda vi: dt * vi, v))
+    x = tree_map(lambda xi, vi, si: xi + si * dt * vi, state.x, v, scale)
+    v = tree_map(lambda vi, si: si * vi, v, scale)
+    F, aux = force_fn(x)
+    return FireState(x, v, F, aux, state.dt, state.a, state.n_pos, state.step + 1)

@@ -6,6 +6,13 @@ At fixed pressure below p̂ = 1e-2 this is a pressure continuation: jam at p̂ =
 target by at most a factor 10 per stage, each stage warm-started from the last and converged to
 a loose tolerance, the last one to ``run.tolerance``. (Preparation shifts φ_J by up to ~0.01 —
 Chaudhuri, Berthier & Sastry, PRL 104, 165701 (2010) — so results say which protocol made them.)
+
+Protocol ``damped_md`` (the paper's own): Newtonian dynamics of the droplets (mass ρ 4/3 π R³)
+with Stokes drag 6πηR from the continuous phase. From the same random start, strain-controlled
+compress/expand cycles at fixed volume below jamming (φ legs MD_CYCLE, each in MD_LEG_INCREMENTS
+affine increments of MD_LEG_STEPS steps), then the box is released as a damped piston at the
+target Π (the same pressure continuation as FIRE when p̂ < 1e-2) until SPEC's static criteria
+hold. Only this protocol builds the drag and mass terms.
 """
 
 from __future__ import annotations
@@ -35,6 +42,9 @@ STAGE_FACTOR = 10.0           # largest pressure ratio between stages
 STAGE_TOLERANCE = 1e-3        # tolerance of the intermediate stages
 PRINCEN_RANGE = 0.1           # mean δ/R̃ above which A = π R̃ δ is no longer a small deformation
 DENSE_MAX_N = 64              # "auto" uses all pairs up to this N
+MD_CYCLE = (0.55, 0.50, 0.60, 0.55, 0.62)  # damped_md: φ of the fixed-volume strain legs
+MD_LEG_INCREMENTS = 5         # affine box increments per leg
+MD_LEG_STEPS = 400            # damped steps after each increment
 
 
 class JamWarning(UserWarning):
@@ -185,6 +195,63 @@ def schedule_of(scene: Scene, p_hat: float | None, *, continuation: bool = True)
     return Schedule(tuple(stages), alpha, scene.run.max_steps, dt)
 
 
+def md_drag(scene: Scene, setup: _Setup) -> float:
+    """Reduced Stokes drag of a droplet of radius ⟨R⟩: γ̂ = 6πη⟨R⟩ t₀/m₀ with m₀ = ρ 4/3 π ⟨R⟩³
+    and the time unit t₀ = √(m₀/σ) (mass m₀, force σ⟨R⟩, length ⟨R⟩). Water (1 mPa s) and
+    1 µm oil droplets give γ̂ ≈ 2.9, near critical damping of a contact (2√π ≈ 3.5)."""
+    r = setup.units.length_um * 1e-6
+    m0 = scene.material.density_kg_per_m3 * 4.0 / 3.0 * math.pi * r**3
+    return 6.0 * math.pi * scene.material.viscosity_Pa_s * r / math.sqrt(m0 * scene.material.interfacial_tension_N_per_m)
+
+
+def md_dt(alpha: float, pressure: float, r_min: float) -> float:
+    """Time step of damped_md: 0.15 √(m_min/k) (k the contact stiffness at this pressure, as
+    in _dt_max; the lightest droplet has m = r_min³): a droplet with ~12 contacts has
+    ω ≈ √(24 k/m), and symplectic Euler needs dt < 2/ω ≈ 0.4 √(m/k)."""
+    f = max(3.3 * pressure, 1e-12)
+    k = alpha * math.pi * f ** ((alpha - 1.0) / alpha)
+    return 0.15 * math.sqrt(r_min**3 / k)
+
+
+def run_protocol(scene: Scene, problem: Problem, setups, schedules, s0, box0, radii, *,
+                 label: str, progress: bool | None) -> BatchResult:
+    """Minimise a batch with the scene's protocol (``fire``: the schedules as given;
+    ``damped_md``: strain cycles, then the schedules integrated with damped dynamics)."""
+    dtype = _dtype(scene)
+    if scene.run.protocol != "damped_md":
+        return minimise_batch(problem, schedules, s0, box0, radii, dtype, label=label,
+                              progress=progress)
+    import dataclasses
+
+    r_min = float(min(np.min(st.radii) for st in setups))
+    problem = dataclasses.replace(problem, integrator="damped_md", drag=md_drag(scene, setups[0]))
+    schedules = [sc._replace(dt_max=tuple(md_dt(sc.alpha, p if scene.fixed_pressure else 1e-2, r_min)
+                                          for p, _ in sc.stages)) for sc in schedules]
+    s, box = np.asarray(s0, np.float64), np.asarray(box0, np.float64)
+    used = np.zeros(len(schedules), np.int64)
+    legs = []
+    if scene.fixed_pressure:
+        fixed_v = dataclasses.replace(problem, box_dof="none")
+        volume = np.array([np.sum(_sphere_volumes(st.radii, problem.dim)) for st in setups])
+        phi_now = volume / np.prod(box, axis=1)
+        for leg, phi_to in enumerate(MD_CYCLE):
+            before = int(used[0])
+            for phi in np.linspace(phi_now, phi_to, MD_LEG_INCREMENTS + 1)[1:]:
+                box = np.repeat(((volume / phi) ** (1.0 / problem.dim))[:, None], problem.dim, axis=1)
+                leg_sched = [Schedule(((0.0, STAGE_TOLERANCE),), sc.alpha, MD_LEG_STEPS,
+                                      (md_dt(sc.alpha, 1e-2, r_min),)) for sc in schedules]
+                r = minimise_batch(fixed_v, leg_sched, s, box, radii, dtype, label=f"{label} cycle",
+                                   progress=False)
+                s, used = r.s, used + r.steps
+            phi_now = np.full(len(schedules), phi_to)
+            legs.append({"volume_fraction": float(phi_to), "steps": int(used[0]) - before,
+                         "status": "strain leg"})
+    schedules = [sc._replace(max_steps=max(int(sc.max_steps - u), 1)) for sc, u in zip(schedules, used)]
+    result = minimise_batch(problem, schedules, s, box, radii, dtype, label=label, progress=progress)
+    return result._replace(steps=result.steps + used,
+                           history=[legs + list(h) for h in result.history])
+
+
 def batch_radii(setups) -> np.ndarray:
     """The radii argument of a batch: a scalar when every droplet of every replica is equal,
     (N,) when the replicas share radii, else (B, N)."""
@@ -213,9 +280,9 @@ def jam(scene: Scene | str, key=None, *, progress: bool | None = None) -> Packin
     setup = _setup(scene, key)
     problem = _problem(scene, setup)
     p_hat = setup.units.reduced_pressure(scene.state.pressure_Pa) if scene.fixed_pressure else None
-    result = minimise_batch(problem, [schedule_of(scene, p_hat)], setup.s0[None],
-                            setup.box0[None], setup.radii[0] if setup.equal else setup.radii,
-                            _dtype(scene), label=scene.name, progress=progress)
+    result = run_protocol(scene, problem, [setup], [schedule_of(scene, p_hat)], setup.s0[None],
+                          setup.box0[None], setup.radii[0] if setup.equal else setup.radii,
+                          label=scene.name, progress=progress)
     return _to_packing(scene, setup, result, 0, time.perf_counter() - t0, p_hat)
 
 

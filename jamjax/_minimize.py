@@ -30,7 +30,7 @@ import jax
 import jax.numpy as jnp
 
 from ._energy import forces_and_virial
-from ._fire import FireConfig, FireState, fire_init, fire_step
+from ._fire import FireConfig, FireState, damped_step, fire_init, fire_step
 from ._neighbors import NEEDS_OUTER, PairList, PairSearch
 
 __all__ = ["Status", "Params", "Replica", "Problem", "UNJAMMED_FORCE"]
@@ -83,6 +83,8 @@ class Problem:
     search: PairSearch
     box_mass: float = 0.35       # c in M = √(c V_ref) (see _mass)
     fire: FireConfig = FireConfig()
+    integrator: str = "fire"     # or "damped_md": Newtonian dynamics with Stokes drag
+    drag: float = 0.0            # damped_md: reduced drag of a droplet of radius ⟨R⟩ (mass 1)
 
     @property
     def n_box(self) -> int:
@@ -187,8 +189,17 @@ class Problem:
         search = self.search
 
         def step_one(rep: Replica, params: Params, idx):
-            new = fire_step(rep.fire, self.force_fn(params, rep.box_ref, idx), params.dt_max,
-                            self.step_limit(rep.box_ref), self.fire)
+            if self.integrator == "damped_md":
+                # mass ∝ R³ and Stokes drag ∝ R per droplet (reduced: ⟨R⟩ has mass 1); the
+                # box coordinate is a piston of unit mass and the same drag
+                r = params.radii[..., None] if jnp.ndim(params.radii) else params.radii
+                mass = {"pos": r**3, "box": jnp.ones((), rep.box_ref.dtype)}
+                drag = {"pos": self.drag * r, "box": jnp.asarray(self.drag, rep.box_ref.dtype)}
+                new = damped_step(rep.fire, self.force_fn(params, rep.box_ref, idx), params.dt_max,
+                                  self.step_limit(rep.box_ref), mass, drag)
+            else:
+                new = fire_step(rep.fire, self.force_fn(params, rep.box_ref, idx), params.dt_max,
+                                self.step_limit(rep.box_ref), self.fire)
             running = rep.status == Status.RUNNING
             return rep._replace(fire=jax.tree_util.tree_map(
                 lambda a, b: jnp.where(running, a, b), new, rep.fire))

@@ -49,7 +49,7 @@ PRECISIONS = ("float64", "float32")
 # Smallest relative force residual each precision reaches reliably (measured with
 # benchmarks/precision_floor.py: float32 stalls at max|F|/<f> ~ 1e-6..1e-5, float64 at ~1e-14).
 PRECISION_FLOOR = {"float64": 1e-13, "float32": 1e-5}
-PROTOCOLS = ("fire",)
+PROTOCOLS = ("fire", "damped_md")
 PAIR_METHODS = ("auto", "cell_list", "dense")
 BOXES = ("isotropic", "orthorhombic")
 GSD_MODES = ("final", "none")
@@ -216,10 +216,14 @@ class Particles:
 
 @dataclasses.dataclass(frozen=True)
 class Material:
-    """Interfacial tension σ (N/m) and force-law exponent α (f = σ R̃ (A/R̃²)^α; Princen α = 1)."""
+    """Interfacial tension σ (N/m) and force-law exponent α (f = σ R̃ (A/R̃²)^α; Princen α = 1).
+    The continuous phase's viscosity η (Pa s) and the droplets' density ρ (kg/m³) enter only the
+    ``damped_md`` protocol (Stokes drag 6πηR, mass ρ 4/3 π R³)."""
 
     interfacial_tension_N_per_m: float = 9.8e-3
     alpha: float = 1.0
+    viscosity_Pa_s: float = 1.0e-3
+    density_kg_per_m3: float = 1.0e3
 
     def __post_init__(self):
         object.__setattr__(self, "interfacial_tension_N_per_m", _number(
@@ -227,6 +231,10 @@ class Material:
             what=" (N/m, > 0)"))
         object.__setattr__(self, "alpha", _number("material.alpha", self.alpha, lo=0, hi=10,
                                                   what=" (force-law exponent; Princen = 1)"))
+        object.__setattr__(self, "viscosity_Pa_s", _number(
+            "material.viscosity_Pa_s", self.viscosity_Pa_s, lo=0, what=" (continuous phase, Pa s, > 0)"))
+        object.__setattr__(self, "density_kg_per_m3", _number(
+            "material.density_kg_per_m3", self.density_kg_per_m3, lo=0, what=" (droplets, kg/m³, > 0)"))
 
 
 @dataclasses.dataclass(frozen=True)

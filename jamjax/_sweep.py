@@ -136,7 +136,8 @@ def point_id(k: int, point: dict[str, Any]) -> str:
 
 def _static_key(scene: Scene) -> tuple:
     return (scene.particles.n, scene.run.dimension, scene.fixed_pressure, scene.state.box,
-            scene.run.pairs, scene.run.precision, scene.particles.distribution == "monodisperse")
+            scene.run.pairs, scene.run.precision, scene.particles.distribution == "monodisperse",
+            scene.run.protocol, scene.material.viscosity_Pa_s, scene.material.density_kg_per_m3)
 
 
 def plan(spec: SweepSpec) -> list[list[int]]:
@@ -157,8 +158,7 @@ def run_batch(spec_dict: dict, base_dir: str, point_indices: list[int], out: str
     """Minimise the replicas of some points in one batch and write the missing point
     directories. Returns the ids written. Runs in the caller's process or on a worker."""
     from . import _io, _plot
-    from ._driver import minimise_batch
-    from ._jam import _dtype, _problem, _setup, _to_packing, batch_radii, schedule_of
+    from ._jam import _problem, _setup, _to_packing, batch_radii, run_protocol, schedule_of
 
     _pin_worker()
     spec = _spec_from_dict(spec_dict, base_dir)
@@ -172,10 +172,10 @@ def run_batch(spec_dict: dict, base_dir: str, point_indices: list[int], out: str
              for (_, sc, _), s in zip(jobs, setups)]
     import time
     t0 = time.perf_counter()
-    result = minimise_batch(problem, [schedule_of(sc, p) for (_, sc, _), p in zip(jobs, p_hat)],
-                            np.stack([s.s0 for s in setups]), np.stack([s.box0 for s in setups]),
-                            radii_arg, _dtype(scenes[0]), label=f"batch of {len(jobs)}",
-                            progress=progress)
+    result = run_protocol(scenes[0], problem, setups,
+                          [schedule_of(sc, p) for (_, sc, _), p in zip(jobs, p_hat)],
+                          np.stack([s.s0 for s in setups]), np.stack([s.box0 for s in setups]),
+                          radii_arg, label=f"batch of {len(jobs)}", progress=progress)
     wall = time.perf_counter() - t0
     written = []
     root = Path(out) / "points"
