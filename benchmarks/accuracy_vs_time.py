@@ -62,7 +62,12 @@ def _opt(x):
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--replot", action="store_true", help="redraw the figure from the JSON")
     args = ap.parse_args()
+    if args.replot:
+        out = json.loads((ROOT / "benchmarks" / "results" / "accuracy_vs_time.json").read_text())
+        plot(out, sorted({r["pressure_Pa"] for r in out["runs"]}), out["n"], out["machine"])
+        return
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
     import jamjax
@@ -91,6 +96,9 @@ def main():
         ok = [r for r in rows if "refused" not in r and r["converged"] and r.get("n_particles") is None
               and r["precision"] == "float64"]
         ref = min(ok, key=lambda r: r["tolerance"])
+        # the N = 500 rows (all pairs against the list) have their own reference: the list at 1e-8
+        small_ref = [r for r in rows if r.get("n_particles") == 500 and r["pairs"] == "cell_list"
+                     and r["tolerance"] == TOLERANCES[3] and "refused" not in r]
         print(f"\nΠ = {P:g} Pa; reference: float64 tol {ref['tolerance']:g}")
         print(f"{'prec':>8} {'pairs':>9} {'N':>5} {'tol':>7} {'steps':>7} {'run s':>7} {'compile s':>9} "
               f"{'|dphi|':>8} {'|dZ|':>7} {'|dP/P|':>8} {'|dn|':>7}  status")
@@ -99,21 +107,29 @@ def main():
                 print(f"{r['precision']:>8} {r['pairs']:>9} {r.get('n_particles', n):>5} {r['tolerance']:>7.0e}  "
                       f"refused: {r['refused']}")
                 continue
+            base = small_ref[0] if r.get("n_particles") == 500 and small_ref else ref
             for k in ("phi", "Z", "n"):
-                r[f"err_{k}"] = abs(r[k] - ref[k])
-            r["err_P"] = abs(r["P_Pa"] / ref["P_Pa"] - 1)
+                r[f"err_{k}"] = abs(r[k] - base[k])
+            r["err_P"] = abs(r["P_Pa"] / base["P_Pa"] - 1)
             print(f"{r['precision']:>8} {r['pairs']:>9} {r.get('n_particles', n):>5} {r['tolerance']:>7.0e} "
                   f"{r['steps']:>7} {r['run_s']:>7.1f} {_opt(r['compile_s']):>9} {r['err_phi']:>8.1e} "
                   f"{r['err_Z']:>7.1e} {r['err_P']:>8.1e} {r['err_n']:>7.1e}  {r['status'][:40]}", flush=True)
         out["runs"] += rows
     (ROOT / "benchmarks" / "results" / ("accuracy_vs_time_quick.json" if args.quick
                                         else "accuracy_vs_time.json")).write_text(json.dumps(out, indent=1) + "\n")
+    plot(out, pressures, n, machine)
+
+
+def plot(out, pressures, n, machine):
+    """Error of φ, Z, P and n against run time, one curve per Π and precision, each point
+    labelled with its tolerance."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import LogLocator, NullFormatter
 
-    fig, axes = plt.subplots(1, 4, figsize=(15, 3.8), constrained_layout=True)
+    fig, axes = plt.subplots(1, 4, figsize=(16, 4.2), constrained_layout=True)
     for ax, key in zip(axes, ("err_phi", "err_Z", "err_P", "err_n")):
         for P in pressures:
             for precision in ("float64", "float32"):
@@ -123,10 +139,16 @@ def main():
                     ax.loglog([r["run_s"] for r in rs], [r[key] for r in rs],
                               "o-" if precision == "float64" else "s--",
                               label=f"{P:g} Pa, {precision}")
+                    for r in rs:
+                        ax.annotate(f"{r['tolerance']:.0e}", (r["run_s"], r[key]), fontsize=6,
+                                    xytext=(3, 2), textcoords="offset points")
+        ax.xaxis.set_major_locator(LogLocator(base=10))
+        ax.xaxis.set_minor_formatter(NullFormatter())
         ax.set_xlabel("run time (s, compile excluded)")
         ax.set_ylabel(key.replace("err_", "error of "))
     axes[0].legend(frameon=False, fontsize=8)
-    fig.suptitle(f"bidisperse N = {n}: error against the reference vs time ({machine})", fontsize=9)
+    fig.suptitle(f"bidisperse N = {n}: error against the tightest converged run vs time; points "
+                 f"labelled by tolerance ({machine})", fontsize=9)
     fig.savefig(ROOT / "docs" / "figures" / "accuracy_vs_time.png", dpi=150)
 
 
