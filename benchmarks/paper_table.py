@@ -35,6 +35,7 @@ def main():
     sweep = load("sweep_figures.json")
     theory = load("theory_population.json")
     fits = load("inference_fits.json")
+    md = load("damped_md.json")
     rows = []
 
     def row(claim, paper, ours, command):
@@ -82,6 +83,15 @@ def main():
                      else "polydisperse: P(f) loses its exponential tail at high Π")
             row(claim, "qualitative", f"pooled fit n and tail depletion (observed / fitted-Gamma count "
                 f"above 3⟨f⟩; 1 = exponential tail): {tail}", "python benchmarks/sweep_figures.py")
+    if md:
+        f, d = md["summary"]["fire"], md["summary"]["damped_md"]
+        row("Simulation protocol: MD with viscous drag, compress/expand cycles, then the target stress",
+            "as stated (φ, Z not tabulated per protocol)",
+            f"`run.protocol = \"damped_md\"`, bidisperse N = {md['n']}, {md['pressure_Pa']:g} Pa, "
+            f"{len(md['rows']) // 2} seeds: φ = {pm(d['phi'], 4)}, Z = {pm(d['Z_no_rattlers'])}, "
+            f"n = {pm(d['n'], 2)}; FIRE from the same starts φ = {pm(f['phi'], 4)}, "
+            f"Z = {pm(f['Z_no_rattlers'])}, n = {pm(f['n'], 2)} ({d['steps'][0] / f['steps'][0]:.0f}x the steps)",
+            "python benchmarks/damped_md.py")
     if core:
         aniso = [r["stress_anisotropy"] for r in core["rows"] if r.get("stress_anisotropy") is not None]
         if aniso:
@@ -119,7 +129,7 @@ def main():
             "what jamjax measures, and the command that produced it (regenerate this page with "
             "`python benchmarks/paper_table.py`).",
             ""]
-    machines = {d["machine"] for d in (core, sweep, fits) if d and "machine" in d}
+    machines = {d["machine"] for d in (core, sweep, fits, md) if d and "machine" in d}
     if machines:
         text += [f"Measured on: {'; '.join(sorted(machines))}.", ""]
     text += ["| statement | paper | jamjax | command |", "|---|---|---|---|", *rows, ""]
