@@ -72,7 +72,7 @@ def main():
                 "python benchmarks/sweep_figures.py")
             row(f"{preset}: near jamming φ ≈ 0.64 and ⟨N⟩ ≈ 6", "φ ≈ 0.64, Z ≈ 6",
                 f"Π = {lo['pressure_Pa']:g} Pa: φ = {pm(lo['phi'])}, Z = {pm(lo['Z_no_rattlers'])} "
-                f"(rattlers removed; {sweep['seeds']} seeds, N = {sweep['n']})",
+                f"(rattlers removed; {sweep['presets'][preset].get('seeds', sweep['seeds'])} seeds, N = {sweep['n']})",
                 "python benchmarks/sweep_figures.py")
             row(f"{preset}: Z rises with Π", "Z > 6 at high Π",
                 f"Π = {hi['pressure_Pa']:g} Pa: Z = {pm(hi['Z_no_rattlers'])}",

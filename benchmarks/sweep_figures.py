@@ -87,14 +87,23 @@ def main():
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--out", type=Path, default=None, help="keep the sweep directories here")
     ap.add_argument("--skip-throughput", action="store_true")
+    ap.add_argument("--presets", default=",".join(PRESETS),
+                    help="run these presets only; the others are kept from the existing JSON")
     args = ap.parse_args()
+    run_presets = [p for p in args.presets.split(",") if p]
     pressures = [float(x) for x in args.pressures.split(",")]
     base = args.out or Path(tempfile.mkdtemp())
     base.mkdir(parents=True, exist_ok=True)
     machine = f"{platform.machine()}, {os.cpu_count()} CPUs, {platform.system()}"
     print(f"# machine: {machine}; N = {args.n}, {args.seeds} seeds, {args.workers} worker processes")
+    name = "sweep_figures.json" if args.n == 2000 else f"sweep_figures_n{args.n}.json"
+    previous = ROOT / "benchmarks" / "results" / name
     result = {"machine": machine, "n": args.n, "seeds": args.seeds, "presets": {}}
-    for preset in PRESETS:
+    if set(run_presets) != set(PRESETS) and previous.exists():
+        result = json.loads(previous.read_text())
+        for entry in result["presets"].values():
+            entry.setdefault("seeds", result.get("seeds"))
+    for preset in run_presets:
         out = base / preset
         wall = run_sweep(preset, args.n, args.seeds, pressures, out, args.workers)
         with open(out / "results.csv") as fh:
@@ -124,14 +133,13 @@ def main():
                   f"{entry['pooled_fit_n'][0]:>7.3f}±{entry['pooled_fit_n'][1]:.3f} "
                   f"{entry['tail_depletion']:>6.2f} {int(np.median(entry['steps'])):>14} "
                   f"{entry['converged']}/{entry['replicas']}", flush=True)
-        result["presets"][preset] = {"wall_s": wall, "points": points}
+        result["presets"][preset] = {"wall_s": wall, "points": points, "seeds": args.seeds}
     if not args.skip_throughput:
         tp = throughput(args.n, args.seeds, 10.0)
         result["throughput"] = tp
         print(f"\nthroughput, bidisperse N = {args.n}, {args.seeds} seeds at 10 Pa, one process: "
               f"ensemble {tp['ensemble_packings_per_s']:.4f}/s, loop {tp['loop_packings_per_s']:.4f}/s, "
               f"ratio {tp['ratio_ensemble_over_loop']:.2f}")
-    name = "sweep_figures.json" if args.n == 2000 else f"sweep_figures_n{args.n}.json"
     (ROOT / "benchmarks" / "results" / name).write_text(json.dumps(result, indent=1) + "\n")
     plot(result, pressures)
 
@@ -151,7 +159,8 @@ def plot(result, pressures):
         ax.set_ylim(1e-4, 2)
         ax.set_xlabel(r"$f/\langle f\rangle$")
         ax.set_ylabel("P(f)")
-        ax.set_title(f"{preset}, N = {result['n']}, {result['seeds']} seeds pooled")
+        seeds = result["presets"][preset].get("seeds", result["seeds"])
+        ax.set_title(f"{preset}, N = {result['n']}, {seeds} seeds pooled")
         ax.legend(frameon=False, fontsize=8)
     fig.savefig(ROOT / "docs" / "figures" / "sweep_pf.png", dpi=150)
     fig, axes = plt.subplots(1, 3, figsize=(13, 3.8), constrained_layout=True)

@@ -20,6 +20,13 @@ if not _os.environ.get("JAMJAX_KEEP_XLA_FLAGS"):
     if "xla_cpu_experimental_ynn_fusion_type" not in _flags:
         _os.environ["XLA_FLAGS"] = (_flags + " --xla_cpu_experimental_ynn_fusion_type=").strip()
 
+# JAMJAX_CPU_DEVICES=k exposes k XLA host devices (jamjax.ensemble(..., devices=k) shards the
+# replica axis over them); it must be set before JAX initialises its backend.
+_cpu_devices = _os.environ.get("JAMJAX_CPU_DEVICES")
+if _cpu_devices and "xla_force_host_platform_device_count" not in _os.environ.get("XLA_FLAGS", ""):
+    _os.environ["XLA_FLAGS"] = (_os.environ.get("XLA_FLAGS", "")
+                                + f" --xla_force_host_platform_device_count={int(_cpu_devices)}").strip()
+
 import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)

@@ -95,12 +95,41 @@ class Ensemble(Sequence):
         return rows
 
 
-def ensemble(scene: Scene | str, keys, *, progress: bool | None = None) -> Ensemble:
+def _devices(devices) -> list:
+    """None → [the default device]; an int k → the first k local devices; or a list."""
+    if devices is None:
+        return [None]
+    if isinstance(devices, (int, np.integer)):
+        local = jax.local_devices()
+        if not 1 <= devices <= len(local):
+            raise SceneError(
+                f"devices = {devices}: this process has {len(local)} local device(s); on CPU, set "
+                f"JAMJAX_CPU_DEVICES={devices} before importing jamjax to get {devices}")
+        return local[:devices]
+    return list(devices)
+
+
+def _concat_results(parts):
+    """One BatchResult from per-device BatchResults, in replica order."""
+    from ._driver import BatchResult
+
+    arrays = [np.concatenate([getattr(r, f) for r in parts]) for f in BatchResult._fields[:-1]]
+    return BatchResult(*arrays, [h for r in parts for h in r.history])
+
+
+def ensemble(scene: Scene | str, keys, *, progress: bool | None = None, devices=None) -> Ensemble:
     """Jam ``len(keys)`` replicas of ``scene`` together (one vmapped minimisation).
 
     ``keys``: an int B (seeds ``run.seed`` …), a sequence of int seeds, or PRNG keys. Replicas
     with random radii (gaussian, file) each get their own; the reduced pressure p̂ = Π⟨R⟩/σ is then
     per replica, since ⟨R⟩ is.
+
+    ``devices`` (an int k or a list of jax devices) splits the replica axis into k contiguous
+    shards, one vmapped minimisation per device, driven concurrently from k threads. On CPU the
+    host is one device unless ``JAMJAX_CPU_DEVICES=k`` is set before jamjax is imported (XLA's
+    ``--xla_force_host_platform_device_count``); a process pinned to one core gains nothing.
+    A shard is a smaller batch, so results agree with the unsharded run to rounding only (the
+    descent then drifts apart slightly: the same kind of packing, not the same bits).
 
     Example::
 
@@ -111,12 +140,31 @@ def ensemble(scene: Scene | str, keys, *, progress: bool | None = None) -> Ensem
     t0 = time.perf_counter()
     setups = [_setup(scene, k) for k in replica_keys(scene, keys)]
     problem = _problem(scene, *setups)
-    radii_arg = batch_radii(setups)
     p_hat = [s.units.reduced_pressure(scene.state.pressure_Pa) if scene.fixed_pressure else None
              for s in setups]
-    result = run_protocol(scene, problem, setups, [schedule_of(scene, p) for p in p_hat],
-                          np.stack([s.s0 for s in setups]), np.stack([s.box0 for s in setups]),
-                          radii_arg, label=f"{scene.name} x{len(setups)}", progress=progress)
+    devs = _devices(devices)
+    schedules = [schedule_of(scene, p) for p in p_hat]
+
+    def run(idx, device, show):
+        sub = [setups[i] for i in idx]
+        args = (scene, problem, sub, [schedules[i] for i in idx], np.stack([s.s0 for s in sub]),
+                np.stack([s.box0 for s in sub]), batch_radii(sub))
+        label = f"{scene.name} x{len(sub)}" + (f" on {device}" if device is not None else "")
+        if device is None:
+            return run_protocol(*args, label=label, progress=show)
+        with jax.default_device(device):
+            return run_protocol(*args, label=label, progress=show)
+
+    if len(devs) == 1:
+        result = run(list(range(len(setups))), devs[0], progress)
+    else:
+        from concurrent.futures import ThreadPoolExecutor
+
+        shards = [list(map(int, c)) for c in np.array_split(np.arange(len(setups)), len(devs)) if len(c)]
+        with ThreadPoolExecutor(len(shards)) as pool:
+            futures = [pool.submit(run, idx, dev, progress if k == 0 else False)
+                       for k, (idx, dev) in enumerate(zip(shards, devs))]
+            result = _concat_results([f.result() for f in futures])
     wall = time.perf_counter() - t0
     packings = tuple(_to_packing(scene, s, result, b, wall, p_hat[b]) for b, s in enumerate(setups))
     return Ensemble(packings, wall)
