@@ -18,6 +18,8 @@ import json
 import multiprocessing as mp
 import os
 import platform
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -64,6 +66,23 @@ def _loop_seconds(n, seeds, core=0, queue=None):
     return t, ok
 
 
+def _devices_seconds(n, seeds, devices):
+    """One process on all cores with ``devices`` XLA host devices, replica axis split over them
+    (jamjax.ensemble(..., devices=k)); a warm-up call first."""
+    code = (f"import time, jamjax\n"
+            f"sc = jamjax.Scene.preset('bidisperse').updated({{'particles.n': {n}, "
+            f"'state.pressure_Pa': {PRESSURE}}})\n"
+            f"jamjax.ensemble(sc, {list(seeds)}, progress=False, devices={devices})\n"
+            f"t = time.perf_counter(); e = jamjax.ensemble(sc, {list(seeds)}, progress=False, "
+            f"devices={devices})\n"
+            f"print(time.perf_counter() - t, int(e.converged.sum()))\n")
+    env = dict(os.environ, JAMJAX_CPU_DEVICES=str(devices))
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                         check=True)
+    t, ok = out.stdout.split()[-2:]
+    return float(t), int(ok)
+
+
 def _in_processes(fn, n, seeds, cores):
     """Split the seeds over processes pinned to different cores; wall time of the whole."""
     ctx = mp.get_context("spawn")
@@ -83,10 +102,25 @@ def _in_processes(fn, n, seeds, cores):
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--devices-only", action="store_true",
+                    help="measure only the two-host-device split, merged into the existing JSON")
     args = ap.parse_args()
     cases = [(256, 16), (2000, 2)] if args.quick else [(256, 64), (2000, 8)]
     machine = f"{platform.machine()}, {os.cpu_count()} CPUs, {platform.system()}"
     print(f"# machine: {machine}; bidisperse at {PRESSURE:g} Pa; compile excluded")
+    name = "ensembles_quick.json" if args.quick else "ensembles.json"
+    if args.devices_only:
+        data = json.loads((ROOT / "benchmarks" / "results" / name).read_text())
+        for row in data["rows"]:
+            t_dev, ok_d = _devices_seconds(row["n"], list(range(row["replicas"])), 2)
+            row.update(two_devices_s=t_dev, two_devices_over_one=row["ensemble_s"] / t_dev,
+                       two_devices_converged=ok_d)
+            print(f"N = {row['n']:>5} x {row['replicas']:>3}: two XLA host devices (one process, "
+                  f"replica axis split) {row['replicas'] / t_dev:.3f} packings/s "
+                  f"({row['two_devices_over_one']:.2f} x the one-core ensemble); converged {ok_d}",
+                  flush=True)
+        (ROOT / "benchmarks" / "results" / name).write_text(json.dumps(data, indent=1) + "\n")
+        return
     rows = []
     for n, b in cases:
         seeds = list(range(b))
@@ -101,7 +135,7 @@ def main():
               f"(vmap/loop = {row['ensemble_over_loop']:.2f}); two cores (two processes, half the "
               f"replicas each) {b / t_two:.3f}/s ({row['two_over_one']:.2f} x one core); "
               f"converged {ok_e}/{ok_l}/{ok_2} of {b}", flush=True)
-    (ROOT / "benchmarks" / "results" / ("ensembles_quick.json" if args.quick else "ensembles.json")).write_text(
+    (ROOT / "benchmarks" / "results" / name).write_text(
         json.dumps({"machine": machine, "pressure_Pa": PRESSURE, "rows": rows}, indent=1) + "\n")
 
 
