@@ -143,8 +143,9 @@ def results_page():
     core = load("core_figures.json")
     if not core:
         return
-    stat = lambda xs: (float(sum(xs) / len(xs)),  # noqa: E731
-                       float((sum((x - sum(xs) / len(xs)) ** 2 for x in xs) / max(len(xs) - 1, 1)) ** 0.5))
+    import numpy as np
+
+    stat = lambda xs: (float(np.mean(xs)), float(np.std(xs, ddof=1)) if len(xs) > 1 else None)  # noqa: E731
     cases = {}
     for r in core["rows"]:
         cases.setdefault(r["case"], []).append(r)

@@ -17,6 +17,7 @@ hold. Only this protocol builds the drag and mass terms.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 import time
@@ -221,8 +222,6 @@ def run_protocol(scene: Scene, problem: Problem, setups, schedules, s0, box0, ra
     if scene.run.protocol != "damped_md":
         return minimise_batch(problem, schedules, s0, box0, radii, dtype, label=label,
                               progress=progress)
-    import dataclasses
-
     r_min = float(min(np.min(st.radii) for st in setups))
     problem = dataclasses.replace(problem, integrator="damped_md", drag=md_drag(scene, setups[0]))
     schedules = [sc._replace(dt_max=tuple(md_dt(sc.alpha, p if scene.fixed_pressure else 1e-2, r_min)
@@ -234,12 +233,12 @@ def run_protocol(scene: Scene, problem: Problem, setups, schedules, s0, box0, ra
         fixed_v = dataclasses.replace(problem, box_dof="none")
         volume = np.array([np.sum(_sphere_volumes(st.radii, problem.dim)) for st in setups])
         phi_now = volume / np.prod(box, axis=1)
-        for leg, phi_to in enumerate(MD_CYCLE):
+        leg_sched = [Schedule(((0.0, STAGE_TOLERANCE),), sc.alpha, MD_LEG_STEPS,
+                              (md_dt(sc.alpha, 1e-2, r_min),)) for sc in schedules]
+        for phi_to in MD_CYCLE:
             before = int(used[0])
             for phi in np.linspace(phi_now, phi_to, MD_LEG_INCREMENTS + 1)[1:]:
                 box = np.repeat(((volume / phi) ** (1.0 / problem.dim))[:, None], problem.dim, axis=1)
-                leg_sched = [Schedule(((0.0, STAGE_TOLERANCE),), sc.alpha, MD_LEG_STEPS,
-                                      (md_dt(sc.alpha, 1e-2, r_min),)) for sc in schedules]
                 r = minimise_batch(fixed_v, leg_sched, s, box, radii, dtype, label=f"{label} cycle",
                                    progress=False)
                 s, used = r.s, used + r.steps
