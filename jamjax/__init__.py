@@ -31,7 +31,7 @@ import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 
-from . import observables  # noqa: E402
+from . import column, observables  # noqa: E402
 from ._ensemble import Ensemble, ensemble  # noqa: E402
 from ._jam import JamWarning, jam, relax, sample_radii_um  # noqa: E402
 from ._packing import Contacts, Packing, find_contacts, packing_from_positions  # noqa: E402
@@ -74,4 +74,5 @@ __all__ = [
     "JamWarning",
     "sample_radii_um",
     "observables",
+    "column",
 ]

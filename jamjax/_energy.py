@@ -37,6 +37,11 @@ __all__ = [
     "energy",
     "ForceResult",
     "forces_and_virial",
+    "ColumnTerms",
+    "column_forces",
+    "wall_force",
+    "wall_overlaps",
+    "sphere_volume",
 ]
 
 
@@ -144,3 +149,56 @@ def forces_and_virial(s, box, radii, alpha, pairs) -> ForceResult:
     virial = jnp.sum(fvec * g.dr, axis=0)
     u = jnp.sum(f * jnp.maximum(g.delta, 0.0)) / (alpha + 1.0)
     return ForceResult(force, virial, u, jnp.sum(f), jnp.sum(touching).astype(s.dtype))
+
+
+# --------------------------------------------------------------------------- a column
+
+
+class ColumnTerms(NamedTuple):
+    """The static description of a column (only a scene with ``state.body_force_g`` has one).
+
+    The last axis (z) is bounded by flat walls at z = 0 and z = ``height``; the periodic box
+    along z is longer than ``height`` by more than a pair cutoff, so no pair interacts across
+    it. Each droplet carries a buoyant weight ``bond`` · v_i towards z = 0 (v_i its volume;
+    ``bond`` = Δρ g ⟨R⟩² / σ, a Bond number, is the weight per unit reduced volume).
+    """
+
+    height: float
+    bond: float
+
+
+def sphere_volume(radii, dim):
+    """Volume (3D) or area (2D) of a droplet of radius R."""
+    return (4.0 / 3.0 * jnp.pi * radii**3) if dim == 3 else jnp.pi * radii**2
+
+
+def wall_overlaps(z, radii, height):
+    """(bottom, top) overlaps of each droplet with its mirror image in the wall: δ = 2 (R − h),
+    h the distance of the centre from the wall (negative when not touching)."""
+    return 2.0 * (radii - z), 2.0 * (radii - (height - z))
+
+
+def wall_force(delta, radii, alpha):
+    """Force of a flat wall on a droplet it indents by δ/2: the contact of the droplet with its
+    mirror image, R̃ = R and A = π R δ = 2π R (δ/2) — the facet on a wall carries the same
+    Laplace pressure as one between two equal droplets."""
+    return pair_force(delta, radii, alpha)
+
+
+def column_forces(s, box, radii, alpha, column: ColumnTerms):
+    """Body force and wall forces of a column: (force (N, d), energy, Σ wall forces, number of
+    wall contacts). Energy: Σ_i w_i z_i + Σ_walls f δ / (2 (α + 1)) (half the mirror pair's)."""
+    n, dim = s.shape
+    r = jnp.broadcast_to(radii, (n,))
+    z = s[:, -1] * box[-1]
+    weight = column.bond * sphere_volume(r, dim)
+    d_bot, d_top = wall_overlaps(z, r, column.height)
+    f_bot = wall_force(d_bot, r, alpha)
+    f_top = wall_force(d_top, r, alpha)
+    fz = f_bot - f_top - weight
+    force = jnp.zeros_like(s).at[:, -1].set(fz)
+    u = (jnp.sum(weight * z)
+         + jnp.sum(f_bot * jnp.maximum(d_bot, 0.0) + f_top * jnp.maximum(d_top, 0.0))
+         / (2.0 * (alpha + 1.0)))
+    n_wall = jnp.sum(f_bot > 0) + jnp.sum(f_top > 0)
+    return force, u, jnp.sum(f_bot) + jnp.sum(f_top), n_wall.astype(s.dtype)

@@ -30,6 +30,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._driver import BatchResult, Schedule, minimise_batch, resolution_floor
+from ._energy import ColumnTerms
 from ._minimize import Problem, Status
 from ._neighbors import PairSearch
 from ._packing import Packing, packing_from_positions
@@ -46,6 +47,8 @@ DENSE_MAX_N = 64              # "auto" uses all pairs up to this N
 MD_CYCLE = (0.55, 0.50, 0.60, 0.55, 0.62)  # damped_md: φ of the fixed-volume strain legs
 MD_LEG_INCREMENTS = 5         # affine box increments per leg
 MD_LEG_STEPS = 400            # damped steps after each increment
+G_STANDARD = 9.80665          # m/s², the unit of state.body_force_g
+COLUMN_PHI = 0.64             # φ used to size a column (default width; expected height)
 
 
 class JamWarning(UserWarning):
@@ -105,6 +108,7 @@ class _Setup(NamedTuple):
     s0: np.ndarray             # (N, d) fractional start
     box0: np.ndarray           # (d,)
     seed: int | None
+    column: ColumnTerms | None = None
 
 
 def _key_of(key, scene: Scene):
@@ -123,6 +127,8 @@ def _setup(scene: Scene, key) -> _Setup:
     units = Units(mean_um, scene.material.interfacial_tension_N_per_m)
     radii = radii_um / mean_um
     dim = scene.run.dimension
+    if scene.column:
+        return _column_setup(scene, units, radii, k_pos, seed)
     phi0 = scene.state.volume_fraction if not scene.fixed_pressure else scene.run.initial_volume_fraction
     side = (np.sum(_sphere_volumes(radii, dim)) / phi0) ** (1.0 / dim)
     # Periodic images must not touch each other even when the packing is dense (φ ≈ 1).
@@ -134,6 +140,44 @@ def _setup(scene: Scene, key) -> _Setup:
     setup = _Setup(units, radii, bool(np.all(radii == radii[0])), s0, np.full(dim, side), seed)
     _check_resolution(scene, setup)
     return setup
+
+
+def bond_number(scene: Scene, units: Units) -> float:
+    """Buoyant weight per unit reduced volume, Δρ g ⟨R⟩² / σ (σ⟨R⟩ per ⟨R⟩³)."""
+    g = scene.state.body_force_g * G_STANDARD
+    return scene.material.density_difference_kg_per_m3 * g * units.length_m**2 / units.sigma_N_per_m
+
+
+def _column_setup(scene: Scene, units: Units, radii, k_pos, seed) -> _Setup:
+    """A column: square cross-section of side W (periodic), walls at z = 0 and z = H, where
+    H holds the droplets at run.initial_volume_fraction; the periodic box along z is H plus a
+    gap wider than any pair cutoff, so no pair interacts through it. The random start fills
+    [R_max, H − R_max]."""
+    dim = scene.run.dimension
+    volume = float(np.sum(_sphere_volumes(radii, dim)))
+    r_max = float(radii.max())
+    if scene.state.column_width_um is not None:
+        width = scene.state.column_width_um / units.length_um
+    else:
+        width = (volume / COLUMN_PHI) ** (1.0 / dim)
+    if width < 4.0 * r_max:
+        raise SceneError(f"state.column_width_um = {width * units.length_um:.3g}: narrower than 4 of "
+                         f"the largest droplet's radii ({4 * r_max * units.length_um:.3g} µm), so a "
+                         "droplet would touch its own periodic image; widen the column")
+    phi0 = scene.run.initial_volume_fraction
+    height = max(volume / (phi0 * width ** (dim - 1)), 6.0 * r_max)
+    gap = 3.0 * (2.0 * r_max) + 4.0
+    box = np.array([width] * (dim - 1) + [height + gap])
+    s0 = np.array(jax.random.uniform(k_pos, (scene.particles.n, dim), dtype=jnp.float64))
+    s0[:, -1] = (r_max + s0[:, -1] * (height - 2.0 * r_max)) / box[-1]
+    column = ColumnTerms(float(height), float(bond_number(scene, units)))
+    return _Setup(units, radii, bool(np.all(radii == radii[0])), s0, box, seed, column)
+
+
+def bottom_pressure(setup: _Setup) -> float:
+    """Reduced pressure on a column's bottom wall: the droplets' buoyant weight over the area."""
+    volume = float(np.sum(_sphere_volumes(setup.radii, len(setup.box0))))
+    return setup.column.bond * volume / float(np.prod(setup.box0[:-1]))
 
 
 def _check_resolution(scene: Scene, setup: _Setup) -> None:
@@ -165,7 +209,13 @@ def _problem(scene: Scene, *setups: _Setup) -> Problem:
         # at the rare outer rebuilds, and the force kernel still loops over the short list).
         method = "dense" if n <= DENSE_MAX_N else "cell_list"
     box_dof = "none" if not scene.fixed_pressure else scene.state.box
-    return Problem(n, dim, box_dof, PairSearch(method, n, dim, contact_max))
+    column = None
+    if scene.column:
+        if len(setups) != 1:
+            raise SceneError("state.body_force_g: a column is jammed one replica at a time "
+                             "(jamjax.jam); ensembles and sweeps of columns are not supported")
+        column = setups[0].column
+    return Problem(n, dim, box_dof, PairSearch(method, n, dim, contact_max), column=column)
 
 
 def _dt_max(alpha: float, pressure: float) -> float:
@@ -184,6 +234,9 @@ def schedule_of(scene: Scene, p_hat: float | None, *, continuation: bool = True)
     STAGE_TOLERANCE; otherwise one stage at the scene's tolerance."""
     tol = scene.run.tolerance
     alpha = scene.material.alpha
+    if scene.column:
+        # one fixed-volume stage; the time step of the contact stiffness half-way down
+        return Schedule(((0.0, tol),), alpha, scene.run.max_steps, (_dt_max(alpha, p_hat),))
     if not scene.fixed_pressure:
         stages = [(0.0, tol)]
     elif not continuation or p_hat >= CONTINUATION_START:
@@ -279,6 +332,8 @@ def jam(scene: Scene | str, key=None, *, progress: bool | None = None) -> Packin
     setup = _setup(scene, key)
     problem = _problem(scene, setup)
     p_hat = setup.units.reduced_pressure(scene.state.pressure_Pa) if scene.fixed_pressure else None
+    if scene.column:
+        p_hat = 0.5 * bottom_pressure(setup)
     result = run_protocol(scene, problem, [setup], [schedule_of(scene, p_hat)], setup.s0[None],
                           setup.box0[None], setup.radii[0] if setup.equal else setup.radii,
                           label=scene.name, progress=progress)
@@ -296,6 +351,9 @@ def relax(scene: Scene | str, positions_um, box_um, radii_um, *,
     ``pressure_tolerance`` replaces run.tolerance for |P/Π − 1| — as other codes' absolute
     force criteria do (benchmarks/lammps_peer.py)."""
     scene = load_scene(scene)
+    if scene.column:
+        raise SceneError("state.body_force_g: relax() works on periodic boxes; a column is made "
+                         "with jamjax.jam")
     t0 = time.perf_counter()
     positions = np.asarray(positions_um, np.float64)
     n, dim = scene.particles.n, scene.run.dimension
@@ -345,8 +403,9 @@ def _to_packing(scene: Scene, setup: _Setup, r: BatchResult, b: int, wall: float
     text = _status_text(status, int(r.steps[b]), float(r.res_f[b]), float(r.res_p[b]))
     packing = packing_from_positions(
         positions, setup.radii, r.box[b], alpha=scene.material.alpha, units=setup.units,
-        pressure_target=p_hat,
-        volume_fraction_target=None if scene.fixed_pressure else scene.state.volume_fraction,
+        pressure_target=p_hat if scene.fixed_pressure else None,
+        volume_fraction_target=scene.state.volume_fraction,
+        column=setup.column,
         steps=int(r.steps[b]), converged=status == Status.CONVERGED, status=text, wall_s=wall,
         force_residual=float(r.res_f[b]), pressure_residual=float(r.res_p[b]),
         seed=setup.seed, scene=scene, protocol=scene.run.protocol, history=tuple(r.history[b]))

@@ -29,7 +29,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from ._energy import forces_and_virial
+from ._energy import ColumnTerms, column_forces, forces_and_virial
 from ._fire import FireConfig, FireState, damped_step, fire_init, fire_step
 from ._neighbors import NEEDS_OUTER, PairList, PairSearch
 
@@ -85,6 +85,21 @@ class Problem:
     fire: FireConfig = FireConfig()
     integrator: str = "fire"     # or "damped_md": Newtonian dynamics with Stokes drag
     drag: float = 0.0            # damped_md: reduced drag of a droplet of radius ⟨R⟩ (mass 1)
+    column: ColumnTerms | None = None   # body force and walls along z (a column scene only)
+
+    @property
+    def terms(self) -> tuple[str, ...]:
+        """The terms this problem builds: contact forces always; the box degree of freedom only
+        at fixed pressure; mass and drag only for damped dynamics; body force and walls only
+        for a column. A term not listed is not in the compiled program at all."""
+        out = ["contacts"]
+        if self.n_box:
+            out.append(f"box ({self.box_dof})")
+        if self.integrator == "damped_md":
+            out += ["mass", "drag"]
+        if self.column is not None:
+            out += ["body force", "walls"]
+        return tuple(out)
 
     @property
     def n_box(self) -> int:
@@ -112,6 +127,12 @@ class Problem:
         def force(x):
             s, box = self.coordinates(x, box_ref)
             res = forces_and_virial(s, box, params.radii, params.alpha, idx)
+            if self.column is not None:
+                f_ext, u_ext, f_wall, n_wall = column_forces(s, box, params.radii, params.alpha,
+                                                             self.column)
+                res = res._replace(force=res.force + f_ext, energy=res.energy + u_ext,
+                                   force_sum=res.force_sum + f_wall,
+                                   n_contacts=res.n_contacts + n_wall)
             volume = jnp.prod(box)
             pressure = jnp.sum(res.virial) / (self.dim * volume)
             if self.box_dof == "isotropic":

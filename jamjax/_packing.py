@@ -14,10 +14,11 @@ from typing import Any, NamedTuple
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ._energy import contact_area, pair_force, reduced_radius
+from ._energy import contact_area, pair_force, reduced_radius, sphere_volume, wall_force, wall_overlaps
 from ._units import Units
 
-__all__ = ["Contacts", "Packing", "find_contacts", "packing_from_positions"]
+__all__ = ["Contacts", "Packing", "find_contacts", "packing_from_positions", "WallContacts",
+           "wall_contacts", "external_forces"]
 
 
 class Contacts(NamedTuple):
@@ -81,6 +82,8 @@ class Packing:
       steps, converged, status, wall_s: how the minimisation ended.
       force_residual, pressure_residual: the two convergence residuals at the end.
       seed, scene, protocol: provenance.
+      column: a column's walls and body force (``_energy.ColumnTerms``: wall height, Bond
+        number), else None; see ``jamjax.column``.
     """
 
     positions: np.ndarray
@@ -102,6 +105,7 @@ class Packing:
     scene: Any = None
     protocol: str = ""
     history: tuple = ()
+    column: Any = None
 
     @property
     def n(self) -> int:
@@ -132,3 +136,48 @@ def packing_from_positions(positions, radii, box, *, alpha: float = 1.0,
     units = units or Units(1.0, 9.8e-3)
     energy = float(np.sum(contacts.force * contacts.overlap) / (alpha + 1.0))
     return Packing(wrapped, radii, box, float(alpha), units, contacts, energy=energy, **meta)
+
+
+class WallContacts(NamedTuple):
+    """Droplets touching a column's walls. ``overlap`` is the mirror-pair overlap δ = 2 (R − h)
+    (h the centre's distance from the wall), so that force and area follow the pair law with
+    R̃ = R (``_energy.wall_force``); the droplet indents the wall by δ/2."""
+
+    i: np.ndarray          # (W,) droplet
+    side: np.ndarray       # (W,) 0: bottom wall (z = 0), 1: top wall (z = height)
+    overlap: np.ndarray    # (W,)
+    force: np.ndarray      # (W,) f (σ⟨R⟩), along +z on the droplet at the bottom, −z at the top
+    area: np.ndarray       # (W,) A = π R δ (⟨R⟩²)
+
+    @property
+    def n(self) -> int:
+        return int(self.i.size)
+
+
+def wall_contacts(p: Packing) -> WallContacts:
+    """The wall contacts of a column packing (empty for a periodic box)."""
+    if p.column is None:
+        e = np.zeros(0)
+        return WallContacts(np.zeros(0, np.int64), np.zeros(0, np.int64), e, e, e)
+    z = p.positions[:, -1]
+    d_bot, d_top = (np.asarray(x) for x in wall_overlaps(z, p.radii, p.column.height))
+    side = np.concatenate([np.zeros(p.n, np.int64), np.ones(p.n, np.int64)])
+    i = np.concatenate([np.arange(p.n)] * 2)
+    delta = np.concatenate([d_bot, d_top])
+    keep = delta > 0
+    i, side, delta = i[keep], side[keep], delta[keep]
+    r = p.radii[i]
+    force = np.asarray(wall_force(delta, r, p.alpha), np.float64)
+    area = np.asarray(contact_area(delta, r), np.float64)
+    return WallContacts(i, side, delta, force, area)
+
+
+def external_forces(p: Packing) -> np.ndarray:
+    """Body force and wall forces on each droplet of a column, (N, d) (zero for a periodic box)."""
+    out = np.zeros_like(p.positions)
+    if p.column is None:
+        return out
+    out[:, -1] -= p.column.bond * np.asarray(sphere_volume(p.radii, p.dim))
+    w = wall_contacts(p)
+    np.add.at(out[:, -1], w.i, np.where(w.side == 0, w.force, -w.force))
+    return out

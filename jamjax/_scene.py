@@ -53,7 +53,7 @@ PROTOCOLS = ("fire", "damped_md")
 PAIR_METHODS = ("auto", "cell_list", "dense")
 BOXES = ("isotropic", "orthorhombic")
 GSD_MODES = ("final", "none")
-PRESETS = ("bidisperse", "polydisperse", "experiment", "monodisperse")
+PRESETS = ("bidisperse", "polydisperse", "experiment", "monodisperse", "centrifuge")
 
 
 class SceneError(ValueError):
@@ -218,12 +218,16 @@ class Particles:
 class Material:
     """Interfacial tension σ (N/m) and force-law exponent α (f = σ R̃ (A/R̃²)^α; Princen α = 1).
     The continuous phase's viscosity η (Pa s) and the droplets' density ρ (kg/m³) enter only the
-    ``damped_md`` protocol (Stokes drag 6πηR, mass ρ 4/3 π R³)."""
+    ``damped_md`` protocol (Stokes drag 6πηR, mass ρ 4/3 π R³); the density difference Δρ
+    between the two phases (kg/m³) only a column (``state.body_force_g``: buoyant weight
+    Δρ V g). Its default, 160 kg/m³, is silicone oil (0.97 g/cm³) in a refractive-index-matched
+    water–glycerol phase (~1.13 g/cm³), an assumption for the paper's emulsion."""
 
     interfacial_tension_N_per_m: float = 9.8e-3
     alpha: float = 1.0
     viscosity_Pa_s: float = 1.0e-3
     density_kg_per_m3: float = 1.0e3
+    density_difference_kg_per_m3: float = 160.0
 
     def __post_init__(self):
         object.__setattr__(self, "interfacial_tension_N_per_m", _number(
@@ -235,39 +239,70 @@ class Material:
             "material.viscosity_Pa_s", self.viscosity_Pa_s, lo=0, what=" (continuous phase, Pa s, > 0)"))
         object.__setattr__(self, "density_kg_per_m3", _number(
             "material.density_kg_per_m3", self.density_kg_per_m3, lo=0, what=" (droplets, kg/m³, > 0)"))
+        object.__setattr__(self, "density_difference_kg_per_m3", _number(
+            "material.density_difference_kg_per_m3", self.density_difference_kg_per_m3, lo=0,
+            what=" (|ρ_continuous − ρ_droplet|, kg/m³, > 0)"))
 
 
 @dataclasses.dataclass(frozen=True)
 class State:
-    """The thermodynamic state: fixed osmotic pressure ``pressure_Pa`` (Pa) *or* fixed
-    ``volume_fraction``; ``box`` = ``isotropic`` or ``orthorhombic`` (fixed pressure only)."""
+    """The state: fixed osmotic pressure ``pressure_Pa`` (Pa), fixed ``volume_fraction``, or a
+    column under a body force ``body_force_g`` (in g = 9.80665 m/s²: 1 for creaming, 6000 for a
+    centrifuge) — exactly one of the three. ``box`` = ``isotropic`` or ``orthorhombic`` (fixed
+    pressure only).
+
+    A column is periodic in x (and y) with side ``column_width_um`` (default: a cube's side at
+    φ = 0.64 for the droplets' volume) and has flat walls at the bottom and top of z; the body
+    force pushes the droplets onto the bottom wall, so the osmotic pressure grows with depth
+    below the free surface (``jamjax.column``)."""
 
     pressure_Pa: float | None = None
     volume_fraction: float | None = None
     box: str = "isotropic"
+    body_force_g: float | None = None
+    column_width_um: float | None = None
 
     def __post_init__(self):
-        if (self.pressure_Pa is None) == (self.volume_fraction is None):
-            both = "neither is set" if self.pressure_Pa is None else (
-                f"both are set (pressure_Pa = {self.pressure_Pa!r}, "
-                f"volume_fraction = {self.volume_fraction!r})")
-            raise SceneError(f"state: set exactly one of pressure_Pa (fixed pressure) or "
-                             f"volume_fraction (fixed volume); {both}")
+        given = [k for k in ("pressure_Pa", "volume_fraction", "body_force_g")
+                 if getattr(self, k) is not None]
+        if len(given) != 1:
+            both = "none is set" if not given else "set: " + ", ".join(
+                f"{k} = {getattr(self, k)!r}" for k in given)
+            raise SceneError(f"state: set exactly one of pressure_Pa (fixed pressure), "
+                             f"volume_fraction (fixed volume) or body_force_g (a column); {both}")
         if self.pressure_Pa is not None:
             object.__setattr__(self, "pressure_Pa", _number(
                 "state.pressure_Pa", self.pressure_Pa, lo=0, what=" (osmotic pressure in Pa, > 0)"))
-        else:
+        elif self.volume_fraction is not None:
             object.__setattr__(self, "volume_fraction", _number(
                 "state.volume_fraction", self.volume_fraction, lo=0, hi=2.0,
                 what=" (sum of droplet volumes over box volume)"))
             if self.box != "isotropic":
                 raise SceneError(f"state.box = {self.box!r}: a fixed-volume box is cubic; "
                                  "'orthorhombic' needs pressure_Pa")
+        else:
+            object.__setattr__(self, "body_force_g", _number(
+                "state.body_force_g", self.body_force_g, lo=0, hi=1e7,
+                what=" (acceleration in units of g = 9.80665 m/s², > 0)"))
+            if self.box != "isotropic":
+                raise SceneError(f"state.box = {self.box!r}: a column has a fixed box (square "
+                                 "cross-section, walls along z); remove state.box")
+        if self.column_width_um is not None:
+            if self.body_force_g is None:
+                raise SceneError(f"state.column_width_um = {self.column_width_um!r}: only used by a "
+                                 "column (state.body_force_g); remove it")
+            object.__setattr__(self, "column_width_um", _number(
+                "state.column_width_um", self.column_width_um, lo=0,
+                what=" (periodic side of the column's cross-section, µm, > 0)"))
         _choice("state.box", self.box, BOXES)
 
     @property
     def fixed_pressure(self) -> bool:
         return self.pressure_Pa is not None
+
+    @property
+    def column(self) -> bool:
+        return self.body_force_g is not None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -311,10 +346,15 @@ class Output:
 
     plots: bool = True
     gsd: str = "final"
+    slab_pressure_Pa: float | None = None   # a column: P(f) of the slab at this Π (default 125)
 
     def __post_init__(self):
         _boolean("output.plots", self.plots)
         _choice("output.gsd", self.gsd, GSD_MODES)
+        if self.slab_pressure_Pa is not None:
+            object.__setattr__(self, "slab_pressure_Pa", _number(
+                "output.slab_pressure_Pa", self.slab_pressure_Pa, lo=0,
+                what=" (osmotic pressure of the column slab whose P(f) is reported, Pa)"))
 
 
 _SECTIONS: dict[str, type] = {
@@ -339,6 +379,12 @@ class Scene:
             if not isinstance(getattr(self, key), cls):
                 raise SceneError(f"{key}: expected a jamjax.{cls.__name__}, "
                                  f"got {type(getattr(self, key)).__name__}")
+        if self.state.column and self.run.protocol != "fire":
+            raise SceneError(f"run.protocol = {self.run.protocol!r}: a column "
+                             "(state.body_force_g) is settled with 'fire' only")
+        if self.output.slab_pressure_Pa is not None and not self.state.column:
+            raise SceneError(f"output.slab_pressure_Pa = {self.output.slab_pressure_Pa!r}: only used "
+                             "by a column (state.body_force_g); remove it")
 
     # ---- construction
     @classmethod
@@ -389,7 +435,7 @@ class Scene:
     @classmethod
     def preset(cls, name: str) -> Scene:
         """One of the shipped scenes: ``bidisperse``, ``polydisperse``, ``experiment``,
-        ``monodisperse``."""
+        ``monodisperse``, ``centrifuge`` (the experiment's droplets in a column at 6000 g)."""
         if name not in PRESETS:
             raise SceneError(f"{name!r}: unknown preset; presets: {', '.join(PRESETS)}")
         text = resources.files("jamjax").joinpath("presets", f"{name}.toml").read_text()
@@ -398,7 +444,8 @@ class Scene:
     def updated(self, overrides: Mapping[str, Any]) -> Scene:
         """A copy with ``{"section.key": value}`` overrides applied (as ``--set`` does).
 
-        Setting one of ``state.pressure_Pa``/``state.volume_fraction`` drops the other, and
+        Setting one of ``state.pressure_Pa``/``state.volume_fraction``/``state.body_force_g``
+        drops the others, and
         changing ``particles.distribution`` drops the keys only the old distribution used.
         """
         return Scene.from_dict(apply_overrides(self.to_dict(), overrides), name=self.name)
@@ -423,6 +470,11 @@ class Scene:
     @property
     def fixed_pressure(self) -> bool:
         return self.state.fixed_pressure
+
+    @property
+    def column(self) -> bool:
+        """A column under a body force (state.body_force_g), with walls along z."""
+        return self.state.column
 
 
 # TOML basic strings: escape the quote, the backslash and every control character
@@ -449,8 +501,8 @@ def _toml_value(v: Any) -> str:
 
 # --------------------------------------------------------------------------- overrides
 
-_EXCLUSIVE = {("state", "pressure_Pa"): ("state", "volume_fraction"),
-              ("state", "volume_fraction"): ("state", "pressure_Pa")}
+_STATE_KINDS = (("state", "pressure_Pa"), ("state", "volume_fraction"), ("state", "body_force_g"))
+_COLUMN_ONLY = (("state", "column_width_um"), ("output", "slab_pressure_Pa"))
 
 
 def parse_overrides(items: Sequence[str]) -> dict[str, Any]:
@@ -484,9 +536,14 @@ def apply_overrides(data: Mapping[str, Mapping[str, Any]], overrides: Mapping[st
             raise SceneError(f"{_name(section)}: unknown section; allowed: {', '.join(_SECTIONS)}")
         pairs.append((section, key))
     for (section, key), value in zip(pairs, overrides.values()):
-        other = _EXCLUSIVE.get((section, key))
-        if other is not None and other not in pairs:
-            out.get(other[0], {}).pop(other[1], None)
+        if (section, key) in _STATE_KINDS:
+            # one kind of state replaces another (and a column's own keys go with it)
+            drop = [o for o in _STATE_KINDS if o != (section, key)]
+            if (section, key) != ("state", "body_force_g"):
+                drop += list(_COLUMN_ONLY)
+            for other in drop:
+                if other not in pairs:
+                    out.get(other[0], {}).pop(other[1], None)
         if (section, key) == ("particles", "distribution") and isinstance(value, str) \
                 and value in _DISTRIBUTION_KEYS:
             for k in _ALL_DISTRIBUTION_KEYS:

@@ -20,7 +20,7 @@ from typing import NamedTuple
 import numpy as np
 from scipy import optimize, special
 
-from ._packing import Packing
+from ._packing import Packing, external_forces, wall_contacts
 
 __all__ = [
     "volume_fraction",
@@ -50,15 +50,25 @@ def _sphere_volume(radii, dim):
 
 
 def volume_fraction(p: Packing) -> float:
-    """φ = Σ v_i / V (overlaps counted twice, as is usual for soft spheres)."""
+    """φ = Σ v_i / V (overlaps counted twice, as is usual for soft spheres). For a column, V is
+    the volume below its free surface (``jamjax.column.surface_height``)."""
+    if p.column is not None:
+        from .column import surface_height
+
+        return float(np.sum(_sphere_volume(p.radii, p.dim))
+                     / (np.prod(p.box[:-1]) * surface_height(p)))
     return float(np.sum(_sphere_volume(p.radii, p.dim)) / p.volume)
 
 
 def contact_numbers(p: Packing, contact_mask: np.ndarray | None = None) -> np.ndarray:
-    """Number of (selected) contacts of each droplet, (N,) int."""
+    """Number of (selected) contacts of each droplet, (N,) int; in a column, contacts with
+    the walls count too."""
     c = p.contacts
     m = np.ones(c.n, bool) if contact_mask is None else contact_mask
-    return np.bincount(c.i[m], minlength=p.n) + np.bincount(c.j[m], minlength=p.n)
+    z = np.bincount(c.i[m], minlength=p.n) + np.bincount(c.j[m], minlength=p.n)
+    if p.column is not None:
+        z = z + np.bincount(wall_contacts(p).i, minlength=p.n)
+    return z
 
 
 def rattlers(p: Packing, min_contacts: int | None = None) -> np.ndarray:
@@ -83,14 +93,16 @@ def force_bearing(p: Packing) -> np.ndarray:
 
 
 def coordination(p: Packing, exclude_rattlers: bool = True) -> float:
-    """Mean contact number Z = 2 C / N (over non-rattlers by default; NaN if all rattle)."""
+    """Mean contact number Z = 2 C / N (over non-rattlers by default; NaN if all rattle). In a
+    column a wall contact counts once, for its droplet."""
+    walls = wall_contacts(p)
     if not exclude_rattlers:
-        return 2.0 * p.contacts.n / p.n
+        return (2.0 * p.contacts.n + walls.n) / p.n
     r = rattlers(p)
     n_alive = int(np.sum(~r))
     if n_alive == 0:
         return float("nan")
-    return 2.0 * int(np.sum(force_bearing(p))) / n_alive
+    return (2.0 * int(np.sum(force_bearing(p))) + int(np.sum(~r[walls.i]))) / n_alive
 
 
 def isostatic_coordination(n: int, dim: int) -> float:
@@ -99,10 +111,11 @@ def isostatic_coordination(n: int, dim: int) -> float:
 
 
 def net_forces(p: Packing) -> np.ndarray:
-    """Net contact force on each droplet, (N, d) (σ⟨R⟩)."""
+    """Net force on each droplet, (N, d) (σ⟨R⟩): contacts, and in a column also its buoyant
+    weight and the walls."""
     c = p.contacts
     fvec = (c.force / np.where(c.distance > 0, c.distance, 1.0))[:, None] * c.branch
-    out = np.zeros_like(p.positions)
+    out = external_forces(p)
     np.add.at(out, c.i, -fvec)
     np.add.at(out, c.j, fvec)
     return out
