@@ -116,7 +116,30 @@ def summary(p: Packing) -> dict[str, Any]:
         "versions": _versions(),
         "machine": f"{platform.machine()}, {os.cpu_count()} CPUs, {platform.system()}",
     }
+    if p.column is not None:
+        _column_entries(p, out)
     return to_json(out)
+
+
+def _column_entries(p: Packing, out: dict) -> None:
+    """A column: its own figures under ``column``; ``pressure_Pa`` is the pressure on the bottom
+    wall, ``fit_n`` that of the slab at output.slab_pressure_Pa (P(f) pooled over the whole
+    column mixes pressures); the box-averaged stress means nothing there and is left out."""
+    from . import column
+
+    target = p.scene.output.slab_pressure_Pa if p.scene is not None else None
+    col = column.summary(p, 125.0 if target is None else target)
+    out["column"] = col
+    u = p.units
+    out["pressure_Pa"] = col["bottom_pressure_Pa"]
+    out["pressure_reduced"] = col["bottom_pressure_Pa"] / u.pressure_Pa
+    out["stress_tensor_Pa"] = None
+    out["stress_anisotropy"] = None
+    slab = col["slab"]
+    out["fit_n"] = slab.get("fit_n")
+    out["fit_n_err"] = slab.get("fit_n_err")
+    out["fit_n_forces"] = slab.get("n_forces", 0)
+    out["fit_coefficient"] = None if slab.get("fit_n") is None else slab["fit_n"] + 1.0
 
 
 def _versions() -> dict[str, str]:
@@ -235,8 +258,32 @@ def write_contacts(p: Packing, path: str | Path) -> None:
             reduced_radius=c.reduced_radius * ell, force_bearing=obs.force_bearing(p),
             positions=p.positions * ell, radii=p.radii * ell, rattler=obs.rattlers(p),
             box=p.box * ell, sigma=np.float64(u.sigma_N_per_m), alpha=np.float64(p.alpha),
-            pressure_Pa=np.float64(obs.pressure(p) * u.pressure_Pa),
-            units=np.array("force N, area um^2, lengths um"))
+            pressure_Pa=np.float64(_pressure_reduced(p) * u.pressure_Pa),
+            units=np.array("force N, area um^2, lengths um"), **_wall_arrays(p))
+
+
+def _pressure_reduced(p: Packing) -> float:
+    """The virial pressure; for a column the pressure on its bottom wall."""
+    if p.column is None:
+        return obs.pressure(p)
+    from .column import weight_above
+
+    return float(weight_above(p, np.array([-1.0]))[0])
+
+
+def _wall_arrays(p: Packing) -> dict:
+    """A column's extra arrays: wall contacts (droplet, side 0 bottom / 1 top, force N, area
+    µm²), each droplet's buoyant weight (N) and the wall height (µm)."""
+    if p.column is None:
+        return {}
+    from ._packing import wall_contacts
+
+    u = p.units
+    w = wall_contacts(p)
+    v = 4.0 / 3.0 * np.pi * p.radii**3 if p.dim == 3 else np.pi * p.radii**2
+    return dict(wall_i=w.i, wall_side=w.side, wall_force=w.force * u.force_N,
+                wall_area=w.area * u.length_um**2, weight=p.column.bond * v * u.force_N,
+                wall_height=np.float64(p.column.height * u.length_um))
 
 
 def write_gsd(p: Packing, path: str | Path) -> None:

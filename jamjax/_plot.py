@@ -37,8 +37,15 @@ def _gamma_pdf(x, n):
 
 def _title(p: Packing) -> str:
     u = p.units
-    P = obs.pressure(p) * u.pressure_Pa
     name = p.scene.name if p.scene is not None else "packing"
+    if p.column is not None:
+        from .column import weight_above
+
+        P = float(weight_above(p, np.array([-1.0]))[0]) * u.pressure_Pa
+        g = f"{p.scene.state.body_force_g:g} g, " if p.scene is not None else ""
+        return (f"{name}: column of N = {p.n}, {g}Π = 0–{P:.3g} Pa, φ = "
+                f"{obs.volume_fraction(p):.3f}, Z = {obs.coordination(p):.2f}")
+    P = obs.pressure(p) * u.pressure_Pa
     return (f"{name}: N = {p.n}, Π = {P:.3g} Pa, φ = {obs.volume_fraction(p):.3f}, "
             f"Z = {obs.coordination(p):.2f}")
 
@@ -92,6 +99,12 @@ def plot_force_network(p: Packing, path: str | Path | None = None, threshold: fl
 
     c = p.contacts
     f = c.force / np.mean(c.force) if c.n else c.force
+    if p.column is not None and c.n:
+        # relative to the mean force expected at each contact's depth (⟨f⟩ ∝ Π(z))
+        from .column import hydrostatic_pressure
+
+        local = hydrostatic_pressure(p, p.positions[c.i, -1] + 0.5 * c.branch[:, -1])
+        f = c.force * np.sum(local) / (np.sum(c.force) * np.maximum(local, 1e-300))
     keep = f > threshold
     ell = p.units.length_um
     start = p.positions[c.i[keep]] * ell
@@ -108,6 +121,9 @@ def plot_force_network(p: Packing, path: str | Path | None = None, threshold: fl
         ax = fig.add_subplot(projection="3d")
         ax.add_collection3d(Line3DCollection(segments, colors=cmap(norm(fk)), linewidths=widths))
         L = p.box * ell
+        if p.column is not None:   # up to the top wall, not the gap above it
+            L = L.copy()
+            L[-1] = p.column.height * ell
         ax.set_xlim(0, L[0]), ax.set_ylim(0, L[1]), ax.set_zlim(0, L[2])
         ax.set_box_aspect(L)
         ax.set_zlabel("z (µm)")
@@ -181,3 +197,53 @@ def plot_fit(fit, observed_values, simulated_values, scan=None, path_prefix=None
         return figs
     names = ("loss_history.png", "loss_vs_alpha.png", "pf_fit.png")
     return [_save(f, f"{path_prefix}{n}", plt) for f, n in zip(figs, names) if f is not None]
+
+
+def plot_column_profile(p: Packing, path: str | Path | None = None, slab_pressure_Pa: float = 125.0):
+    """A column's depth profiles: φ, Z, and the normal stress σ_zz (method of planes) with the
+    hydrostatic Δρ g ∫ φ dz and the local isotropic pressure, against depth below the free
+    surface; the slab whose P(f) is reported is shaded."""
+    from . import column
+
+    plt = _pyplot()
+    u = p.units
+    prof = column.profile(p)
+    d = prof.depth * u.length_um
+    fig, axes = plt.subplots(1, 3, figsize=(12, 4.4), sharey=True, constrained_layout=True)
+    axes[0].plot(prof.phi, d, "o-", color="#3182bd")
+    axes[0].set_xlabel("volume fraction φ")
+    axes[1].plot(prof.Z, d, "o-", color="#31a354")
+    axes[1].set_xlabel("Z (non-rattlers, walls included)")
+    ax = axes[2]
+    z = np.linspace(0.0, prof.surface, 400)
+    ax.plot(column.hydrostatic_pressure(p, z) * u.pressure_Pa, (prof.surface - z) * u.length_um,
+            color="k", lw=1.5, label=r"$\Delta\rho\, g \int \varphi\, dz$")
+    ax.plot(prof.sigma_zz * u.pressure_Pa, d, "o", color="#d62728", label=r"$\sigma_{zz}$ (planes)")
+    ax.plot(prof.pressure * u.pressure_Pa, d, "s", mfc="none", color="#756bb1",
+            label=r"local $\mathrm{tr}\,\sigma/3$")
+    ax.set_xlabel("osmotic pressure (Pa)")
+    ax.legend(frameon=False, fontsize=9)
+    try:
+        s = column.slab_forces(p, u.reduced_pressure(slab_pressure_Pa))
+        for a in axes:
+            a.axhspan((prof.surface - s.z_high) * u.length_um, (prof.surface - s.z_low) * u.length_um,
+                      color="0.9", zorder=0)
+    except ValueError:
+        pass
+    axes[0].set_ylabel("depth below the free surface (µm)")
+    axes[0].invert_yaxis()
+    fig.suptitle(_title(p), fontsize=11)
+    return _save(fig, path, plt)
+
+
+def plot_slab_force_distribution(p: Packing, path: str | Path | None = None,
+                                 slab_pressure_Pa: float = 125.0, bins: int = 30):
+    """P(f/⟨f⟩) in the column slab where Π = ``slab_pressure_Pa`` (forces relative to the mean
+    expected at their depth)."""
+    from . import column
+
+    u = p.units
+    s = column.slab_forces(p, u.reduced_pressure(slab_pressure_Pa))
+    title = (f"{_title(p)}\nslab at {s.depth * u.length_um:.0f} µm depth (Π = {slab_pressure_Pa:g} Pa): "
+             f"φ = {s.phi:.3f}, Z = {s.Z:.2f}")
+    return plot_forces(s.corrected, path, title=title, bins=bins)

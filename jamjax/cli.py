@@ -127,7 +127,15 @@ def main(argv: list[str] | None = None) -> int:
             _io.write_contacts(packing, tmp / "contacts.npz")
             if scene.output.gsd != "none":
                 _io.write_gsd(packing, tmp / "packing.gsd")
-            if scene.output.plots:
+            if scene.output.plots and scene.column:
+                slab = scene.output.slab_pressure_Pa or 125.0
+                _plot.plot_column_profile(packing, tmp / "profile.png", slab)
+                try:
+                    _plot.plot_slab_force_distribution(packing, tmp / "pf.png", slab)
+                except ValueError as err:  # the column does not reach that pressure
+                    caught.append(warnings.WarningMessage(f"no pf.png: {err}", UserWarning, "", 0))
+                _plot.plot_force_network(packing, tmp / "network.png")
+            elif scene.output.plots:
                 _plot.plot_force_distribution(packing, tmp / "pf.png")
                 _plot.plot_force_network(packing, tmp / "network.png")
             (tmp / "scene.toml").write_text(scene.to_toml())
@@ -142,6 +150,18 @@ def main(argv: list[str] | None = None) -> int:
         return _error(f"{out}: {err.strerror or err}")
     for w in caught:
         print(f"jamjax: warning: {w.message}", file=sys.stderr)
+    if scene.column:
+        col = data["column"]
+        hyd = col["hydrostatic"].get("max_deviation")
+        slab = col["slab"]
+        slab_text = (f"slab at {slab['pressure_Pa']:g} Pa ({slab['depth_um']:.0f} µm deep): phi = "
+                     f"{slab['phi']:.4f}, Z = {slab['Z']:.3f}, n = {slab['fit_n']:.3f} ± "
+                     f"{slab['fit_n_err']:.3f}" if "fit_n" in slab else slab.get("error", ""))
+        print(f"{out}: {'converged' if data['converged'] else data['status']} in {data['steps']} "
+              f"steps, {data['wall_s']:.1f} s; column {col['surface_height_um']:.0f} µm high, "
+              f"phi = {data['phi']:.4f}, bottom pressure {data['pressure_Pa']:.4g} Pa, hydrostatic "
+              f"check {'-' if hyd is None else f'{hyd:.2%}'}; {slab_text}")
+        return 0 if data["converged"] else 1
     print(f"{out}: {'converged' if data['converged'] else data['status']} in {data['steps']} steps, "
           f"{data['wall_s']:.1f} s; phi = {data['phi']:.4f}, Z = {data['Z_no_rattlers']:.3f} "
           f"(no rattlers), P = {data['pressure_Pa']:.4g} Pa, n = {data['fit_n']:.3f} "

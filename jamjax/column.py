@@ -50,6 +50,7 @@ __all__ = [
     "hydrostatic_check",
     "SlabForces",
     "slab_forces",
+    "summary",
 ]
 
 
@@ -316,8 +317,7 @@ def slab_forces(p: Packing, pressure: float, thickness: float = 4.0) -> SlabForc
     f = c.force[keep]
     local = hydrostatic_pressure(p, zmid[keep])
     forces = f / np.mean(f)
-    scale = np.sum(f) / np.sum(local)
-    corrected = f / (scale * local)
+    corrected = (f / local) / np.mean(f / local)
     va = volume_above(p, np.array([max(lo, 0.0), hi]))
     phi = float((va[0] - va[1]) / (_area(p) * (hi - max(lo, 0.0))))
     inside = (zc >= lo) & (zc < hi) & ~obs.rattlers(p)
@@ -325,3 +325,44 @@ def slab_forces(p: Packing, pressure: float, thickness: float = 4.0) -> SlabForc
     Z = float(np.mean(zn[inside])) if inside.any() else float("nan")
     return SlabForces(lo, hi, surface - zc_slab, float(pressure), forces, corrected,
                       obs.fit_gamma(corrected), phi, Z)
+
+
+def summary(p: Packing, slab_pressure_Pa: float = 125.0) -> dict:
+    """A column's figures in physical units (µm, Pa, N): geometry, the depth profile, the
+    hydrostatic check and the slab at ``slab_pressure_Pa`` (None where the column does not reach
+    it). ``jamjax jam`` writes it as the ``column`` entry of summary.json."""
+    _require_column(p)
+    u = p.units
+    prof = profile(p)
+    out = {
+        "body_force_g": None, "density_difference_kg_per_m3": None,
+        "bond_number": p.column.bond,
+        "width_um": float(p.box[0] * u.length_um),
+        "wall_height_um": p.column.height * u.length_um,
+        "surface_height_um": prof.surface * u.length_um,
+        "bottom_pressure_Pa": float(weight_above(p, np.array([-1.0]))[0] * u.pressure_Pa),
+        "n_wall_contacts": wall_contacts(p).n,
+        "profile": prof.to_physical(u),
+    }
+    if p.scene is not None:
+        out["body_force_g"] = p.scene.state.body_force_g
+        out["density_difference_kg_per_m3"] = p.scene.material.density_difference_kg_per_m3
+    try:
+        hc = hydrostatic_check(p)
+        out["hydrostatic"] = {"max_deviation": hc.max_deviation,
+                              "median_deviation": hc.median_deviation,
+                              "plane_max_deviation": hc.plane_max_deviation,
+                              "force_balance": hc.force_balance,
+                              "window_um": hc.window * u.length_um,
+                              "min_depth_um": hc.min_depth * u.length_um}
+    except ValueError as err:
+        out["hydrostatic"] = {"error": str(err)}
+    try:
+        s = slab_forces(p, u.reduced_pressure(slab_pressure_Pa))
+        out["slab"] = {"pressure_Pa": slab_pressure_Pa, "depth_um": s.depth * u.length_um,
+                       "z_low_um": s.z_low * u.length_um, "z_high_um": s.z_high * u.length_um,
+                       "phi": s.phi, "Z": s.Z, "fit_n": s.fit.n, "fit_n_err": s.fit.n_err,
+                       "n_forces": int(s.forces.size)}
+    except ValueError as err:
+        out["slab"] = {"pressure_Pa": slab_pressure_Pa, "error": str(err)}
+    return out
