@@ -36,6 +36,7 @@ def main():
     theory = load("theory_population.json")
     fits = load("inference_fits.json")
     md = load("damped_md.json")
+    column = load("column.json")
     rows = []
 
     def row(claim, paper, ours, command):
@@ -92,6 +93,20 @@ def main():
             f"n = {pm(d['n'], 2)}; FIRE from the same starts φ = {pm(f['phi'], 4)}, "
             f"Z = {pm(f['Z_no_rattlers'])}, n = {pm(f['n'], 2)} ({d['steps'][0] / f['steps'][0]:.0f}x the steps)",
             "python benchmarks/damped_md.py")
+    if column and "aggregate" in column:
+        a, cs = column["aggregate"], column["columns"]
+        row("Experiment: the emulsion is compressed by creaming and centrifugation (6000 g, 8000 g), "
+            "so the osmotic pressure grows with depth; Π ≈ 125 Pa where the forces were measured",
+            "Π(h) = Δρ g ∫ φ dh (not tabulated)",
+            f"`centrifuge` preset ({column['g']:g} g, N = {column['n']}, {len(cs)} seeds, walls along z): "
+            f"σ_zz = Δρ g ∫φ dz within {a['hydrostatic_max_over_seeds']:.1%} (one-diameter windows); "
+            f"bottom Π = {min(r['bottom_pressure_Pa'] for r in cs):.0f}–{max(r['bottom_pressure_Pa'] for r in cs):.0f} Pa; "
+            f"slab at {column['slab_pressure_Pa']:g} Pa ({cs[0]['slab_depth_um']:.0f} µm deep): φ = "
+            f"{pm(a['column_slab_phi'], 4)}, Z = {pm(a['column_slab_Z'])}, pooled n = "
+            f"{a['pooled_column_n'][0]:.2f} ± {a['pooled_column_n'][1]:.2f}; periodic `experiment` at the same Π: "
+            f"φ = {pm(a['periodic_phi'], 4)}, Z = {pm(a['periodic_Z'])}, n = {a['pooled_periodic_n'][0]:.2f} ± "
+            f"{a['pooled_periodic_n'][1]:.2f}; KS p = {a['ks_pvalue']:.2g}",
+            "python benchmarks/column.py")
     if core:
         aniso = [r["stress_anisotropy"] for r in core["rows"] if r.get("stress_anisotropy") is not None]
         if aniso:
@@ -129,7 +144,7 @@ def main():
             "what jamjax measures, and the command that produced it (regenerate this page with "
             "`python benchmarks/paper_table.py`).",
             ""]
-    machines = {d["machine"] for d in (core, sweep, fits, md) if d and "machine" in d}
+    machines = {d["machine"] for d in (core, sweep, fits, md, column) if d and "machine" in d}
     if machines:
         text += [f"Measured on: {'; '.join(sorted(machines))}.", ""]
     text += ["| statement | paper | jamjax | command |", "|---|---|---|---|", *rows, ""]

@@ -266,8 +266,9 @@ class State:
         given = [k for k in ("pressure_Pa", "volume_fraction", "body_force_g")
                  if getattr(self, k) is not None]
         if len(given) != 1:
-            both = "none is set" if not given else "set: " + ", ".join(
-                f"{k} = {getattr(self, k)!r}" for k in given)
+            values = " and ".join(f"{k} = {getattr(self, k)!r}" for k in given)
+            both = ("none is set" if not given else
+                    f"both are set ({values})" if len(given) == 2 else f"all three are set ({values})")
             raise SceneError(f"state: set exactly one of pressure_Pa (fixed pressure), "
                              f"volume_fraction (fixed volume) or body_force_g (a column); {both}")
         if self.pressure_Pa is not None:

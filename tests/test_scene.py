@@ -128,7 +128,7 @@ BAD_DICTS = [
     (None, ["scene", "table of sections", "NoneType"]),
     ([1, 2], ["scene", "table of sections", "list"]),
     ({}, ["state", "missing", "pressure_Pa", "volume_fraction"]),
-    ({"state": {}}, ["state", "neither", "pressure_Pa", "volume_fraction"]),
+    ({"state": {}}, ["state", "none is set", "body_force_g", "pressure_Pa", "volume_fraction"]),
     ({"state": 3}, ["state = 3", "table"]),
     ({"state": _STATE, "particles": [1]}, ["particles = [1]", "table"]),
     ({"state": _STATE, "name": {}}, ["name", "unknown section", "particles, material"]),
