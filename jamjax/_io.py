@@ -291,7 +291,8 @@ def write_gsd(p: Packing, path: str | Path) -> None:
 
     Positions are centred in the box ([−L/2, L/2)); droplets are typed by size class; the
     contacts are bonds, with their force (N) and area (µm²) as per-bond log data and the net
-    force on each droplet as per-particle log data.
+    force on each droplet as per-particle log data; a column logs its walls' z
+    (``column/wall_z_um``).
     """
     import gsd.hoomd
 
@@ -326,6 +327,8 @@ def write_gsd(p: Packing, path: str | Path) -> None:
     frame.log["bonds/area_um2"] = (c.area * ell**2).astype(np.float64)
     frame.log["particles/net_force_N"] = np.zeros((p.n, 3)) if p.n == 0 else _pad3(obs.net_forces(p) * u.force_N)
     frame.log["particles/rattler"] = obs.rattlers(p).astype(np.uint8)
+    if p.column is not None:   # the walls' z in the frame's centred coordinates (µm)
+        frame.log["column/wall_z_um"] = np.array([0.0, p.column.height * ell]) - box[-1] / 2
     path = Path(path)
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
     try:

@@ -117,7 +117,9 @@ def load_sweep(path: str | Path) -> SweepSpec:
     spec = SweepSpec(scene, seeds, tuple(items), tuple(fixed.items()), batch, str(path.parent))
     for point in spec.points():
         try:
-            spec.scene_of(point)
+            if spec.scene_of(point).column:
+                raise SceneError("state.body_force_g: a column is jammed one at a time with "
+                                 "`jamjax jam` (sweeps batch replicas; columns are not supported)")
         except SceneError as err:
             where = ", ".join(f"{k}={v!r}" for k, v in point.items())
             raise SceneError(f"sweep point {{{where}}}: {err}") from None

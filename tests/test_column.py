@@ -220,3 +220,12 @@ def test_columns_refuse_what_they_do_not_support():
         jamjax.ensemble(_column_scene(), [0, 1])
     with pytest.raises(jamjax.SceneError, match="relax"):
         jamjax.relax(_column_scene(), np.zeros((N_COLUMN, 3)), 50.0, np.ones(N_COLUMN))
+
+
+def test_a_sweep_of_columns_is_refused_at_load(tmp_path):
+    from jamjax._sweep import load_sweep
+
+    f = tmp_path / "s.toml"
+    f.write_text('scene = "centrifuge"\nseeds = 2\n[grid]\n"state.body_force_g" = [1000.0, 6000.0]\n')
+    with pytest.raises(jamjax.SceneError, match="column"):
+        load_sweep(f)
