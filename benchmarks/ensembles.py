@@ -104,8 +104,12 @@ def main():
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--devices-only", action="store_true",
                     help="measure only the two-host-device split, merged into the existing JSON")
+    ap.add_argument("--only", type=int, default=None,
+                    help="re-measure only the case with this N, merged into the existing JSON")
     args = ap.parse_args()
     cases = [(256, 16), (2000, 2)] if args.quick else [(256, 64), (2000, 8)]
+    if args.only is not None:
+        cases = [c for c in cases if c[0] == args.only]
     machine = f"{platform.machine()}, {os.cpu_count()} CPUs, {platform.system()}"
     print(f"# machine: {machine}; bidisperse at {PRESSURE:g} Pa; compile excluded")
     name = "ensembles_quick.json" if args.quick else "ensembles.json"
@@ -135,8 +139,13 @@ def main():
               f"(vmap/loop = {row['ensemble_over_loop']:.2f}); two cores (two processes, half the "
               f"replicas each) {b / t_two:.3f}/s ({row['two_over_one']:.2f} x one core); "
               f"converged {ok_e}/{ok_l}/{ok_2} of {b}", flush=True)
-    (ROOT / "benchmarks" / "results" / name).write_text(
-        json.dumps({"machine": machine, "pressure_Pa": PRESSURE, "rows": rows}, indent=1) + "\n")
+    path = ROOT / "benchmarks" / "results" / name
+    if args.only is not None and path.exists():
+        old = json.loads(path.read_text())
+        rows = [r for r in old["rows"] if r["n"] != args.only] + rows
+        rows.sort(key=lambda r: r["n"])
+    path.write_text(json.dumps({"machine": machine, "pressure_Pa": PRESSURE, "rows": rows},
+                               indent=1) + "\n")
 
 
 if __name__ == "__main__":

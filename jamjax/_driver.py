@@ -10,7 +10,6 @@ the whole batch, only add or drop pairs that are not in contact).
 from __future__ import annotations
 
 import functools
-import time
 from typing import NamedTuple, Sequence
 
 import jax
@@ -101,6 +100,41 @@ def _stall_check(reps, status, residual, best, best_step, box, alpha, dtype):
     return reps, status
 
 
+CHUNK_WORK = 5e6        # droplet-steps per chunk of the stage loop, at most (~2 s at N = 2000)
+COMPACT_MIN_N = 1000    # batches of replicas this large shrink as their replicas finish
+
+
+def _compaction(running: np.ndarray, n: int) -> np.ndarray | None:
+    """Which replicas to keep when the batch should shrink, else None.
+
+    A vmapped batch costs its size per step, whoever in it is still running; once half of it
+    has stopped, the running replicas continue in a batch of the next power of two (padded
+    with stopped ones, so a batch of 8 compiles for 8, 4, 2 and 1 at most). Only for large
+    droplet counts, where a step's work, not its dispatch, dominates and a compile (per batch
+    size) is paid back."""
+    size, n_run = running.size, int(running.sum())
+    if n < COMPACT_MIN_N or size < 2 or n_run == 0 or n_run > size // 2:
+        return None
+    target = 1 << (n_run - 1).bit_length()
+    keep = running.copy()
+    for b in np.nonzero(~running)[0][: target - n_run]:
+        keep[b] = True
+    return keep
+
+
+def _take(tree, keep: np.ndarray):
+    """The replicas ``keep`` (a boolean mask) of a batched pytree."""
+    idx = jnp.asarray(np.nonzero(keep)[0])
+    return jax.tree_util.tree_map(lambda a: a[idx], tree)
+
+
+def _take_params(params: Params, keep: np.ndarray) -> Params:
+    idx = jnp.asarray(np.nonzero(keep)[0])
+    radii = params.radii[idx] if params.radii.ndim > 1 else params.radii
+    return Params(*(a[idx] for a in params[:5]), radii, params.force_tol[idx],
+                  params.pressure_tol[idx])
+
+
 def minimise_batch(problem: Problem, schedules: Sequence[Schedule], s, box, radii, dtype, *,
                    label: str, progress: bool | None) -> BatchResult:
     """Minimise a batch: s (B, N, d) fractional, box (B, d), radii () / (N,) / (B, N)."""
@@ -143,37 +177,61 @@ def minimise_batch(problem: Problem, schedules: Sequence[Schedule], s, box, radi
         reps = reps._replace(status=jnp.where(frozen, final, reps.status).astype(jnp.int32))
         bar.start_stage(k, float(np.min(params.pressure)))
         chunk, tightened = 200, False
+        chunk_max = int(np.clip(CHUNK_WORK / (problem.n * B), 500, 50_000))
         best = np.full(B, np.inf)            # stall detection: best residual so far ...
         best_step = np.zeros(B, np.int64)    # ... and the step it was reached at
+        # The batch may shrink (compaction): ``act`` are the replicas still in it, ``parked``
+        # the ones taken out, with their final state.
+        act, parked = np.arange(B), []
+        p_act, r_act = params, radii
+        shown = (steps_used.copy(), np.zeros(B), np.zeros(B), final.copy())
         while True:
-            t0 = time.perf_counter()
-            reps, pl = run(reps, pl, params, chunk)
+            reps, pl = run(reps, pl, p_act, chunk)
             jax.block_until_ready(reps.status)
-            elapsed = time.perf_counter() - t0
             if bool(jnp.any(pl.error != 0)):
-                s, box = state_of(reps)
+                s_a, box_a = state_of(reps)
                 if bool(jnp.all((pl.error == 0) | (pl.error == NEEDS_OUTER))):
-                    pl = search.rebuild_lists(s, box, radii, pl)
+                    pl = search.rebuild_lists(s_a, box_a, r_act, pl)
                 if bool(jnp.any(pl.error != 0)):
-                    pl, capacity = search.allocate(s, box, radii, slack=START_SLACK)
+                    pl, capacity = search.allocate(s_a, box_a, r_act, slack=START_SLACK)
                 continue
-            res_f, res_p = jax.vmap(problem.residuals)(reps.fire.aux, params._replace(radii=None))
+            res_f, res_p = jax.vmap(problem.residuals)(reps.fire.aux, p_act._replace(radii=None))
             status = np.asarray(reps.status)
             running = status == Status.RUNNING
             worst = float(np.max(np.where(running, np.maximum(res_f, res_p), 0.0)))
             if worst < CALM_RESIDUAL and not tightened:
                 tightened = True
                 if search.oversized(pl, capacity):
-                    s, box = state_of(reps)
-                    pl, capacity = search.allocate(s, box, radii)
-            reps, status = _stall_check(reps, status, np.maximum(res_f, res_p), best, best_step,
-                                        state_of(reps)[1], alpha, dtype)
+                    s_a, box_a = state_of(reps)
+                    pl, capacity = search.allocate(s_a, box_a, r_act)
+            b_act, bs_act = best[act], best_step[act]
+            reps, status = _stall_check(reps, status, np.maximum(res_f, res_p), b_act, bs_act,
+                                        state_of(reps)[1], p_act.alpha, dtype)
+            best[act], best_step[act] = b_act, bs_act
             running = status == Status.RUNNING
-            bar.update(steps_used + np.asarray(reps.fire.step), np.asarray(res_f),
-                       np.asarray(res_p), status)
+            shown[0][act] = steps_used[act] + np.asarray(reps.fire.step)
+            shown[1][act], shown[2][act], shown[3][act] = np.asarray(res_f), np.asarray(res_p), status
+            bar.update(*shown)
             if not running.any():
                 break
-            chunk = int(np.clip(chunk / max(elapsed, 1e-3), 100, 50_000))
+            # Chunks double up to a size fixed by the batch's work (never by the clock): where
+            # a chunk ends, lists may be re-sized and stalls checked, so the trajectory must
+            # not depend on how fast the machine is.
+            chunk = min(2 * chunk, chunk_max)
+            keep = _compaction(running, problem.n)
+            if keep is not None:
+                parked.append((act[~keep], _take(reps, ~keep)))
+                reps, pl, act = _take(reps, keep), _take(pl, keep), act[keep]
+                p_act = _take_params(p_act, keep)
+                r_act = p_act.radii
+        if parked:   # the whole batch again, in its order
+            order = np.argsort(np.concatenate([act] + [ix for ix, _ in parked]))
+            reps = jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs)[order], reps,
+                                          *[r for _, r in parked])
+            status = np.asarray(reps.status)
+            if k + 1 < n_stages:
+                s_all, box_all = state_of(reps)
+                pl, capacity = search.allocate(s_all, box_all, radii)
         steps = np.asarray(reps.fire.step)
         steps_used += np.where(frozen, 0, steps)
         s, box = state_of(reps)
