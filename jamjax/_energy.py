@@ -50,12 +50,23 @@ def reduced_radius(Ri, Rj):
     return 2.0 * Ri * Rj / (Ri + Rj)
 
 
-def pair_force(delta, rt, alpha):
-    """Contact force magnitude f = R̃ (π δ / R̃)^α for δ > 0, else 0 (reduced units)."""
+def _power(y, alpha, unit_alpha=None):
+    """y**α for y > 0. ``unit_alpha`` (a traced bool that is not batched, or None): when it is
+    true — α = 1 for the whole batch, Princen's law — the transcendental is skipped at run time
+    (``lax.cond``), and otherwise y**α is taken as exp(α ln y). A traced α costs XLA:CPU's
+    ``pow`` ~10 ns per list slot: a third of a FIRE step at N = 2000 (benchmarks/step_profile.py)."""
+    if unit_alpha is None:
+        return y ** alpha
+    return jax.lax.cond(unit_alpha, lambda y: y, lambda y: jnp.exp(alpha * jnp.log(y)), y)
+
+
+def pair_force(delta, rt, alpha, unit_alpha=None):
+    """Contact force magnitude f = R̃ (π δ / R̃)^α for δ > 0, else 0 (reduced units).
+    ``unit_alpha``: see ``_power`` (the minimiser's fast path for α = 1)."""
     x = delta / rt
     touching = x > 0
     x_safe = jnp.where(touching, x, 1.0)
-    return jnp.where(touching, rt * (jnp.pi * x_safe) ** alpha, 0.0)
+    return jnp.where(touching, rt * _power(jnp.pi * x_safe, alpha, unit_alpha), 0.0)
 
 
 def pair_energy(delta, rt, alpha):
@@ -126,15 +137,16 @@ class ForceResult(NamedTuple):
     n_contacts: jax.Array     # () number of pairs with δ > 0
 
 
-def forces_and_virial(s, box, radii, alpha, pairs) -> ForceResult:
+def forces_and_virial(s, box, radii, alpha, pairs, unit_alpha=None) -> ForceResult:
     """Net forces, diagonal virial, energy and contact-force sum in one pass over the pairs.
+    ``unit_alpha``: see ``_power``.
 
     The virial gives the pressure P = Σ_a W_aa / (d V) = −∂U/∂V and −∂U/∂ln L_a = W_aa.
     Two droplets at the same point repel along +x (the force is −∇U everywhere else).
     """
     n, _ = s.shape
     g = pair_geometry(s, box, radii, pairs)
-    f = pair_force(g.delta, g.rt, alpha)
+    f = pair_force(g.delta, g.rt, alpha, unit_alpha)
     touching = f > 0
     inv_r = jnp.where(g.r > 0, 1.0 / jnp.where(g.r > 0, g.r, 1.0), 0.0)
     # unit vector from j to i; for coincident centres (no direction) a fixed one, +x, so the
@@ -178,14 +190,14 @@ def wall_overlaps(z, radii, height):
     return 2.0 * (radii - z), 2.0 * (radii - (height - z))
 
 
-def wall_force(delta, radii, alpha):
+def wall_force(delta, radii, alpha, unit_alpha=None):
     """Force of a flat wall on a droplet it indents by δ/2: the contact of the droplet with its
     mirror image, R̃ = R and A = π R δ = 2π R (δ/2) — the facet on a wall carries the same
     Laplace pressure as one between two equal droplets."""
-    return pair_force(delta, radii, alpha)
+    return pair_force(delta, radii, alpha, unit_alpha)
 
 
-def column_forces(s, box, radii, alpha, column: ColumnTerms):
+def column_forces(s, box, radii, alpha, column: ColumnTerms, unit_alpha=None):
     """Body force and wall forces of a column: (force (N, d), energy, Σ wall forces, number of
     wall contacts). Energy: Σ_i w_i z_i + Σ_walls f δ / (2 (α + 1)) (half the mirror pair's)."""
     n, dim = s.shape
@@ -193,8 +205,8 @@ def column_forces(s, box, radii, alpha, column: ColumnTerms):
     z = s[:, -1] * box[-1]
     weight = column.bond * sphere_volume(r, dim)
     d_bot, d_top = wall_overlaps(z, r, column.height)
-    f_bot = wall_force(d_bot, r, alpha)
-    f_top = wall_force(d_top, r, alpha)
+    f_bot = wall_force(d_bot, r, alpha, unit_alpha)
+    f_top = wall_force(d_top, r, alpha, unit_alpha)
     fz = f_bot - f_top - weight
     force = jnp.zeros_like(s).at[:, -1].set(fz)
     u = (jnp.sum(weight * z)

@@ -123,13 +123,15 @@ class Problem:
     def initial_x(self, s, box):
         return {"pos": s * box, "box": jnp.zeros(self.n_box, s.dtype)}
 
-    def force_fn(self, params: Params, box_ref, idx):
+    def force_fn(self, params: Params, box_ref, idx, unit_alpha=None):
+        """Generalised forces and Aux at FIRE coordinates x. ``unit_alpha``: a traced bool, not
+        batched, true when α = 1 for the whole batch (the runner's fast path, ``_energy._power``)."""
         def force(x):
             s, box = self.coordinates(x, box_ref)
-            res = forces_and_virial(s, box, params.radii, params.alpha, idx)
+            res = forces_and_virial(s, box, params.radii, params.alpha, idx, unit_alpha)
             if self.column is not None:
                 f_ext, u_ext, f_wall, n_wall = column_forces(s, box, params.radii, params.alpha,
-                                                             self.column)
+                                                             self.column, unit_alpha)
                 res = res._replace(force=res.force + f_ext, energy=res.energy + u_ext,
                                    force_sum=res.force_sum + f_wall,
                                    n_contacts=res.n_contacts + n_wall)
@@ -209,24 +211,26 @@ class Problem:
         """
         search = self.search
 
-        def step_one(rep: Replica, params: Params, idx):
+        def step_one(rep: Replica, params: Params, idx, unit, masked=True):
             if self.integrator == "damped_md":
                 # mass ∝ R³ and Stokes drag ∝ R per droplet (reduced: ⟨R⟩ has mass 1); the
                 # box coordinate is a piston of unit mass and the same drag
                 r = params.radii[..., None] if jnp.ndim(params.radii) else params.radii
                 mass = {"pos": r**3, "box": jnp.ones((), rep.box_ref.dtype)}
                 drag = {"pos": self.drag * r, "box": jnp.asarray(self.drag, rep.box_ref.dtype)}
-                new = damped_step(rep.fire, self.force_fn(params, rep.box_ref, idx), params.dt_max,
+                new = damped_step(rep.fire, self.force_fn(params, rep.box_ref, idx, unit), params.dt_max,
                                   self.step_limit(rep.box_ref), mass, drag)
             else:
-                new = fire_step(rep.fire, self.force_fn(params, rep.box_ref, idx), params.dt_max,
+                new = fire_step(rep.fire, self.force_fn(params, rep.box_ref, idx, unit), params.dt_max,
                                 self.step_limit(rep.box_ref), self.fire)
+            if not masked:   # one replica: the loop only steps it while it is running
+                return rep._replace(fire=new)
             running = rep.status == Status.RUNNING
             return rep._replace(fire=jax.tree_util.tree_map(
                 lambda a, b: jnp.where(running, a, b), new, rep.fire))
 
-        def refresh_one(rep: Replica, params: Params, idx):
-            F, aux = self.force_fn(params, rep.box_ref, idx)(rep.fire.x)
+        def refresh_one(rep: Replica, params: Params, idx, unit):
+            F, aux = self.force_fn(params, rep.box_ref, idx, unit)(rep.fire.x)
             return rep._replace(fire=rep.fire._replace(force=F, aux=aux))
 
         def running_any(reps):
@@ -235,10 +239,29 @@ class Problem:
         def run(reps, pl: PairList, params: Params, n_steps):
             ra = 0 if params.radii.ndim > 1 else None
             p_axes = Params(0, 0, 0, 0, 0, ra, 0, 0)
-            vmap_p = lambda f: jax.vmap(f, in_axes=(0, p_axes, 0))  # noqa: E731
+            if reps.status.shape[0] == 1:
+                # One replica (jam, relax): the same loop without the batch axis. vmap over a
+                # batch of one and the per-step masking cost ~40 % of the step on CPU
+                # (benchmarks/step_profile.py).
+                one = jax.tree_util.tree_map(lambda a: a[0], (reps, pl))
+                p_one = Params(*(a if ax is None else a[0] for a, ax in zip(params, p_axes)))
+                out = loop(*one, p_one, n_steps, Params(*(None,) * len(Params._fields)), False)
+                return jax.tree_util.tree_map(lambda a: a[None], out)
+            return loop(reps, pl, params, n_steps, p_axes, True)
+
+        def loop(reps, pl: PairList, params: Params, n_steps, p_axes, batched):
+            ra = p_axes.radii
+            # Princen's α = 1 for every replica: decided once per call, outside the vmap, so
+            # the force kernel skips the power at run time (``_energy._power``).
+            unit = jnp.all(params.alpha == 1.0)
+
+            def vm(f, in_axes=0):
+                return jax.vmap(f, in_axes=in_axes) if batched else f
+
+            vmap_p = lambda f: vm(lambda r, p, i: f(r, p, i, unit), (0, p_axes, 0))  # noqa: E731
 
             def with_status(reps, ok=True):
-                status = jax.vmap(self.status_of, in_axes=(0, p_axes))(reps, params)
+                status = vm(self.status_of, (0, p_axes))(reps, params)
                 return reps._replace(status=jnp.where(ok, status, reps.status))
 
             def refresh(reps, pl):
@@ -249,11 +272,11 @@ class Problem:
                 # The inner list is re-pruned here; a jax-md (outer) rebuild is left to the
                 # caller (NEEDS_OUTER): it is rare, and keeping jax-md's list construction out
                 # of this loop halves its compile time.
-                s, box = jax.vmap(self.state_of)(reps)
-                outer_ok = jnp.all(jax.vmap(search.outer_valid)(s, box, pl))
+                s, box = vm(self.state_of)(reps)
+                outer_ok = jnp.all(vm(search.outer_valid)(s, box, pl))
 
                 def prune(reps, pl):
-                    pl = jax.vmap(search.prune, in_axes=(0, 0, ra, 0))(s, box, params.radii, pl)
+                    pl = vm(search.prune, (0, 0, ra, 0))(s, box, params.radii, pl)
                     return refresh(reps, pl), pl
 
                 def defer(reps, pl):
@@ -267,9 +290,10 @@ class Problem:
 
             def inner_body(c):
                 reps, pl, k, _ = c
-                reps = vmap_p(step_one)(reps, params, pl.idx)
-                s, box = jax.vmap(self.state_of)(reps)
-                complete = jnp.all(jax.vmap(search.is_complete)(s, box, pl))
+                reps = vm(lambda r, p, i: step_one(r, p, i, unit, batched), (0, p_axes, 0))(
+                    reps, params, pl.idx)
+                s, box = vm(self.state_of)(reps)
+                complete = jnp.all(vm(search.is_complete)(s, box, pl))
                 # The new forces are exact only if the list is still complete; if not, the
                 # status is decided after the rebuild.
                 return with_status(reps, complete), pl, k + 1, complete
@@ -285,8 +309,8 @@ class Problem:
                 reps, pl = jax.lax.cond(complete, lambda r, p: (r, p), rebuild, reps, pl)
                 return reps, pl, k
 
-            s, box = jax.vmap(self.state_of)(reps)
-            complete = jnp.all(jax.vmap(search.is_complete)(s, box, pl))
+            s, box = vm(self.state_of)(reps)
+            complete = jnp.all(vm(search.is_complete)(s, box, pl))
             reps, pl = jax.lax.cond(complete, lambda r, p: (refresh(r, p), p), rebuild, reps, pl)
             reps, pl, _ = jax.lax.while_loop(outer_cond, outer_body, (reps, pl, jnp.int32(0)))
             return reps, pl
