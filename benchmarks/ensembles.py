@@ -1,5 +1,7 @@
-"""Ensembles: packings per second for a vmapped ensemble against a Python loop over the same
-seeds, and two cores (two processes, one core each) against one.
+"""Ensembles: packings per second for an ensemble (``jamjax.ensemble``: one batch; on CPU its
+replicas are stepped one after another inside the compiled loop, ``Problem.batching = "map"``,
+and also forced to ``vmap``) against a Python loop over the same seeds, and two cores (two
+processes, one core each) against one.
 
 Cases: bidisperse N = 256 × 64 replicas and N = 2000 × 8, at Π = 100 Pa (p̂ ≈ 0.01: one FIRE
 stage, so replicas differ only by their seeds). Compilation is excluded: every timed call is
@@ -38,8 +40,10 @@ def _scene(n):
     return jamjax.Scene.preset("bidisperse").updated({"particles.n": n, "state.pressure_Pa": PRESSURE})
 
 
-def _ensemble_seconds(n, seeds, core=0, queue=None):
+def _ensemble_seconds(n, seeds, core=0, queue=None, batching=None):
     _pin(core)
+    if batching:
+        os.environ["JAMJAX_BATCHING"] = batching   # read when the runner is traced
     import jamjax
 
     scene = _scene(n)
@@ -83,12 +87,12 @@ def _devices_seconds(n, seeds, devices):
     return float(t), int(ok)
 
 
-def _in_processes(fn, n, seeds, cores):
+def _in_processes(fn, n, seeds, cores, **kw):
     """Split the seeds over processes pinned to different cores; wall time of the whole."""
     ctx = mp.get_context("spawn")
     q = ctx.Queue()
     parts = [seeds[k::cores] for k in range(cores)]
-    procs = [ctx.Process(target=fn, args=(n, part, k, q)) for k, part in enumerate(parts)]
+    procs = [ctx.Process(target=fn, args=(n, part, k, q), kwargs=kw) for k, part in enumerate(parts)]
     t0 = time.perf_counter()
     for p in procs:
         p.start()
@@ -129,16 +133,20 @@ def main():
     for n, b in cases:
         seeds = list(range(b))
         t_ens, ok_e = _in_processes(_ensemble_seconds, n, seeds, 1)[:2]
+        t_vmap, ok_v = _in_processes(_ensemble_seconds, n, seeds, 1, batching="vmap")[:2]
         t_loop, ok_l = _in_processes(_loop_seconds, n, seeds, 1)[:2]
         t_two, ok_2 = _in_processes(_ensemble_seconds, n, seeds, 2)[:2]
-        row = {"n": n, "replicas": b, "ensemble_s": t_ens, "loop_s": t_loop, "two_cores_s": t_two,
-               "ensemble_over_loop": t_loop / t_ens, "two_over_one": t_ens / t_two,
-               "converged": [ok_e, ok_l, ok_2]}
+        row = {"n": n, "replicas": b, "ensemble_s": t_ens, "ensemble_vmap_s": t_vmap,
+               "loop_s": t_loop, "two_cores_s": t_two,
+               "ensemble_over_loop": t_loop / t_ens, "vmap_over_loop": t_loop / t_vmap,
+               "two_over_one": t_ens / t_two, "converged": [ok_e, ok_v, ok_l, ok_2]}
         rows.append(row)
-        print(f"N = {n:>5} x {b:>3}: ensemble {b / t_ens:.3f} packings/s, loop {b / t_loop:.3f}/s "
-              f"(vmap/loop = {row['ensemble_over_loop']:.2f}); two cores (two processes, half the "
+        print(f"N = {n:>5} x {b:>3}: ensemble {b / t_ens:.3f} packings/s (CPU default: map), "
+              f"forced vmap {b / t_vmap:.3f}/s, loop {b / t_loop:.3f}/s "
+              f"(ensemble/loop = {row['ensemble_over_loop']:.2f}, vmap/loop = "
+              f"{row['vmap_over_loop']:.2f}); two cores (two processes, half the "
               f"replicas each) {b / t_two:.3f}/s ({row['two_over_one']:.2f} x one core); "
-              f"converged {ok_e}/{ok_l}/{ok_2} of {b}", flush=True)
+              f"converged {ok_e}/{ok_v}/{ok_l}/{ok_2} of {b}", flush=True)
     path = ROOT / "benchmarks" / "results" / name
     if args.only is not None and path.exists():
         old = json.loads(path.read_text())

@@ -218,7 +218,8 @@ def minimise_batch(problem: Problem, schedules: Sequence[Schedule], s, box, radi
             # a chunk ends, lists may be re-sized and stalls checked, so the trajectory must
             # not depend on how fast the machine is.
             chunk = min(2 * chunk, chunk_max)
-            keep = _compaction(running, problem.n)
+            # a vmapped batch pays for its stopped replicas; ``map`` skips them
+            keep = _compaction(running, problem.n) if problem.batch_mode() == "vmap" else None
             if keep is not None:
                 parked.append((act[~keep], _take(reps, ~keep)))
                 reps, pl, act = _take(reps, keep), _take(pl, keep), act[keep]

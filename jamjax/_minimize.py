@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import os
 from enum import IntEnum
 from typing import NamedTuple
 
@@ -86,6 +87,21 @@ class Problem:
     integrator: str = "fire"     # or "damped_md": Newtonian dynamics with Stokes drag
     drag: float = 0.0            # damped_md: reduced drag of a droplet of radius ⟨R⟩ (mass 1)
     column: ColumnTerms | None = None   # body force and walls along z (a column scene only)
+    batching: str = "auto"       # how a batch steps: "vmap", "map" (one replica after another
+    #                              in the compiled loop), "auto": map on CPU, vmap elsewhere
+
+    def batch_mode(self) -> str:
+        """"vmap" or "map". On CPU a vmapped batch is slower per replica than one replica alone
+        (XLA:CPU's batched gathers and scatters; benchmarks/step_profile.py), and it steps
+        every replica until the slowest has converged; ``map`` runs each running replica's step
+        unbatched, in turn, and skips the stopped ones. Accelerators keep ``vmap``."""
+        mode = self.batching if self.batching != "auto" else os.environ.get("JAMJAX_BATCHING", "auto")
+        if mode not in ("auto", "vmap", "map"):
+            raise ValueError(f"batching = {mode!r}: use 'auto', 'vmap' or 'map' "
+                             "(JAMJAX_BATCHING sets it for every problem)")
+        if mode != "auto":
+            return mode
+        return "map" if jax.default_backend() == "cpu" else "vmap"
 
     @property
     def terms(self) -> tuple[str, ...]:
@@ -200,7 +216,6 @@ class Problem:
         return self.coordinates(rep.fire.x, rep.box_ref)
 
     # ------------------------------------------------------------------ a batch
-    @functools.lru_cache(maxsize=32)  # one compiled runner per static structure
     def make_runner(self):
         """``run(reps, pl, params, n_steps) -> (reps, pl)``, jitted; all arguments batched.
 
@@ -209,6 +224,10 @@ class Problem:
         reallocation). Forces are recomputed on entry, so a run may
         follow an allocation or a change of parameters.
         """
+        return self._runner(self.batch_mode())
+
+    @functools.lru_cache(maxsize=32)  # one compiled runner per static structure and batching
+    def _runner(self, mode: str):
         search = self.search
 
         def step_one(rep: Replica, params: Params, idx, unit, masked=True):
@@ -259,6 +278,24 @@ class Problem:
                 return jax.vmap(f, in_axes=in_axes) if batched else f
 
             vmap_p = lambda f: vm(lambda r, p, i: f(r, p, i, unit), (0, p_axes, 0))  # noqa: E731
+            sequential = batched and mode == "map"
+
+            def step_all(reps, params, idx):
+                """One step of every running replica: vmapped, or (``map``) one replica after
+                another inside the compiled loop, a stopped one skipped (``lax.cond``)."""
+                if not sequential:
+                    return vm(lambda r, p, i: step_one(r, p, i, unit, batched), (0, p_axes, 0))(
+                        reps, params, idx)
+                def one(b, reps):
+                    # in place: replica b is read from and written back into the carried batch
+                    take = lambda a: jax.lax.dynamic_index_in_dim(a, b, keepdims=False)  # noqa: E731
+                    r = jax.tree_util.tree_map(take, reps)
+                    p = Params(*(a if ax is None else take(a) for a, ax in zip(params, p_axes)))
+                    r = jax.lax.cond(r.status == Status.RUNNING,
+                                     lambda r: step_one(r, p, take(idx), unit, False), lambda r: r, r)
+                    return jax.tree_util.tree_map(
+                        lambda a, x: jax.lax.dynamic_update_index_in_dim(a, x, b, 0), reps, r)
+                return jax.lax.fori_loop(0, reps.status.shape[0], one, reps)
 
             def with_status(reps, ok=True):
                 status = vm(self.status_of, (0, p_axes))(reps, params)
@@ -290,8 +327,7 @@ class Problem:
 
             def inner_body(c):
                 reps, pl, k, _ = c
-                reps = vm(lambda r, p, i: step_one(r, p, i, unit, batched), (0, p_axes, 0))(
-                    reps, params, pl.idx)
+                reps = step_all(reps, params, pl.idx)
                 s, box = vm(self.state_of)(reps)
                 complete = jnp.all(vm(search.is_complete)(s, box, pl))
                 # The new forces are exact only if the list is still complete; if not, the

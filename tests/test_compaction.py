@@ -23,6 +23,7 @@ def test_a_shrinking_batch_gives_the_packings_of_the_full_one(monkeypatch):
     with compaction forced on, the batch shrinks (4 → 2 → 1) and every replica still converges
     to the packing of the batch that kept all four — same steps and φ to rounding."""
     scene = jamjax.Scene.preset("polydisperse").updated({"particles.n": 96, "state.pressure_Pa": 10.0})
+    monkeypatch.setenv("JAMJAX_BATCHING", "vmap")   # compaction is for vmapped batches
     monkeypatch.setattr(_driver, "CHUNK_WORK", 1.0)
     full = jamjax.ensemble(scene, 4, progress=False)
     calls = []
