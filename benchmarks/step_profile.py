@@ -13,7 +13,8 @@ Variants, per package tree (HEAD and the ``--baseline`` commit, extracted with `
   * ``runner B=4 α=1, vmap`` / ``map``: four copies of the replica in one batch, vmapped or
     (HEAD's CPU default, ``Problem.batching``) stepped one after another inside the compiled
     loop (time per replica-step);
-and, HEAD only, the pair kernel alone (``forces_and_virial`` in a ``fori_loop``, positions moved
+HEAD's ``runner α=1`` once more with XLA:CPU's YNNPACK fusions left on (``JAMJAX_KEEP_XLA_FLAGS=1``;
+jamjax turns them off at import), and, HEAD only, the pair kernel alone (``forces_and_virial`` in a ``fori_loop``, positions moved
 a little each step so nothing is hoisted) with α a compile-time constant 1, α traced (XLA:CPU's
 ``pow``), and α traced through the runner's fast path (``unit_alpha``).
 
@@ -47,7 +48,7 @@ from jamjax._jam import _setup, _problem, _dt_max
 from jamjax._minimize import Params
 from jamjax import _energy
 
-n, rounds, kernels = int(sys.argv[1]), int(sys.argv[2]), sys.argv[3] == "1"
+n, rounds, kernels, first_only = int(sys.argv[1]), int(sys.argv[2]), sys.argv[3] == "1", sys.argv[4] == "1"
 K = 2000
 sc = jamjax.Scene.preset("bidisperse").updated({"particles.n": n, "state.volume_fraction": 0.66})
 st = _setup(sc, 0)
@@ -90,6 +91,8 @@ variants = [("runner α=1", 1, 1.0, None), ("runner α=1.5", 1, 1.5, None),
 if hasattr(prob, "batching"):    # HEAD: the batch stepped vmapped or one replica after another
     variants[-1] = variants[-1][:3] + ("vmap",)
     variants.append(("runner B=4 α=1, map", 4, 1.0, "map"))
+if first_only:
+    variants = variants[:1]
 for name, B, alpha, mode in variants:
     reps, pl, params, run = batch(B, alpha, mode)
     cases[name] = (lambda reps=reps, pl=pl, params=params, run=run: run(reps, pl, params, K), K * B)
@@ -131,9 +134,11 @@ def _tree(commit: str, dest: Path) -> Path:
     return dest
 
 
-def _worker(tree: Path, n: int, rounds: int, kernels: bool) -> dict:
-    env = dict(os.environ, PYTHONPATH=str(tree), JAX_PLATFORMS="cpu")
-    cmd = [sys.executable, "-c", WORKER, str(n), str(rounds), "1" if kernels else "0"]
+def _worker(tree: Path, n: int, rounds: int, kernels: bool, first_only: bool = False,
+            **env_extra) -> dict:
+    env = dict(os.environ, PYTHONPATH=str(tree), JAX_PLATFORMS="cpu", **env_extra)
+    cmd = [sys.executable, "-c", WORKER, str(n), str(rounds), "1" if kernels else "0",
+           "1" if first_only else "0"]
     if hasattr(os, "sched_getaffinity") and len(os.sched_getaffinity(0)) > 1:
         cmd = ["taskset", "-c", "0"] + cmd
     out = subprocess.run(cmd, env=env, capture_output=True, text=True, cwd=tempfile.gettempdir())
@@ -183,6 +188,9 @@ def main(argv=None) -> int:
         base = _tree(args.baseline, Path(tmp))
         res["trees"][f"baseline {args.baseline}"] = _worker(base, args.n, args.rounds, False)
         res["trees"]["HEAD"] = _worker(ROOT, args.n, args.rounds, True)
+        # jamjax turns XLA:CPU's YNNPACK fusions off at import (jamjax/__init__.py); with them on:
+        res["trees"]["HEAD, YNNPACK on"] = _worker(ROOT, args.n, args.rounds, False, True,
+                                                   JAMJAX_KEEP_XLA_FLAGS="1")
     print(f"{'tree':18s} {'variant':30s} {'ms/step (median)':>16s}  all rounds")
     for tree, d in res["trees"].items():
         for k, v in d.items():

@@ -13,7 +13,7 @@ its arrays are then float32.
 import os as _os
 
 # XLA:CPU offloads some elementwise fusions to YNNPACK, which makes our pair kernels ~5x slower
-# (benchmarks/kernel_variants.py). The flag only takes effect if jamjax is imported before JAX
+# (benchmarks/step_profile.py, 'HEAD, YNNPACK on'). The flag only takes effect if jamjax is imported before JAX
 # runs its first computation; set JAMJAX_KEEP_XLA_FLAGS=1 to leave XLA_FLAGS alone.
 if not _os.environ.get("JAMJAX_KEEP_XLA_FLAGS"):
     _flags = _os.environ.get("XLA_FLAGS", "")

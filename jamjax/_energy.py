@@ -102,7 +102,7 @@ def pair_geometry(s, box, radii, pairs) -> PairGeometry:
     i, j = pairs[0], pairs[1]
     valid = (i < n) & (j < n) & (i != j)
     # The barrier keeps XLA:CPU from fusing the two gathers into the arithmetic that follows,
-    # which it then runs ~2.5x slower (benchmarks/kernel_variants.py).
+    # which it then runs ~2.5x slower (measured when the kernel was written; no script kept).
     si, sj = jax.lax.optimization_barrier((s[i], s[j]))
     ds = si - sj
     ds = ds - jnp.round(ds)

@@ -18,7 +18,6 @@ hold. Only this protocol builds the drag and mass terms.
 from __future__ import annotations
 
 import dataclasses
-import functools
 import math
 import time
 import warnings

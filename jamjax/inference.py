@@ -40,7 +40,7 @@ import numpy as np
 
 from . import observables as obs
 from ._energy import pair_force, pair_geometry
-from ._ensemble import Ensemble, ensemble, relax_ensemble
+from ._ensemble import ensemble, relax_ensemble
 from ._implicit import adjoint_term, dy_dalpha, stationary_point
 from ._packing import Packing
 from ._scene import Scene, SceneError, load_scene

@@ -1,6 +1,5 @@
 """FIRE reaches known minima; convergence, step caps and determinism are reported honestly."""
 
-import warnings
 
 import numpy as np
 import pytest
