@@ -140,7 +140,7 @@ def _worker(tree: Path, n: int, rounds: int, kernels: bool, first_only: bool = F
     cmd = [sys.executable, "-c", WORKER, str(n), str(rounds), "1" if kernels else "0",
            "1" if first_only else "0"]
     if hasattr(os, "sched_getaffinity") and len(os.sched_getaffinity(0)) > 1:
-        cmd = ["taskset", "-c", "0"] + cmd
+        cmd = ["taskset", "-c", os.environ.get("STEP_PROFILE_CORE", "0")] + cmd
     out = subprocess.run(cmd, env=env, capture_output=True, text=True, cwd=tempfile.gettempdir())
     if out.returncode:
         raise RuntimeError(out.stderr[-3000:])

@@ -135,10 +135,26 @@ def _take_params(params: Params, keep: np.ndarray) -> Params:
                   params.pressure_tol[idx])
 
 
+SPLIT_MIN_N = 1000      # map batches of replicas this large run one replica at a time
+
+
 def minimise_batch(problem: Problem, schedules: Sequence[Schedule], s, box, radii, dtype, *,
                    label: str, progress: bool | None) -> BatchResult:
     """Minimise a batch: s (B, N, d) fractional, box (B, d), radii () / (N,) / (B, N)."""
     B = len(schedules)
+    if B > 1 and problem.n >= SPLIT_MIN_N and problem.batch_mode() == "map":
+        # On CPU, from ~1000 droplets a replica's step is its own work whatever it is batched
+        # with, and a replica alone has the fastest loop (no batch axis, its own list
+        # rebuilds and chunk lengths): the batch is run one replica after another.
+        # benchmarks/ensembles.py, docs/performance.md §4.
+        parts = [minimise_batch(problem, schedules[b:b + 1], np.asarray(s)[b:b + 1],
+                                np.asarray(box)[b:b + 1],
+                                np.asarray(radii)[b:b + 1] if np.ndim(radii) == 2 else radii,
+                                dtype, label=f"{label} [{b + 1}/{B}]", progress=progress)
+                 for b in range(B)]
+        return BatchResult(*(np.concatenate([getattr(p, f) for p in parts])
+                             for f in BatchResult._fields[:-1]),
+                           [h for p in parts for h in p.history])
     n_stages = max(len(sc.stages) for sc in schedules)
     # A replica with fewer stages repeats its last one: it is converged there already, so the
     # repetition takes no step.
@@ -161,6 +177,7 @@ def minimise_batch(problem: Problem, schedules: Sequence[Schedule], s, box, radi
     phi0 = _volume_fraction(radii, box, problem)
     shrink = min(1.0, phi0 / EXPECTED_PHI) ** (1.0 / problem.dim) if problem.n_box else 1.0
     search = problem.search
+    sequential = B > 1 and problem.batch_mode() == "map"
     pl, capacity = search.allocate(s, box, radii, shrink=shrink, slack=START_SLACK)
     for k in range(n_stages):
         remaining = np.maximum(max_steps - steps_used, 0)
@@ -191,7 +208,9 @@ def minimise_batch(problem: Problem, schedules: Sequence[Schedule], s, box, radi
             if bool(jnp.any(pl.error != 0)):
                 s_a, box_a = state_of(reps)
                 if bool(jnp.all((pl.error == 0) | (pl.error == NEEDS_OUTER))):
-                    pl = search.rebuild_lists(s_a, box_a, r_act, pl)
+                    # a batch stepped replica by replica rebuilds only the lists that asked
+                    only = (np.asarray(pl.error) == NEEDS_OUTER) if sequential else None
+                    pl = search.rebuild_lists(s_a, box_a, r_act, pl, only)
                 if bool(jnp.any(pl.error != 0)):
                     pl, capacity = search.allocate(s_a, box_a, r_act, slack=START_SLACK)
                 continue

@@ -45,3 +45,26 @@ def test_a_shrinking_batch_gives_the_packings_of_the_full_one(monkeypatch):
         assert b.steps == pytest.approx(a.steps, rel=0.02)
         assert obs.volume_fraction(b) == pytest.approx(obs.volume_fraction(a), abs=1e-4)
         assert len(b.history) == len(a.history) == 2
+
+
+def test_a_large_cpu_ensemble_runs_replica_by_replica_and_equals_jam(monkeypatch):
+    """On CPU (batching "map") a batch of many droplets is run one replica at a time: with the
+    threshold lowered to this small scene, an ensemble of 2 gives exactly what ``jam`` gives for
+    each seed (same steps, same positions), the replicas in order."""
+    monkeypatch.setenv("JAMJAX_BATCHING", "map")
+    monkeypatch.setattr(_driver, "SPLIT_MIN_N", 1)
+    calls = []
+    original = _driver.minimise_batch
+
+    def spy(problem, schedules, *a, **k):
+        calls.append(len(schedules))
+        return original(problem, schedules, *a, **k)
+
+    monkeypatch.setattr(_driver, "minimise_batch", spy)
+    scene = jamjax.Scene.preset("bidisperse").updated({"particles.n": 64, "state.pressure_Pa": 100.0})
+    ens = jamjax.ensemble(scene, [3, 4], progress=False)
+    assert calls == [1, 1]       # the batch of 2 (called from _jam) split into two of 1
+    for seed, p in zip([3, 4], ens):
+        alone = jamjax.jam(scene, seed, progress=False)
+        assert p.steps == alone.steps
+        np.testing.assert_array_equal(p.positions, alone.positions)
