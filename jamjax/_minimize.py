@@ -278,68 +278,24 @@ class Problem:
                 return jax.vmap(f, in_axes=in_axes) if batched else f
 
             vmap_p = lambda f: vm(lambda r, p, i: f(r, p, i, unit), (0, p_axes, 0))  # noqa: E731
-            sequential = batched and mode == "map"   # else vmapped (or a batch of one)
+            sequential = batched and mode == "map"
 
             def step_all(reps, params, idx):
-                """One step of every running replica, vmapped (the inner list is checked, and
-                rebuilt, for the whole batch: ``rebuild``)."""
-                return vm(lambda r, p, i: step_one(r, p, i, unit, batched), (0, p_axes, 0))(
-                    reps, params, idx)
-
-            def sweep(reps, ok, pl_in):
-                """``map``: one step of each running replica in turn, in place in the carried
-                batch (only the replicas are carried: a conditional on the lists here would
-                copy them every step). ``ok[b]``: replica b's inner list is still complete."""
-                def one(b, carry):
-                    reps, ok = carry
+                """One step of every running replica: vmapped, or (``map``) one replica after
+                another inside the compiled loop, a stopped one skipped (``lax.cond``)."""
+                if not sequential:
+                    return vm(lambda r, p, i: step_one(r, p, i, unit, batched), (0, p_axes, 0))(
+                        reps, params, idx)
+                def one(b, reps):
+                    # in place: replica b is read from and written back into the carried batch
                     take = lambda a: jax.lax.dynamic_index_in_dim(a, b, keepdims=False)  # noqa: E731
                     r = jax.tree_util.tree_map(take, reps)
                     p = Params(*(a if ax is None else take(a) for a, ax in zip(params, p_axes)))
-                    ref = pl_in._replace(ref_s=take(pl_in.ref_s), ref_box=take(pl_in.ref_box))
-
-                    def advance(r):
-                        r = step_one(r, p, take(pl_in.idx), unit, False)
-                        s, box = self.state_of(r)
-                        c = search.is_complete(s, box, ref)
-                        return r._replace(status=jnp.where(c, self.status_of(r, p), r.status)), c
-
-                    r, c = jax.lax.cond(r.status == Status.RUNNING, advance,
-                                        lambda r: (r, jnp.bool_(True)), r)
-                    return (jax.tree_util.tree_map(
-                        lambda a, x: jax.lax.dynamic_update_index_in_dim(a, x, b, 0), reps, r),
-                        ok.at[b].set(c))
-                return jax.lax.fori_loop(0, reps.status.shape[0], one, (reps, ok))
-
-            def fix(reps, pl, ok):
-                """``map``: re-prune the inner list of each replica whose list is incomplete
-                (or flag NEEDS_OUTER for it when its outer list is spent too); the others'
-                lists are left alone — a replica's list rebuilds are its own."""
-                def one(b, carry):
-                    reps, pl = carry
-                    take = lambda a: jax.lax.dynamic_index_in_dim(a, b, keepdims=False)  # noqa: E731
-                    put = lambda a, x: jax.lax.dynamic_update_index_in_dim(a, x, b, 0)  # noqa: E731
-
-                    def repair(carry):
-                        reps, pl = carry
-                        r, plb = jax.tree_util.tree_map(take, (reps, pl))
-                        p = Params(*(a if ax is None else take(a) for a, ax in zip(params, p_axes)))
-                        s, box = self.state_of(r)
-
-                        def prune(_):
-                            new = search.prune(s, box, p.radii, plb)
-                            r2 = refresh_one(r, p, new.idx, unit)
-                            r2 = r2._replace(status=jnp.where(new.error == 0, self.status_of(r2, p),
-                                                              r2.status))
-                            return (jax.tree_util.tree_map(put, reps, r2),
-                                    jax.tree_util.tree_map(put, pl, new))
-
-                        def defer(_):
-                            return reps, pl._replace(error=put(pl.error, plb.error | NEEDS_OUTER))
-
-                        return jax.lax.cond(search.outer_valid(s, box, plb), prune, defer, None)
-
-                    return jax.lax.cond(ok[b], lambda c: c, repair, (reps, pl))
-                return jax.lax.fori_loop(0, reps.status.shape[0], one, (reps, pl))
+                    r = jax.lax.cond(r.status == Status.RUNNING,
+                                     lambda r: step_one(r, p, take(idx), unit, False), lambda r: r, r)
+                    return jax.tree_util.tree_map(
+                        lambda a, x: jax.lax.dynamic_update_index_in_dim(a, x, b, 0), reps, r)
+                return jax.lax.fori_loop(0, reps.status.shape[0], one, reps)
 
             def with_status(reps, ok=True):
                 status = vm(self.status_of, (0, p_axes))(reps, params)
@@ -389,30 +345,10 @@ class Problem:
                 reps, pl = jax.lax.cond(complete, lambda r, p: (r, p), rebuild, reps, pl)
                 return reps, pl, k
 
-            def seq_inner_cond(c):
-                reps, pl, k, ok = c
-                return (k < n_steps) & jnp.all(ok) & running_any(reps)
-
-            def seq_inner_body(c):
-                reps, pl, k, ok = c
-                reps, ok = sweep(reps, ok, pl)
-                return reps, pl, k + 1, ok
-
-            def seq_outer_body(c):
-                reps, pl, k = c
-                ok = jnp.ones(reps.status.shape, bool)
-                reps, pl, k, ok = jax.lax.while_loop(seq_inner_cond, seq_inner_body,
-                                                     (reps, pl, k, ok))
-                reps, pl = jax.lax.cond(jnp.all(ok), lambda r, p, o: (r, p), fix, reps, pl, ok)
-                return reps, pl, k
-
             s, box = vm(self.state_of)(reps)
             complete = jnp.all(vm(search.is_complete)(s, box, pl))
             reps, pl = jax.lax.cond(complete, lambda r, p: (refresh(r, p), p), rebuild, reps, pl)
-            if sequential:
-                reps, pl, _ = jax.lax.while_loop(outer_cond, seq_outer_body, (reps, pl, jnp.int32(0)))
-            else:
-                reps, pl, _ = jax.lax.while_loop(outer_cond, outer_body, (reps, pl, jnp.int32(0)))
+            reps, pl, _ = jax.lax.while_loop(outer_cond, outer_body, (reps, pl, jnp.int32(0)))
             return reps, pl
 
         return jax.jit(run)
