@@ -286,16 +286,17 @@ class Problem:
                 if not sequential:
                     return vm(lambda r, p, i: step_one(r, p, i, unit, batched), (0, p_axes, 0))(
                         reps, params, idx)
-                def one(b, reps):
-                    # in place: replica b is read from and written back into the carried batch
-                    take = lambda a: jax.lax.dynamic_index_in_dim(a, b, keepdims=False)  # noqa: E731
-                    r = jax.tree_util.tree_map(take, reps)
-                    p = Params(*(a if ax is None else take(a) for a, ax in zip(params, p_axes)))
-                    r = jax.lax.cond(r.status == Status.RUNNING,
-                                     lambda r: step_one(r, p, take(idx), unit, False), lambda r: r, r)
-                    return jax.tree_util.tree_map(
-                        lambda a, x: jax.lax.dynamic_update_index_in_dim(a, x, b, 0), reps, r)
-                return jax.lax.fori_loop(0, reps.status.shape[0], one, reps)
+                # lax.map (a scan): each replica is sliced out, stepped and stacked into the
+                # output, O(B) traffic (a fori_loop updating the carried batch in place showed
+                # no consistent gain: docs/performance.md §6).
+                p_b = Params(*(None if ax is None else a for a, ax in zip(params, p_axes)))
+
+                def one(xs):
+                    r, i, pb = xs
+                    p = Params(*(a if ax is None else b for a, b, ax in zip(params, pb, p_axes)))
+                    return jax.lax.cond(r.status == Status.RUNNING,
+                                        lambda r: step_one(r, p, i, unit, False), lambda r: r, r)
+                return jax.lax.map(one, (reps, idx, p_b))
 
             def with_status(reps, ok=True):
                 status = vm(self.status_of, (0, p_axes))(reps, params)
