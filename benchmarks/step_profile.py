@@ -5,7 +5,7 @@
 A steady-state profile (no list rebuilds): the bidisperse preset at fixed volume φ = 0.66 is
 relaxed for 6 000 FIRE steps from its seed-0 random start, then each variant below runs 2 000
 more steps from that state, ``--rounds`` times interleaved (median), one process per package
-tree, pinned to one core. Compile is excluded (every timed call is preceded by an identical one).
+tree, pinned to one core (core 0, or ``STEP_PROFILE_CORE``). Compile is excluded (every timed call is preceded by an identical one).
 
 Variants, per package tree (HEAD and the ``--baseline`` commit, extracted with ``git archive``):
   * ``runner α=1``, ``runner α=1.5``: ``Problem.make_runner()`` — the loop jam/relax run, one

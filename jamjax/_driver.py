@@ -177,7 +177,7 @@ def minimise_batch(problem: Problem, schedules: Sequence[Schedule], s, box, radi
     phi0 = _volume_fraction(radii, box, problem)
     shrink = min(1.0, phi0 / EXPECTED_PHI) ** (1.0 / problem.dim) if problem.n_box else 1.0
     search = problem.search
-    sequential = B > 1 and problem.batch_mode() == "map"
+    vmapped = problem.batch_mode() == "vmap"   # a vmapped batch pays for its stopped replicas
     pl, capacity = search.allocate(s, box, radii, shrink=shrink, slack=START_SLACK)
     for k in range(n_stages):
         remaining = np.maximum(max_steps - steps_used, 0)
@@ -208,9 +208,7 @@ def minimise_batch(problem: Problem, schedules: Sequence[Schedule], s, box, radi
             if bool(jnp.any(pl.error != 0)):
                 s_a, box_a = state_of(reps)
                 if bool(jnp.all((pl.error == 0) | (pl.error == NEEDS_OUTER))):
-                    # a batch stepped replica by replica rebuilds only the lists that asked
-                    only = (np.asarray(pl.error) == NEEDS_OUTER) if sequential else None
-                    pl = search.rebuild_lists(s_a, box_a, r_act, pl, only)
+                    pl = search.rebuild_lists(s_a, box_a, r_act, pl)
                 if bool(jnp.any(pl.error != 0)):
                     pl, capacity = search.allocate(s_a, box_a, r_act, slack=START_SLACK)
                 continue
@@ -237,8 +235,7 @@ def minimise_batch(problem: Problem, schedules: Sequence[Schedule], s, box, radi
             # a chunk ends, lists may be re-sized and stalls checked, so the trajectory must
             # not depend on how fast the machine is.
             chunk = min(2 * chunk, chunk_max)
-            # a vmapped batch pays for its stopped replicas; ``map`` skips them
-            keep = _compaction(running, problem.n) if problem.batch_mode() == "vmap" else None
+            keep = _compaction(running, problem.n) if vmapped else None   # ``map`` skips them
             if keep is not None:
                 parked.append((act[~keep], _take(reps, ~keep)))
                 reps, pl, act = _take(reps, keep), _take(pl, keep), act[keep]

@@ -150,11 +150,9 @@ class PairSearch:
         return self.method != "dense" and capacity > 1.5 * int(jnp.max(pl.count)) + 64
 
     # ------------------------------------------------------------------ in the loop (jittable)
-    def rebuild_lists(self, s, box, radii, pl: PairList, only=None) -> PairList:
+    def rebuild_lists(self, s, box, radii, pl: PairList) -> PairList:
         """Rebuild the outer and inner lists of a batch at fixed capacity (Python level, jitted
-        pieces). Clears NEEDS_OUTER; other error bits mean: reallocate. ``only`` (a (B,) bool
-        array, or None for all): rebuild just these replicas' lists, leave the others' as they
-        are (a batch stepped replica by replica rebuilds only the ones that asked).
+        pieces). Clears NEEDS_OUTER; other error bits mean: reallocate.
 
         With ``host_outer`` (the default) the outer pairs come from a periodic k-d tree on the
         host (scipy's cKDTree, ~2 ms at N = 2000) written into the jax-md list's index array;
@@ -162,18 +160,12 @@ class PairSearch:
         random start needs one every ~40 steps (benchmarks/lammps_peer.py, docs/performance.md).
         """
         in_r = 0 if jnp.ndim(radii) > 1 else None
-        old = pl
         pl = pl._replace(error=pl.error & ~NEEDS_OUTER)
         if self.host_outer and self.method != "dense":
-            pl = _outer_host(self, s, box, pl, only)
+            pl = _outer_host(self, s, box, pl)
         else:
             pl = _outer_batched(self, s, box, pl)
-        pl = _prune_batched(self, s, box, radii, pl, in_r)
-        if only is None:
-            return pl
-        only = jnp.asarray(only, bool)
-        pick = lambda new, o: jnp.where(only.reshape((-1,) + (1,) * (new.ndim - 1)), new, o)  # noqa: E731
-        return jax.tree_util.tree_map(pick, pl, old._replace(error=old.error & ~NEEDS_OUTER))
+        return _prune_batched(self, s, box, radii, pl, in_r)
 
     def margin(self, s, box, ref_s, ref_box, skin):
         """Guaranteed distance beyond contact of every pair missing from a list (module doc)."""
@@ -265,26 +257,19 @@ def _outer_batched(search, s, box, pl):
     return pl._replace(idx=inner[0], ref_s=inner[1], ref_box=inner[2])
 
 
-def _outer_host(search, s, box, pl, only=None):
+def _outer_host(search, s, box, pl):
     """The outer lists of a batch from a periodic k-d tree: every pair closer than
     contact_max + outer_skin (the range the margin argument needs), i < j, padded with N. More
-    pairs than the list holds sets ERROR_JAXMD (reallocate). ``only``: the replicas to rebuild
-    (the others' lists are copied)."""
+    pairs than the list holds sets ERROR_JAXMD (reallocate)."""
     from scipy.spatial import cKDTree
 
     s_np = np.mod(np.asarray(s, np.float64), 1.0)
     box_np = np.asarray(box, np.float64)
     B, capacity = s_np.shape[0], pl.nbrs.idx.shape[-1]
-    if only is None:
-        idx = np.full((B, 2, capacity), search.n, np.int32)
-    else:
-        idx = np.array(pl.nbrs.idx, np.int32)
+    idx = np.full((B, 2, capacity), search.n, np.int32)
     err = np.asarray(pl.error).copy()
     cutoff = search.contact_max + search.outer_skin
     for b in range(B):
-        if only is not None and not only[b]:
-            continue
-        idx[b] = search.n
         x = np.mod(s_np[b] * box_np[b], box_np[b])
         x = np.where(x >= box_np[b], 0.0, x)       # mod can round up to the box side
         pairs = cKDTree(x, boxsize=box_np[b]).query_pairs(cutoff, output_type="ndarray")
