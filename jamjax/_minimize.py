@@ -326,14 +326,24 @@ class Problem:
                 reps, pl, k, complete = c
                 return (k < n_steps) & complete & running_any(reps)
 
-            def inner_body(c):
-                reps, pl, k, _ = c
-                reps = step_all(reps, params, pl.idx)
-                s, box = vm(self.state_of)(reps)
-                complete = jnp.all(vm(search.is_complete)(s, box, pl))
-                # The new forces are exact only if the list is still complete; if not, the
-                # status is decided after the rebuild.
-                return with_status(reps, complete), pl, k + 1, complete
+            def inner_loop(m):
+                """Steps until the list is incomplete, over its first ``m`` slots."""
+                def body(c):
+                    reps, pl, k, _ = c
+                    reps = step_all(reps, params, pl.idx[..., :m])
+                    s, box = vm(self.state_of)(reps)
+                    complete = jnp.all(vm(search.is_complete)(s, box, pl))
+                    # The new forces are exact only if the list is still complete; if not,
+                    # the status is decided after the rebuild.
+                    return with_status(reps, complete), pl, k + 1, complete
+
+                return lambda reps, pl, k: jax.lax.while_loop(
+                    inner_cond, body, (reps, pl, k, jnp.bool_(True)))
+
+            # The list's pairs fill its first ``count`` slots: step over the shortest prefix
+            # that holds them (PairSearch.slot_sizes), for the whole batch at once.
+            sizes = search.slot_sizes(pl.idx.shape[-1])
+            loops = [inner_loop(m) for m in sizes]
 
             def outer_cond(c):
                 reps, pl, k = c
@@ -341,8 +351,12 @@ class Problem:
 
             def outer_body(c):
                 reps, pl, k = c
-                reps, pl, k, complete = jax.lax.while_loop(inner_cond, inner_body,
-                                                           (reps, pl, k, jnp.bool_(True)))
+                if len(loops) == 1:
+                    reps, pl, k, complete = loops[0](reps, pl, k)
+                else:
+                    need = jnp.max(pl.count)
+                    branch = jnp.sum(jnp.asarray(sizes[1:]) >= need)   # sizes descend
+                    reps, pl, k, complete = jax.lax.switch(branch, loops, reps, pl, k)
                 reps, pl = jax.lax.cond(complete, lambda r, p: (r, p), rebuild, reps, pl)
                 return reps, pl, k
 

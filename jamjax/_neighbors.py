@@ -50,6 +50,9 @@ ERROR_JAXMD = 1     # jax-md's list overflowed or its cells are too small: reall
 ERROR_CAPACITY = 2  # the inner list overflowed: reallocate
 NEEDS_OUTER = 4     # not an error: the outer list must be rebuilt (see rebuild_lists)
 
+SLOT_BRANCH_RATIO = 0.8   # inner lists are stepped over a prefix of length capacity · 0.8^k ...
+SLOT_BRANCH_FLOOR = 0.4   # ... (rounded up to 64) down to 0.4 capacity (PairSearch.slot_sizes)
+
 
 class PairList(NamedTuple):
     """One replica's pair lists (a pytree; batched along axis 0 in ensembles)."""
@@ -79,6 +82,9 @@ class PairSearch:
         cell grid is too fine and the lists are reallocated.
       capacity_factor: inner capacity over the pair count at allocation.
       host_outer: rebuild the outer list with a k-d tree on the host (see ``rebuild_lists``).
+      slot_branch_min: inner lists of this capacity or more are stepped over the prefix in use
+        (``slot_sizes``); smaller ones, where the extra compiled branches cost more than they
+        save, over the whole list.
     """
 
     method: str
@@ -90,6 +96,7 @@ class PairSearch:
     headroom: float = 0.85
     capacity_factor: float = 1.25
     host_outer: bool = True
+    slot_branch_min: int = 6000
 
     @property
     def jaxmd_cutoff(self) -> float:
@@ -144,6 +151,25 @@ class PairSearch:
             return self.allocate(s, box, radii, shrink=shrink, slack=slack,
                                  capacity=_bucket(1.5 * capacity))
         return pl, capacity
+
+    def slot_sizes(self, capacity: int) -> tuple[int, ...]:
+        """The list lengths the force kernel may loop over, longest first (static).
+
+        The inner list keeps its pairs in its first ``count`` slots and is sized with room to
+        spare (1.25–1.6x the pairs at allocation, more after a violent start), and an empty
+        slot costs the kernel as much as a pair (XLA:CPU gathers and scatter-adds over the whole
+        array). So from ``slot_branch_min`` slots the runner steps with the shortest prefix
+        ``idx[:, :m]`` that holds every listed pair, m one of these, chosen afresh at every
+        re-prune (a ``lax.switch`` around the inner loop: no recompile, no per-step cost).
+        benchmarks/step_profile.py, docs/performance.md §6."""
+        if self.method == "dense" or capacity < self.slot_branch_min:
+            return (capacity,)
+        sizes = {capacity}
+        m = float(capacity)
+        while m * SLOT_BRANCH_RATIO >= SLOT_BRANCH_FLOOR * capacity:
+            m *= SLOT_BRANCH_RATIO
+            sizes.add(int(math.ceil(m / 64.0)) * 64)
+        return tuple(sorted(sizes, reverse=True))
 
     def oversized(self, pl: PairList, capacity: int) -> bool:
         """True when the inner list is much larger than needed (after a violent start)."""
