@@ -65,7 +65,15 @@ class PairList(NamedTuple):
     error: jax.Array        # () int32: 0, or ERROR_* bits (reallocate before stepping)
     builds: jax.Array       # (2,) int32 inner and outer builds since allocation
     count: jax.Array        # () int32 pairs kept at the last inner build
-    nbrs: Any               # jax-md NeighborList (outer list), or None for "dense"
+    nbrs: Any               # outer list: HostPairs (host_outer), a jax-md NeighborList, or None
+    #                         ("dense")
+
+
+class HostPairs(NamedTuple):
+    """The outer list when it is built on the host (``PairSearch.host_outer``): the pairs in
+    range, i < j, padded with N (the field of a jax-md list the lists use)."""
+
+    idx: jax.Array          # (2, P)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -123,10 +131,24 @@ class PairSearch:
             idx = jnp.broadcast_to(jnp.asarray(np.stack([i, j]), jnp.int32), (B, 2, i.size))
             return PairList(idx, s, box, s, box, zeros, builds, zeros + i.size, None), int(i.size)
         sized_box = box * shrink
+        if self.host_outer:
+            # The outer list comes from the host k-d tree (rebuild_lists): no jax-md list to
+            # allocate (its eager, op-by-op allocation cost ~2 s per call, most of a warm CLI
+            # run's overhead), and it holds the pairs in range, not jax-md's inflated cutoff
+            # (~1/3 the slots, so a re-prune is ~2.5x cheaper).
+            n_outer = max(len(p) for p in _host_pairs(self, s, sized_box))
+            outer = _bucket(self.capacity_factor * slack * n_outer + 16)
+            nbrs = HostPairs(jnp.full((B, 2, outer), self.n, jnp.int32))
+            pl = PairList(jnp.zeros((B, 2, 1), jnp.int32), s, box, s, box, zeros, builds, zeros,
+                          nbrs)
+            pl = _outer_host(self, s, sized_box, pl)
+            if bool(jnp.any(pl.error)):
+                raise AssertionError("host outer list overflowed its own allocation")
+            return self._allocate_inner(s, box, sized_box, radii, pl, slack, capacity,
+                                        dict(shrink=shrink, slack=slack))
         # Template: the replica with the smallest box has the coarsest fractional cells.
         t = int(jnp.argmin(jnp.min(sized_box, axis=1)))
         neighbor_fn = _neighbor_fn(self)
-        in_r = 0 if jnp.ndim(radii) > 1 else None
         extra = 0
         while True:
             with warnings.catch_warnings():
@@ -142,14 +164,21 @@ class PairSearch:
             if not bool(jnp.any(pl.error)):
                 break
             extra = max(2 * extra, 2)
+        return self._allocate_inner(s, box, sized_box, radii, pl, slack, capacity,
+                                    dict(shrink=shrink, slack=slack))
+
+    def _allocate_inner(self, s, box, sized_box, radii, pl, slack, capacity, again):
+        """Size the inner list from the outer one and build both at (s, box)."""
+        in_r = 0 if jnp.ndim(radii) > 1 else None
+        B = s.shape[0]
         if capacity is None:
             counts = _count_in_range(s, sized_box, radii, pl.nbrs.idx, self.skin, in_r)
             capacity = _bucket(self.capacity_factor * slack * int(jnp.max(counts)) + 16)
-        pl = pl._replace(idx=jnp.zeros((B, 2, capacity), jnp.int32), builds=builds)
+        pl = pl._replace(idx=jnp.zeros((B, 2, capacity), jnp.int32),
+                         builds=jnp.zeros((B, 2), jnp.int32))
         pl = self.rebuild_lists(s, box, radii, pl)
         if bool(jnp.any(pl.error)):
-            return self.allocate(s, box, radii, shrink=shrink, slack=slack,
-                                 capacity=_bucket(1.5 * capacity))
+            return self.allocate(s, box, radii, capacity=_bucket(1.5 * capacity), **again)
         return pl, capacity
 
     def slot_sizes(self, capacity: int) -> tuple[int, ...]:
@@ -287,28 +316,46 @@ def _outer_host(search, s, box, pl):
     """The outer lists of a batch from a periodic k-d tree: every pair closer than
     contact_max + outer_skin (the range the margin argument needs), i < j, padded with N. More
     pairs than the list holds sets ERROR_JAXMD (reallocate)."""
+    B, capacity = s.shape[0], pl.nbrs.idx.shape[-1]
+    idx = np.full((B, 2, capacity), search.n, np.int32)
+    over = np.zeros(B, np.int32)
+    for b, pairs in enumerate(_host_pairs(search, s, box)):
+        if len(pairs) > capacity:
+            over[b] = ERROR_JAXMD
+            continue
+        idx[b, :, :len(pairs)] = pairs.T
+    return _install_outer(s, box, pl, idx, over)
+
+
+@jax.jit
+def _install_outer(s, box, pl, idx, over):
+    """The host-built outer pairs ``idx`` (B, 2, P) into the lists of a batch (one dispatch)."""
+    idx = idx.astype(pl.nbrs.idx.dtype)
+    nbrs = pl.nbrs._replace(idx=idx) if isinstance(pl.nbrs, HostPairs) else pl.nbrs.set(idx=idx)
+    return pl._replace(outer_s=jnp.mod(s, 1.0).astype(pl.outer_s.dtype),
+                       outer_box=box.astype(pl.outer_box.dtype), nbrs=nbrs,
+                       error=(pl.error | over).astype(jnp.int32),
+                       builds=pl.builds.at[:, 1].add(1))
+
+
+def _host_pairs(search, s, box) -> list[np.ndarray]:
+    """Per replica, the (P, 2) pairs i < j closer than contact_max + outer_skin (a periodic
+    k-d tree), sorted by (i, j): deterministic, and i-ordered."""
     from scipy.spatial import cKDTree
 
     s_np = np.mod(np.asarray(s, np.float64), 1.0)
     box_np = np.asarray(box, np.float64)
-    B, capacity = s_np.shape[0], pl.nbrs.idx.shape[-1]
-    idx = np.full((B, 2, capacity), search.n, np.int32)
-    err = np.asarray(pl.error).copy()
     cutoff = search.contact_max + search.outer_skin
-    for b in range(B):
+    out = []
+    for b in range(s_np.shape[0]):
         x = np.mod(s_np[b] * box_np[b], box_np[b])
         x = np.where(x >= box_np[b], 0.0, x)       # mod can round up to the box side
-        pairs = cKDTree(x, boxsize=box_np[b]).query_pairs(cutoff, output_type="ndarray")
-        if len(pairs) > capacity:
-            err[b] |= ERROR_JAXMD
-            continue
-        pairs = pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]   # deterministic, and i-ordered
-        idx[b, :, :len(pairs)] = pairs.T
-    s_mod = jnp.mod(s, 1.0)
-    nbrs = pl.nbrs.set(idx=jnp.asarray(idx, pl.nbrs.idx.dtype))
-    return pl._replace(outer_s=s_mod.astype(pl.outer_s.dtype), outer_box=box.astype(pl.outer_box.dtype),
-                       nbrs=nbrs, error=jnp.asarray(err, jnp.int32),
-                       builds=pl.builds.at[:, 1].add(1))
+        # leaves of 8, unbalanced: ~1.5x faster to build and query at N = 2000 than the defaults
+        tree = cKDTree(x, leafsize=8, balanced_tree=False, compact_nodes=False, boxsize=box_np[b])
+        pairs = tree.query_pairs(cutoff, output_type="ndarray")
+        key = pairs[:, 0].astype(np.int64) * search.n + pairs[:, 1]
+        out.append(pairs[np.argsort(key)])       # one key: ~7x faster than a lexsort
+    return out
 
 
 @functools.partial(jax.jit, static_argnums=(0,))

@@ -46,7 +46,9 @@ def _compilation_cache() -> None:
     except OSError:
         return
     jax.config.update("jax_compilation_cache_dir", path)
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+    # every compiled function, however quick to compile: a run makes ~50 small ones (eager
+    # array ops, list pruning, residuals) that together cost ~2.5 s to recompile
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
 
 
 def _parser() -> argparse.ArgumentParser:

@@ -55,10 +55,14 @@ def test_host_outer_list_gives_jaxmds_inner_list(system):
     s2 = jnp.concatenate([s, jnp.mod(s[::-1] + 0.013, 1.0)])
     box2 = jnp.concatenate([box, box * jnp.asarray([[0.97, 1.02, 1.0]])])
     host = PairSearch("cell_list", N, 3, 2.1)
-    pl, _ = host.allocate(s2, box2, radii)
+    device = dataclasses.replace(host, host_outer=False)
+    pl, cap = host.allocate(s2, box2, radii)
+    pl_d, _ = device.allocate(s2, box2, radii, capacity=cap)
+    # the host list holds the pairs in range, jax-md's those of its inflated cutoff
+    assert pl.nbrs.idx.shape[-1] < pl_d.nbrs.idx.shape[-1]
     moved = jnp.mod(s2 + 0.004 * jax.random.normal(jax.random.PRNGKey(1), s2.shape), 1.0)
     a = host.rebuild_lists(moved, box2 * 0.99, radii, pl)
-    b = dataclasses.replace(host, host_outer=False).rebuild_lists(moved, box2 * 0.99, radii, pl)
+    b = device.rebuild_lists(moved, box2 * 0.99, radii, pl_d)
     assert not np.any(np.asarray(a.error)) and not np.any(np.asarray(b.error))
     for r in range(2):
         ia, ib = np.asarray(a.idx[r]), np.asarray(b.idx[r])
@@ -79,12 +83,34 @@ def test_small_box_change_keeps_the_list_complete(system):
 
 
 @pytest.mark.parametrize("shrink", [0.9, 0.7])
-def test_box_shrink_is_detected_and_the_list_rebuilt(system, shrink):
-    """A box shrink with no droplet motion: the margin test flags the list (jax-md's own
-    trigger would not), a rebuild (or, past the cell grid's headroom, a reallocation) makes
-    it equal to all pairs again."""
+def test_box_shrink_is_detected_and_the_list_rebuilt_on_the_host(system, shrink):
+    """The default outer build (host k-d tree): after a box shrink the margin test flags the
+    list; a rebuild, or a reallocation when the denser box holds more pairs than the outer
+    list (ERROR_JAXMD), makes it equal to all pairs again."""
     s, box, radii = system
     search = PairSearch("cell_list", N, 3, 2.1)
+    pl, _ = search.allocate(s, box, radii)
+    small = box * shrink
+    exact = all_pairs_forces(s[0], small[0], radii)
+    assert not bool(search.is_complete(s[0], small[0], jax.tree_util.tree_map(lambda x: x[0], pl)))
+    pl = search.rebuild_lists(s, small, radii, pl)
+    if shrink == 0.7:
+        assert int(pl.error[0]) & ERROR_JAXMD        # (1/0.7)³ ≈ 2.9x the pairs in range
+        pl, _ = search.allocate(s, small, radii)
+    assert int(pl.error[0]) == 0
+    assert bool(search.is_complete(s[0], small[0], jax.tree_util.tree_map(lambda x: x[0], pl)))
+    assert_same(list_forces(s[0], small[0], radii, pl), exact)
+
+
+@pytest.mark.parametrize("shrink", [0.9, 0.7])
+def test_box_shrink_is_detected_and_the_list_rebuilt(system, shrink):
+    """jax-md's outer build (``host_outer = False``): a box shrink with no droplet motion: the
+    margin test flags the list (jax-md's own trigger would not), a rebuild (or, past the cell
+    grid's headroom, a reallocation) makes it equal to all pairs again."""
+    import dataclasses
+
+    s, box, radii = system
+    search = dataclasses.replace(PairSearch("cell_list", N, 3, 2.1), host_outer=False)
     pl, _ = search.allocate(s, box, radii)
     small = box * shrink
     before = list_forces(s[0], small[0], radii, pl)
