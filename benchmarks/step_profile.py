@@ -13,8 +13,8 @@ Variants, per package tree (HEAD and the ``--baseline`` commit, extracted with `
   * ``runner B=4 α=1, vmap`` / ``map``: four copies of the replica in one batch, vmapped or
     (HEAD's CPU default, ``Problem.batching``) stepped one after another inside the compiled
     loop (time per replica-step);
-HEAD's ``runner α=1`` once more with XLA:CPU's YNNPACK fusions left on (``JAMJAX_KEEP_XLA_FLAGS=1``;
-jamjax turns them off at import), and, HEAD only, the pair kernel alone (``forces_and_virial`` in a ``fori_loop``, positions moved
+HEAD's ``runner α=1`` once more with XLA:CPU's YNNPACK fusions on, and once with its MLIR fusion
+emitters on (jamjax turns both off at import; ``JAMJAX_KEEP_XLA_FLAGS=1`` and the other flag set), and, HEAD only, the pair kernel alone (``forces_and_virial`` in a ``fori_loop``, positions moved
 a little each step so nothing is hoisted) with α a compile-time constant 1, α traced (XLA:CPU's
 ``pow``), and α traced through the runner's fast path (``unit_alpha``).
 
@@ -188,9 +188,14 @@ def main(argv=None) -> int:
         base = _tree(args.baseline, Path(tmp))
         res["trees"][f"baseline {args.baseline}"] = _worker(base, args.n, args.rounds, False)
         res["trees"]["HEAD"] = _worker(ROOT, args.n, args.rounds, True)
-        # jamjax turns XLA:CPU's YNNPACK fusions off at import (jamjax/__init__.py); with them on:
-        res["trees"]["HEAD, YNNPACK on"] = _worker(ROOT, args.n, args.rounds, False, True,
-                                                   JAMJAX_KEEP_XLA_FLAGS="1")
+        # jamjax turns XLA:CPU's YNNPACK fusions and its MLIR fusion emitters off at import
+        # (jamjax/__init__.py); with each of them on again:
+        res["trees"]["HEAD, YNNPACK on"] = _worker(
+            ROOT, args.n, args.rounds, False, True, JAMJAX_KEEP_XLA_FLAGS="1",
+            XLA_FLAGS="--xla_cpu_use_fusion_emitters=false")
+        res["trees"]["HEAD, fusion emitters on"] = _worker(
+            ROOT, args.n, args.rounds, False, True, JAMJAX_KEEP_XLA_FLAGS="1",
+            XLA_FLAGS="--xla_cpu_experimental_ynn_fusion_type=")
     print(f"{'tree':18s} {'variant':30s} {'ms/step (median)':>16s}  all rounds")
     for tree, d in res["trees"].items():
         for k, v in d.items():

@@ -13,12 +13,16 @@ its arrays are then float32.
 import os as _os
 
 # XLA:CPU offloads some elementwise fusions to YNNPACK, which makes our pair kernels ~5x slower
-# (benchmarks/step_profile.py, 'HEAD, YNNPACK on'). The flag only takes effect if jamjax is imported before JAX
-# runs its first computation; set JAMJAX_KEEP_XLA_FLAGS=1 to leave XLA_FLAGS alone.
+# (benchmarks/step_profile.py, 'HEAD, YNNPACK on'), and its newer (MLIR) fusion emitters run the
+# pair kernel ~1.25x slower than the classic loop emitters ('HEAD, fusion emitters on'). The
+# flags only take effect if jamjax is imported before JAX runs its first computation; set
+# JAMJAX_KEEP_XLA_FLAGS=1 to leave XLA_FLAGS alone. A flag already in XLA_FLAGS is kept.
 if not _os.environ.get("JAMJAX_KEEP_XLA_FLAGS"):
-    _flags = _os.environ.get("XLA_FLAGS", "")
-    if "xla_cpu_experimental_ynn_fusion_type" not in _flags:
-        _os.environ["XLA_FLAGS"] = (_flags + " --xla_cpu_experimental_ynn_fusion_type=").strip()
+    for _name, _value in (("xla_cpu_experimental_ynn_fusion_type", ""),
+                          ("xla_cpu_use_fusion_emitters", "false")):
+        _flags = _os.environ.get("XLA_FLAGS", "")
+        if _name not in _flags:
+            _os.environ["XLA_FLAGS"] = (_flags + f" --{_name}={_value}").strip()
 
 # JAMJAX_CPU_DEVICES=k exposes k XLA host devices (jamjax.ensemble(..., devices=k) shards the
 # replica axis over them); it must be set before JAX initialises its backend.
