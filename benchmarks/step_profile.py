@@ -1,11 +1,12 @@
 """Where a FIRE step's time goes: the minimiser's compiled loop against its pieces.
 
-    python benchmarks/step_profile.py [--n 2000] [--baseline 721f65c] [--rounds 3] [--head-only]
+    python benchmarks/step_profile.py [--n 2000] [--baseline bd3502a] [--rounds 3] [--repeats 2]
+                                      [--head-only]
 
 A steady-state profile (no list rebuilds): the bidisperse preset at fixed volume φ = 0.66 is
 relaxed for 6 000 FIRE steps from its seed-0 random start, then each variant below runs 2 000
-more steps from that state, ``--rounds`` times interleaved (median), one process per package
-tree, pinned to one core (core 0, or ``STEP_PROFILE_CORE``). Compile is excluded (every timed call is preceded by an identical one).
+more steps from that state, ``--rounds`` times interleaved in a process, in ``--repeats``
+processes per package tree taking turns (median of all rounds), pinned to one core (core 0, or ``STEP_PROFILE_CORE``). Compile is excluded (every timed call is preceded by an identical one).
 
 Variants, per package tree (HEAD and the ``--baseline`` commit, extracted with ``git archive``):
   * ``runner α=1``, ``runner α=1.5``: ``Problem.make_runner()`` — the loop jam/relax run, one
@@ -173,29 +174,38 @@ def plot(res: dict) -> None:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=2000)
-    ap.add_argument("--baseline", default="721f65c")
-    ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--baseline", default="bd3502a")
+    ap.add_argument("--rounds", type=int, default=3, help="timed rounds per worker process")
+    ap.add_argument("--repeats", type=int, default=2, help="worker processes per tree, in turns")
     ap.add_argument("--head-only", action="store_true", help="HEAD only; print, write nothing")
     args = ap.parse_args(argv)
     if args.head_only:
         for k, v in _worker(ROOT, args.n, args.rounds, False).items():
             print(f"HEAD {k:30s} {statistics.median(v):8.4f} ms/step  " + " ".join(f"{x:.4f}" for x in v))
         return 0
-    res = {"n": args.n, "baseline": args.baseline, "rounds": args.rounds,
+    res = {"n": args.n, "baseline": args.baseline, "rounds": args.rounds, "repeats": args.repeats,
            "machine": f"{platform.machine()}, {os.cpu_count()} CPUs, {platform.system()}",
            "trees": {}}
+
+    def add(tree: str, out: dict) -> None:
+        for k, v in out.items():
+            res["trees"].setdefault(tree, {}).setdefault(k, []).extend(v)
+
     with tempfile.TemporaryDirectory() as tmp:
         base = _tree(args.baseline, Path(tmp))
-        res["trees"][f"baseline {args.baseline}"] = _worker(base, args.n, args.rounds, False)
-        res["trees"]["HEAD"] = _worker(ROOT, args.n, args.rounds, True)
-        # jamjax turns XLA:CPU's YNNPACK fusions and its MLIR fusion emitters off at import
-        # (jamjax/__init__.py); with each of them on again:
-        res["trees"]["HEAD, YNNPACK on"] = _worker(
-            ROOT, args.n, args.rounds, False, True, JAMJAX_KEEP_XLA_FLAGS="1",
-            XLA_FLAGS="--xla_cpu_use_fusion_emitters=false")
-        res["trees"]["HEAD, fusion emitters on"] = _worker(
-            ROOT, args.n, args.rounds, False, True, JAMJAX_KEEP_XLA_FLAGS="1",
-            XLA_FLAGS="--xla_cpu_experimental_ynn_fusion_type=")
+        # the trees take turns, ``--repeats`` times: a shared machine's slow spells then fall
+        # on all of them
+        for _ in range(args.repeats):
+            add(f"baseline {args.baseline}", _worker(base, args.n, args.rounds, False))
+            add("HEAD", _worker(ROOT, args.n, args.rounds, True))
+            # jamjax turns XLA:CPU's YNNPACK fusions and its MLIR fusion emitters off at import
+            # (jamjax/__init__.py); with each of them on again:
+            add("HEAD, YNNPACK on", _worker(
+                ROOT, args.n, args.rounds, False, True, JAMJAX_KEEP_XLA_FLAGS="1",
+                XLA_FLAGS="--xla_cpu_use_fusion_emitters=false"))
+            add("HEAD, fusion emitters on", _worker(
+                ROOT, args.n, args.rounds, False, True, JAMJAX_KEEP_XLA_FLAGS="1",
+                XLA_FLAGS="--xla_cpu_experimental_ynn_fusion_type="))
     print(f"{'tree':18s} {'variant':30s} {'ms/step (median)':>16s}  all rounds")
     for tree, d in res["trees"].items():
         for k, v in d.items():
