@@ -135,17 +135,14 @@ class PairSearch:
             # The outer list comes from the host k-d tree (rebuild_lists): no jax-md list to
             # allocate (its eager, op-by-op allocation cost ~2 s per call, most of a warm CLI
             # run's overhead), and it holds the pairs in range, not jax-md's inflated cutoff
-            # (~1/3 the slots, so a re-prune is ~2.5x cheaper).
-            n_outer = max(len(p) for p in _host_pairs(self, s, sized_box))
-            outer = _bucket(self.capacity_factor * slack * n_outer + 16)
+            # (~40 % of the slots at N = 2000, so a re-prune is ~1.4x cheaper).
+            pairs = _host_pairs(self, s, sized_box)
+            outer = _bucket(self.capacity_factor * slack * max(len(p) for p in pairs) + 16)
             nbrs = HostPairs(jnp.full((B, 2, outer), self.n, jnp.int32))
             pl = PairList(jnp.zeros((B, 2, 1), jnp.int32), s, box, s, box, zeros, builds, zeros,
                           nbrs)
-            pl = _outer_host(self, s, sized_box, pl)
-            if bool(jnp.any(pl.error)):
-                raise AssertionError("host outer list overflowed its own allocation")
-            return self._allocate_inner(s, box, sized_box, radii, pl, slack, capacity,
-                                        dict(shrink=shrink, slack=slack))
+            pl = _outer_host(self, s, sized_box, pl, pairs)
+            return self._allocate_inner(s, box, radii, pl, shrink, slack, capacity)
         # Template: the replica with the smallest box has the coarsest fractional cells.
         t = int(jnp.argmin(jnp.min(sized_box, axis=1)))
         neighbor_fn = _neighbor_fn(self)
@@ -164,21 +161,22 @@ class PairSearch:
             if not bool(jnp.any(pl.error)):
                 break
             extra = max(2 * extra, 2)
-        return self._allocate_inner(s, box, sized_box, radii, pl, slack, capacity,
-                                    dict(shrink=shrink, slack=slack))
+        return self._allocate_inner(s, box, radii, pl, shrink, slack, capacity)
 
-    def _allocate_inner(self, s, box, sized_box, radii, pl, slack, capacity, again):
-        """Size the inner list from the outer one and build both at (s, box)."""
+    def _allocate_inner(self, s, box, radii, pl, shrink, slack, capacity):
+        """Size the inner list from the outer one (built at ``shrink`` · box) and build both
+        at (s, box)."""
         in_r = 0 if jnp.ndim(radii) > 1 else None
         B = s.shape[0]
         if capacity is None:
-            counts = _count_in_range(s, sized_box, radii, pl.nbrs.idx, self.skin, in_r)
+            counts = _count_in_range(s, box * shrink, radii, pl.nbrs.idx, self.skin, in_r)
             capacity = _bucket(self.capacity_factor * slack * int(jnp.max(counts)) + 16)
         pl = pl._replace(idx=jnp.zeros((B, 2, capacity), jnp.int32),
                          builds=jnp.zeros((B, 2), jnp.int32))
         pl = self.rebuild_lists(s, box, radii, pl)
         if bool(jnp.any(pl.error)):
-            return self.allocate(s, box, radii, capacity=_bucket(1.5 * capacity), **again)
+            return self.allocate(s, box, radii, shrink=shrink, slack=slack,
+                                 capacity=_bucket(1.5 * capacity))
         return pl, capacity
 
     def slot_sizes(self, capacity: int) -> tuple[int, ...]:
@@ -312,18 +310,19 @@ def _outer_batched(search, s, box, pl):
     return pl._replace(idx=inner[0], ref_s=inner[1], ref_box=inner[2])
 
 
-def _outer_host(search, s, box, pl):
+def _outer_host(search, s, box, pl, pairs=None):
     """The outer lists of a batch from a periodic k-d tree: every pair closer than
     contact_max + outer_skin (the range the margin argument needs), i < j, padded with N. More
-    pairs than the list holds sets ERROR_JAXMD (reallocate)."""
+    pairs than the list holds sets ERROR_JAXMD (reallocate). ``pairs``: ``_host_pairs`` of
+    (s, box), when the caller has them already."""
     B, capacity = s.shape[0], pl.nbrs.idx.shape[-1]
     idx = np.full((B, 2, capacity), search.n, np.int32)
     over = np.zeros(B, np.int32)
-    for b, pairs in enumerate(_host_pairs(search, s, box)):
-        if len(pairs) > capacity:
+    for b, p in enumerate(_host_pairs(search, s, box) if pairs is None else pairs):
+        if len(p) > capacity:
             over[b] = ERROR_JAXMD
             continue
-        idx[b, :, :len(pairs)] = pairs.T
+        idx[b, :, :len(p)] = p.T
     return _install_outer(s, box, pl, idx, over)
 
 
