@@ -30,6 +30,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from . import _pairkernel
 from ._energy import ColumnTerms, column_forces, forces_and_virial
 from ._fire import FireConfig, FireState, damped_step, fire_init, fire_step
 from ._neighbors import NEEDS_OUTER, PairList, PairSearch
@@ -89,6 +90,8 @@ class Problem:
     column: ColumnTerms | None = None   # body force and walls along z (a column scene only)
     batching: str = "auto"       # how a batch steps: "vmap", "map" (one replica after another
     #                              in the compiled loop), "auto": map on CPU, vmap elsewhere
+    pair_kernel: str = "auto"    # "auto": the numba custom call for float64 on CPU, else JAX's
+    #                              (``_pairkernel``); "jax" or "numba" to force one
 
     def batch_mode(self) -> str:
         """"vmap" or "map". On CPU a vmapped batch is slower per replica than one replica alone
@@ -144,7 +147,10 @@ class Problem:
         batched, true when α = 1 for the whole batch (the runner's fast path, ``_energy._power``)."""
         def force(x):
             s, box = self.coordinates(x, box_ref)
-            res = forces_and_virial(s, box, params.radii, params.alpha, idx, unit_alpha)
+            kernel = (_pairkernel.forces_and_virial
+                      if _pairkernel.resolve(self.pair_kernel, s.dtype) == "numba"
+                      else forces_and_virial)
+            res = kernel(s, box, params.radii, params.alpha, idx, unit_alpha)
             if self.column is not None:
                 f_ext, u_ext, f_wall, n_wall = column_forces(s, box, params.radii, params.alpha,
                                                              self.column, unit_alpha)

@@ -1,0 +1,95 @@
+"""The minimiser's numba pair kernel (``_pairkernel``) computes what the JAX kernel does."""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jamjax
+from jamjax import _energy, _pairkernel
+from jamjax._jam import _problem, _setup
+
+pytestmark = pytest.mark.skipif(not _pairkernel.available(),
+                                reason="numba is not installed or the backend is not CPU")
+
+
+def _configuration(dim, n=96, seed=0):
+    """A dense random bidisperse configuration (many overlaps, φ ≈ 0.9) and its pair list with
+    the awkward slots: padding (index n), a self pair, a pair across the periodic boundary and
+    two droplets at the same point."""
+    rng = np.random.default_rng(seed)
+    radii = np.where(rng.random(n) < 0.5, 1.05, 0.95)
+    vol = np.sum(4 / 3 * np.pi * radii**3) if dim == 3 else np.sum(np.pi * radii**2)
+    box = (vol / 0.9) ** (1 / dim) * np.linspace(0.9, 1.1, dim)
+    s = rng.random((n, dim))
+    s[1] = s[0]                                   # coincident centres
+    s[2], s[3] = 0.001, 0.999                     # a contact through the boundary
+    i, j = np.triu_indices(n, 1)
+    pairs = np.concatenate([np.stack([i, j]), [[5, n, n], [5, 7, n]]], axis=1)  # self pair, padding
+    return jnp.asarray(s), jnp.asarray(box), jnp.asarray(radii), jnp.asarray(pairs, jnp.int32)
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+@pytest.mark.parametrize("alpha", [1.0, 1.5])
+@pytest.mark.parametrize("equal", [False, True])
+def test_numba_kernel_equals_the_jax_kernel(dim, alpha, equal):
+    """Forces, virial, energy, force sum and contact count agree to rounding (1e-12 relative):
+    bidisperse and equal radii, Princen α = 1 (fast path) and α = 1.5, 2D and 3D."""
+    s, box, radii, pairs = _configuration(dim)
+    if equal:
+        radii = jnp.float64(1.0)
+    ref = _energy.forces_and_virial(s, box, radii, alpha, pairs)
+    got = jax.jit(_pairkernel.forces_and_virial)(s, box, radii, alpha, pairs)
+    assert float(ref.n_contacts) > 100                       # a dense state: the test bites
+    for name, a, b in zip(ref._fields, got, ref):
+        np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12 * float(jnp.max(jnp.abs(ref.force))),
+                                   err_msg=name)
+    # the coincident pair is pushed apart along +x (the JAX kernel's subgradient)
+    only = jnp.asarray([[0], [1]], jnp.int32)
+    f01 = _pairkernel.forces_and_virial(s, box, radii, alpha, only).force
+    assert float(f01[0, 0]) > 0 and float(f01[1, 0]) == -float(f01[0, 0])
+
+
+def test_numba_kernel_batched_and_differentiated():
+    """Under vmap (one call per replica) and jvp (the JAX kernel's tangent) it agrees too."""
+    s, box, radii, pairs = _configuration(3, n=48)
+    ss = jnp.stack([s, jnp.mod(s + 0.01, 1.0)])
+    vir = lambda k: lambda s: k(s, box, radii, 1.0, pairs).virial     # noqa: E731
+    np.testing.assert_allclose(jax.vmap(vir(_pairkernel.forces_and_virial))(ss),
+                               jax.vmap(vir(_energy.forces_and_virial))(ss), rtol=1e-12)
+    np.testing.assert_allclose(jax.jacfwd(vir(_pairkernel.forces_and_virial))(s),
+                               jax.jacfwd(vir(_energy.forces_and_virial))(s), rtol=1e-10, atol=1e-10)
+
+
+def test_kernel_choice(monkeypatch):
+    assert _pairkernel.resolve("auto", jnp.float64) == "numba"
+    assert _pairkernel.resolve("auto", jnp.float32) == "jax"        # float64 only
+    assert _pairkernel.resolve("jax", jnp.float64) == "jax"
+    with pytest.raises(ValueError, match="float32"):
+        _pairkernel.resolve("numba", jnp.float32)
+    with pytest.raises(ValueError, match="'auto', 'jax' or 'numba'"):
+        _pairkernel.resolve("fortran", jnp.float64)
+    monkeypatch.setenv("JAMJAX_PAIR_KERNEL", "jax")
+    assert _pairkernel.resolve("auto", jnp.float64) == "jax"
+    assert _pairkernel.resolve("numba", jnp.float64) == "numba"     # the problem's own choice wins
+
+
+def test_minimiser_trajectory_is_the_same_with_either_kernel():
+    """600 FIRE steps compressing a bidisperse N = 128 packing at fixed pressure, lists rebuilt
+    as asked: positions and box agree to 1e-9 between the kernels (sums round differently;
+    FIRE is not chaotic over this stretch), and the list counts are identical."""
+    from test_slots import _relax
+
+    scene = jamjax.Scene.preset("bidisperse").updated({"particles.n": 128, "state.pressure_Pa": 100.0,
+                                                       "run.pairs": "cell_list"})
+    st = _setup(scene, 0)
+    base = _problem(scene, st)
+    out = {k: _relax(dataclasses.replace(base, pair_kernel=k), st, 600, 1) for k in ("jax", "numba")}
+    (s0, b0, pl0, c0), (s1, b1, pl1, c1) = out["jax"], out["numba"]
+    d = np.mod(s1 - s0 + 0.5, 1.0) - 0.5
+    np.testing.assert_allclose(d * b0[:, None, :], 0.0, atol=1e-9)
+    np.testing.assert_allclose(b1, b0, rtol=1e-10)
+    assert c0 == c1
+    assert float(np.max(np.abs(b1 - st.box0))) > 1e-3                 # it did move
