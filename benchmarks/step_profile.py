@@ -1,6 +1,6 @@
 """Where a FIRE step's time goes: the minimiser's compiled loop against its pieces.
 
-    python benchmarks/step_profile.py [--n 2000] [--baseline bd3502a] [--rounds 3] [--repeats 2]
+    python benchmarks/step_profile.py [--n 2000] [--baseline b01a02e] [--rounds 3] [--repeats 2]
                                       [--head-only]
 
 A steady-state profile (no list rebuilds): the bidisperse preset at fixed volume φ = 0.66 is
@@ -14,10 +14,11 @@ Variants, per package tree (HEAD and the ``--baseline`` commit, extracted with `
   * ``runner B=4 α=1, vmap`` / ``map``: four copies of the replica in one batch, vmapped or
     (HEAD's CPU default, ``Problem.batching``) stepped one after another inside the compiled
     loop (time per replica-step);
-HEAD's ``runner α=1`` once more with XLA:CPU's YNNPACK fusions on, and once with its MLIR fusion
-emitters on (jamjax turns both off at import; ``JAMJAX_KEEP_XLA_FLAGS=1`` and the other flag set), and, HEAD only, the pair kernel alone (``forces_and_virial`` in a ``fori_loop``, positions moved
-a little each step so nothing is hoisted) with α a compile-time constant 1, α traced (XLA:CPU's
-``pow``), and α traced through the runner's fast path (``unit_alpha``).
+HEAD's runners once more with the JAX pair kernel (``JAMJAX_PAIR_KERNEL=jax``; HEAD runs the
+numba custom call of ``jamjax/_pairkernel.py`` for float64 on CPU), and, HEAD only, the pair kernel
+alone (``forces_and_virial`` in a ``fori_loop``, positions moved a little each step so nothing is
+hoisted) with α a compile-time constant 1, α traced (XLA:CPU's ``pow``), α traced through the
+runner's fast path (``unit_alpha``), and the numba kernel.
 
 Prints a table (ms per step) and writes benchmarks/results/step_profile.json and
 docs/figures/step_profile.png.
@@ -117,6 +118,14 @@ if kernels:
     cases["kernel, α constant"] = (kernel_loop(True, False), K)
     cases["kernel, α traced (pow)"] = (kernel_loop(False, False), K)
     cases["kernel, α traced, fast path"] = (kernel_loop(False, True), K)
+    from jamjax import _pairkernel
+
+    @jax.jit
+    def numba_loop(s, alpha):
+        def body(k, s):
+            return s + 1e-9 * _pairkernel.forces_and_virial(s, b0, radii, alpha, idx).force
+        return jax.lax.fori_loop(0, K, body, s)
+    cases["kernel, numba (α traced)"] = (lambda: numba_loop(s0, 1.0), K)
 
 out = {k: [] for k in cases}
 for _ in range(rounds):
@@ -174,7 +183,7 @@ def plot(res: dict) -> None:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=2000)
-    ap.add_argument("--baseline", default="bd3502a")
+    ap.add_argument("--baseline", default="b01a02e")
     ap.add_argument("--rounds", type=int, default=3, help="timed rounds per worker process")
     ap.add_argument("--repeats", type=int, default=2, help="worker processes per tree, in turns")
     ap.add_argument("--head-only", action="store_true", help="HEAD only; print, write nothing")
@@ -198,14 +207,10 @@ def main(argv=None) -> int:
         for _ in range(args.repeats):
             add(f"baseline {args.baseline}", _worker(base, args.n, args.rounds, False))
             add("HEAD", _worker(ROOT, args.n, args.rounds, True))
-            # jamjax turns XLA:CPU's YNNPACK fusions and its MLIR fusion emitters off at import
-            # (jamjax/__init__.py); with each of them on again:
-            add("HEAD, YNNPACK on", _worker(
-                ROOT, args.n, args.rounds, False, True, JAMJAX_KEEP_XLA_FLAGS="1",
-                XLA_FLAGS="--xla_cpu_use_fusion_emitters=false"))
-            add("HEAD, fusion emitters on", _worker(
-                ROOT, args.n, args.rounds, False, True, JAMJAX_KEEP_XLA_FLAGS="1",
-                XLA_FLAGS="--xla_cpu_experimental_ynn_fusion_type="))
+            # HEAD's runner with the JAX pair kernel instead of the numba custom call
+            # (jamjax/_pairkernel.py; the choice for CPU float64 runs since stop 13)
+            add("HEAD, JAX kernel", _worker(ROOT, args.n, args.rounds, False,
+                                            JAMJAX_PAIR_KERNEL="jax"))
     print(f"{'tree':18s} {'variant':30s} {'ms/step (median)':>16s}  all rounds")
     for tree, d in res["trees"].items():
         for k, v in d.items():
