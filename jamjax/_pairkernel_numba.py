@@ -34,83 +34,85 @@ _EXECUTE = 3
 _API_MINOR = 3
 
 
+@numba.njit(inline="always", error_model="numpy", cache=True)
+def kernel(s, box, radii, alpha, unit, pairs, force, stats, n, m, dim, equal_radii):
+    """The pair loop (``dim`` and ``equal_radii`` are the handler's constants, folded in when
+    it is inlined there)."""
+    force[:, :] = 0.0
+    u = 0.0
+    fsum = 0.0
+    nc = 0
+    v0 = 0.0
+    v1 = 0.0
+    v2 = 0.0
+    pi = math.pi
+    for k in range(m):
+        i = pairs[0, k]
+        j = pairs[1, k]
+        if i >= n or j >= n or i == j or i < 0 or j < 0:
+            continue
+        x0 = s[i, 0] - s[j, 0]
+        x0 = (x0 - np.rint(x0)) * box[0]
+        x1 = s[i, 1] - s[j, 1]
+        x1 = (x1 - np.rint(x1)) * box[1]
+        r2 = x0 * x0 + x1 * x1
+        x2 = 0.0
+        if dim == 3:
+            x2 = s[i, 2] - s[j, 2]
+            x2 = (x2 - np.rint(x2)) * box[2]
+            r2 += x2 * x2
+        if equal_radii:
+            rt = radii[0]
+            contact = 2.0 * rt
+        else:
+            ri = radii[i]
+            rj = radii[j]
+            contact = ri + rj
+            rt = 2.0 * ri * rj / contact
+        if not r2 < contact * contact:
+            continue
+        r = math.sqrt(r2)
+        delta = contact - r
+        if unit:
+            f = pi * delta
+        else:
+            f = rt * math.exp(alpha * math.log(pi * (delta / rt)))
+        if not f > 0.0:
+            continue
+        nc += 1
+        fsum += f
+        u += f * delta
+        if r > 0.0:
+            g = f / r
+            f0 = g * x0
+            f1 = g * x1
+            force[i, 0] += f0
+            force[j, 0] -= f0
+            force[i, 1] += f1
+            force[j, 1] -= f1
+            v0 += f0 * x0
+            v1 += f1 * x1
+            if dim == 3:
+                f2 = g * x2
+                force[i, 2] += f2
+                force[j, 2] -= f2
+                v2 += f2 * x2
+        else:   # coincident centres: pushed apart along +x, as in the JAX kernel
+            force[i, 0] += f
+            force[j, 0] -= f
+    stats[0] = v0
+    stats[1] = v1
+    if dim == 3:
+        stats[2] = v2
+    stats[dim] = u / (alpha + 1.0)
+    stats[dim + 1] = fsum
+    stats[dim + 2] = nc
+
+
 @functools.lru_cache(maxsize=None)
 def make_handler(dim: int, equal_radii: bool):
     """The FFI handler for ``dim``-D float64 positions, equal radii (one R) or per-droplet radii."""
     f64, i64 = np.float64, np.int64
-
-    @numba.njit(inline="always", error_model="numpy", cache=True)
-    def kernel(s, box, radii, alpha, unit, pairs, force, stats, n, m):
-        force[:, :] = 0.0
-        u = 0.0
-        fsum = 0.0
-        nc = 0
-        v0 = 0.0
-        v1 = 0.0
-        v2 = 0.0
-        pi = math.pi
-        for k in range(m):
-            i = pairs[0, k]
-            j = pairs[1, k]
-            if i >= n or j >= n or i == j or i < 0 or j < 0:
-                continue
-            x0 = s[i, 0] - s[j, 0]
-            x0 = (x0 - np.rint(x0)) * box[0]
-            x1 = s[i, 1] - s[j, 1]
-            x1 = (x1 - np.rint(x1)) * box[1]
-            r2 = x0 * x0 + x1 * x1
-            x2 = 0.0
-            if dim == 3:
-                x2 = s[i, 2] - s[j, 2]
-                x2 = (x2 - np.rint(x2)) * box[2]
-                r2 += x2 * x2
-            if equal_radii:
-                rt = radii[0]
-                contact = 2.0 * rt
-            else:
-                ri = radii[i]
-                rj = radii[j]
-                contact = ri + rj
-                rt = 2.0 * ri * rj / contact
-            if not r2 < contact * contact:
-                continue
-            r = math.sqrt(r2)
-            delta = contact - r
-            if unit:
-                f = pi * delta
-            else:
-                f = rt * math.exp(alpha * math.log(pi * (delta / rt)))
-            if not f > 0.0:
-                continue
-            nc += 1
-            fsum += f
-            u += f * delta
-            if r > 0.0:
-                g = f / r
-                f0 = g * x0
-                f1 = g * x1
-                force[i, 0] += f0
-                force[j, 0] -= f0
-                force[i, 1] += f1
-                force[j, 1] -= f1
-                v0 += f0 * x0
-                v1 += f1 * x1
-                if dim == 3:
-                    f2 = g * x2
-                    force[i, 2] += f2
-                    force[j, 2] -= f2
-                    v2 += f2 * x2
-            else:   # coincident centres: pushed apart along +x, as in the JAX kernel
-                force[i, 0] += f
-                force[j, 0] -= f
-        stats[0] = v0
-        stats[1] = v1
-        if dim == 3:
-            stats[2] = v2
-        stats[dim] = u / (alpha + 1.0)
-        stats[dim + 1] = fsum
-        stats[dim + 2] = nc
-
     n_radii_one = equal_radii
 
     @numba.cfunc(types.voidptr(types.voidptr), nopython=True, error_model="numpy", cache=True)
@@ -143,7 +145,7 @@ def make_handler(dim: int, equal_radii: bool):
         pairs = carray(ptr(b_p[_DATA]), (2, m), dtype=np.int32)
         force = carray(ptr(carray(ptr(rets[0]), (6,), dtype=i64)[_DATA]), (n, dim), dtype=f64)
         stats = carray(ptr(carray(ptr(rets[1]), (6,), dtype=i64)[_DATA]), (dim + 3,), dtype=f64)
-        kernel(s, box, radii, alpha, unit, pairs, force, stats, n, m)
+        kernel(s, box, radii, alpha, unit, pairs, force, stats, n, m, dim, equal_radii)
         return ptr(0)
 
     return handler
