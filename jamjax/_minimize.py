@@ -347,8 +347,12 @@ class Problem:
                     inner_cond, body, (reps, pl, k, jnp.bool_(True)))
 
             # The list's pairs fill its first ``count`` slots: step over the shortest prefix
-            # that holds them (PairSearch.slot_sizes), for the whole batch at once.
+            # that holds them (PairSearch.slot_sizes), for the whole batch at once. The numba
+            # kernel skips an empty slot for ~1 ns, so with it the prefix branches gain nothing
+            # measurable and only cost compile time: one loop over the whole list.
             sizes = search.slot_sizes(pl.idx.shape[-1])
+            if _pairkernel.resolve(self.pair_kernel, reps.fire.x["pos"].dtype) == "numba":
+                sizes = sizes[:1]
             loops = [inner_loop(m) for m in sizes]
 
             def outer_cond(c):

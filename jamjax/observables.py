@@ -18,7 +18,7 @@ import math
 from typing import NamedTuple
 
 import numpy as np
-from scipy import optimize, special
+from scipy import special
 
 from ._packing import Packing, external_forces, wall_contacts
 
@@ -207,7 +207,21 @@ def fit_gamma(forces) -> GammaFit:
         lo /= 4
     while g(hi) > 0:
         hi *= 4
-    k = optimize.brentq(g, lo, hi, xtol=1e-14, rtol=1e-14)
+    # Newton on g (g' = 1/k − ψ'(k) < 0), kept inside the bracket by bisection: the same root
+    # as scipy.optimize.brentq to 1e-14, without importing scipy.optimize (~0.3 s at start-up)
+    k = min(max(k0, lo), hi)
+    for _ in range(200):
+        gk = g(k)
+        if gk == 0:
+            break
+        lo, hi = (k, hi) if gk > 0 else (lo, k)
+        new = k - gk / (1.0 / k - float(special.polygamma(1, k)))
+        if not lo < new < hi:
+            new = 0.5 * (lo + hi)
+        done = abs(new - k) <= 1e-14 * k
+        k = new
+        if done:
+            break
     info = special.polygamma(1, k) - 1.0 / k
     theta = mean / k
     loglik = float(np.sum((k - 1) * np.log(f) - f / theta) - m * (special.gammaln(k) + k * math.log(theta)))

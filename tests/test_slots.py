@@ -64,7 +64,8 @@ def test_stepping_over_the_used_prefix_equals_stepping_over_the_whole_list(B):
     scene = jamjax.Scene.preset("bidisperse").updated({"particles.n": 128, "state.pressure_Pa": 100.0,
                                                        "run.pairs": "cell_list"})
     st = _setup(scene, 0)
-    whole = _problem(scene, st)
+    # the JAX kernel: with the numba kernel the runner always steps over the whole list
+    whole = dataclasses.replace(_problem(scene, st), pair_kernel="jax")
     prefix = dataclasses.replace(whole, search=dataclasses.replace(whole.search, slot_branch_min=64))
     s0, b0, pl0, _ = _relax(whole, st, 600, B)
     s1, b1, pl1, counts = _relax(prefix, st, 600, B)
