@@ -40,6 +40,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from . import _pairkernel
 from ._energy import pair_geometry
 from ._jaxmd import partition, space
 
@@ -349,6 +350,18 @@ def _host_pairs(search, s, box) -> list[np.ndarray]:
     for b in range(s_np.shape[0]):
         x = np.mod(s_np[b] * box_np[b], box_np[b])
         x = np.where(x >= box_np[b], 0.0, x)       # mod can round up to the box side
+        ncell = np.floor(box_np[b] / cutoff).astype(np.int64)
+        if _pairkernel._numba() is not None and np.all(ncell >= 3):
+            # a cell list compiled by numba: the same pairs, already (i, j)-sorted, ~3-5x
+            # faster than the k-d tree from N ~ 2000 (benchmarks/scaling.py)
+            from ._pairkernel_numba import cell_pairs
+
+            cap = max(64, 40 * search.n)
+            pairs, count = cell_pairs(x, box_np[b], cutoff, ncell, cap)
+            if count > cap:
+                pairs, count = cell_pairs(x, box_np[b], cutoff, ncell, count)
+            out.append(pairs[:count])
+            continue
         # leaves of 8, unbalanced: ~1.5x faster to build and query at N = 2000 than the defaults
         tree = cKDTree(x, leafsize=8, balanced_tree=False, compact_nodes=False, boxsize=box_np[b])
         pairs = tree.query_pairs(cutoff, output_type="ndarray")

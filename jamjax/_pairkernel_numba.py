@@ -149,3 +149,97 @@ def make_handler(dim: int, equal_radii: bool):
         return ptr(0)
 
     return handler
+
+
+@numba.njit(cache=True, error_model="numpy")
+def cell_pairs(x, box, cutoff, ncell, cap):
+    """Pairs i < j of positions ``x`` (N, d) in the periodic box ``box`` (d,) closer than
+    ``cutoff``, from a cell list of ``ncell`` (d,) cells per side (each ≥ 3 and at least
+    ``cutoff`` wide), sorted by (i, j). Returns (pairs (P, 2) int32, P); P > cap means the
+    output did not fit (call again with cap ≥ P)."""
+    n, dim = x.shape
+    ncell_total = 1
+    for d in range(dim):
+        ncell_total *= ncell[d]
+    cell = np.empty(n, np.int64)
+    for i in range(n):
+        c = 0
+        for d in range(dim):
+            k = int(x[i, d] / box[d] * ncell[d])
+            if k >= ncell[d]:
+                k = ncell[d] - 1
+            elif k < 0:
+                k = 0
+            c = c * ncell[d] + k
+        cell[i] = c
+    # droplets grouped by cell (counting sort)
+    start = np.zeros(ncell_total + 1, np.int64)
+    for i in range(n):
+        start[cell[i] + 1] += 1
+    for c in range(ncell_total):
+        start[c + 1] += start[c]
+    fill = start[:-1].copy()
+    members = np.empty(n, np.int64)
+    for i in range(n):
+        members[fill[cell[i]]] = i
+        fill[cell[i]] += 1
+    xs = np.empty((n, dim), x.dtype)        # positions in cell order: contiguous per cell
+    for m in range(n):
+        for d in range(dim):
+            xs[m, d] = x[members[m], d]
+    inv = np.empty(dim, x.dtype)
+    for d in range(dim):
+        inv[d] = 1.0 / box[d]
+    out = np.empty((cap, 2), np.int32)
+    buf = np.empty(64, np.int64)
+    cut2 = cutoff * cutoff
+    count = 0
+    coords = np.empty(dim, np.int64)
+    for i in range(n):
+        c = cell[i]
+        for d in range(dim - 1, -1, -1):
+            coords[d] = c % ncell[d]
+            c //= ncell[d]
+        nb = 0
+        n_off = 3 ** dim
+        for o in range(n_off):
+            q = o
+            cc = 0
+            for d in range(dim):
+                k = coords[d] + (q % 3) - 1
+                q //= 3
+                if k < 0:
+                    k += ncell[d]
+                elif k >= ncell[d]:
+                    k -= ncell[d]
+                cc = cc * ncell[d] + k
+            for m in range(start[cc], start[cc + 1]):
+                j = members[m]
+                if j <= i:
+                    continue
+                r2 = 0.0
+                for d in range(dim):
+                    u = x[i, d] - xs[m, d]
+                    u -= box[d] * np.rint(u * inv[d])
+                    r2 += u * u
+                if r2 <= cut2:
+                    if nb == buf.shape[0]:
+                        grown = np.empty(2 * nb, np.int64)
+                        grown[:nb] = buf
+                        buf = grown
+                    buf[nb] = j
+                    nb += 1
+        # insertion sort of this droplet's partners (a few tens)
+        for a in range(1, nb):
+            v = buf[a]
+            b = a - 1
+            while b >= 0 and buf[b] > v:
+                buf[b + 1] = buf[b]
+                b -= 1
+            buf[b + 1] = v
+        for a in range(nb):
+            if count < cap:
+                out[count, 0] = i
+                out[count, 1] = buf[a]
+            count += 1
+    return out, count

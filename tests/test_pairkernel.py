@@ -93,3 +93,27 @@ def test_minimiser_trajectory_is_the_same_with_either_kernel():
     np.testing.assert_allclose(b1, b0, rtol=1e-10)
     assert c0 == c1
     assert float(np.max(np.abs(b1 - st.box0))) > 1e-3                 # it did move
+
+
+@pytest.mark.parametrize("dim, n, side", [(3, 700, 17.0), (2, 900, 60.0), (3, 300, 8.5)])
+def test_cell_list_pairs_equal_the_kd_tree_pairs(dim, n, side):
+    """The host outer list's numba cell list gives exactly the periodic k-d tree's pairs, in
+    the same (i, j) order — random positions in an orthorhombic box (3 cells on the shortest
+    side in the last case), including the retry when the first output array is too small."""
+    from scipy.spatial import cKDTree
+
+    from jamjax._pairkernel_numba import cell_pairs
+
+    rng = np.random.default_rng(dim * n)
+    box = side * np.linspace(1.0, 1.3, dim)
+    x = rng.random((n, dim)) * box
+    cutoff = 2.8
+    ncell = np.floor(box / cutoff).astype(np.int64)
+    assert ncell.min() >= 3
+    ref = cKDTree(x, boxsize=box).query_pairs(cutoff, output_type="ndarray")
+    ref = ref[np.lexsort((ref[:, 1], ref[:, 0]))]
+    assert len(ref) > n                                   # dense enough to mean something
+    got, count = cell_pairs(x, box, cutoff, ncell, 10)
+    assert count == len(ref) and got.shape[0] == 10       # too small: the count says so
+    got, count = cell_pairs(x, box, cutoff, ncell, count)
+    np.testing.assert_array_equal(got[:count], ref)
