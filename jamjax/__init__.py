@@ -12,9 +12,9 @@ its arrays are then float32.
 
 import os as _os
 
-# XLA:CPU offloads some elementwise fusions to YNNPACK, which makes a FIRE step ~1.5x slower
-# (benchmarks/step_profile.py, 'HEAD, YNNPACK on'; ~5x for the pair kernel when it was written),
-# and its newer (MLIR) fusion emitters ~1.15-1.2x ('HEAD, fusion emitters on'). The
+# XLA:CPU offloads some elementwise fusions to YNNPACK, which made a FIRE step with the JAX pair
+# kernel ~1.5x slower, and its newer (MLIR) fusion emitters ~1.15-1.2x (benchmarks/step_profile.py
+# in stop 12, variants 'HEAD, YNNPACK on' / 'HEAD, fusion emitters on', since dropped). The
 # flags only take effect if jamjax is imported before JAX runs its first computation; set
 # JAMJAX_KEEP_XLA_FLAGS=1 to leave XLA_FLAGS alone. A flag already in XLA_FLAGS is kept.
 if not _os.environ.get("JAMJAX_KEEP_XLA_FLAGS"):

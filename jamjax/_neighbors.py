@@ -312,7 +312,7 @@ def _outer_batched(search, s, box, pl):
 
 
 def _outer_host(search, s, box, pl, pairs=None):
-    """The outer lists of a batch from a periodic k-d tree: every pair closer than
+    """The outer lists of a batch built on the host (``_host_pairs``): every pair closer than
     contact_max + outer_skin (the range the margin argument needs), i < j, padded with N. More
     pairs than the list holds sets ERROR_JAXMD (reallocate). ``pairs``: ``_host_pairs`` of
     (s, box), when the caller has them already."""
@@ -339,8 +339,9 @@ def _install_outer(s, box, pl, idx, over):
 
 
 def _host_pairs(search, s, box) -> list[np.ndarray]:
-    """Per replica, the (P, 2) pairs i < j closer than contact_max + outer_skin (a periodic
-    k-d tree), sorted by (i, j): deterministic, and i-ordered."""
+    """Per replica, the (P, 2) pairs i < j closer than contact_max + outer_skin, sorted by
+    (i, j): deterministic, and i-ordered. A numba cell list where numba is there and the box
+    holds 3 cells a side, else a periodic k-d tree (the same pairs)."""
     from scipy.spatial import cKDTree
 
     s_np = np.mod(np.asarray(s, np.float64), 1.0)
@@ -352,8 +353,8 @@ def _host_pairs(search, s, box) -> list[np.ndarray]:
         x = np.where(x >= box_np[b], 0.0, x)       # mod can round up to the box side
         ncell = np.floor(box_np[b] / cutoff).astype(np.int64)
         if _pairkernel._numba() is not None and np.all(ncell >= 3):
-            # a cell list compiled by numba: the same pairs, already (i, j)-sorted, ~3-5x
-            # faster than the k-d tree from N ~ 2000 (benchmarks/scaling.py)
+            # the same pairs as the k-d tree, already (i, j)-sorted; measured (exploratory, on
+            # random positions): 3.6x faster at N = 500, 1.2x at 2 000, 1.5x at 32 000
             from ._pairkernel_numba import cell_pairs
 
             cap = max(64, 40 * search.n)

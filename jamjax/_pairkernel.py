@@ -108,11 +108,10 @@ def _forces(s, box, radii, alpha, pairs, unit):
 @_forces.defjvp
 def _forces_jvp(primals, tangents):
     # Differentiating the minimiser's forces is not something jamjax does, but it stays correct:
-    # the tangent is the JAX kernel's.
-    s, box, radii, alpha, pairs, unit = primals
+    # value and tangent are the JAX kernel's (equal to the custom call's value to rounding).
+    s, box, radii, alpha, pairs, _ = primals
     ref = lambda s, box, radii, alpha: _forces_jax(s, box, radii, alpha, pairs)  # noqa: E731
-    out, t_out = jax.jvp(ref, (s, box, radii, alpha), tangents[:4])
-    return _ffi_forces(s, box, radii, alpha, pairs, unit), t_out
+    return jax.jvp(ref, (s, box, radii, alpha), tangents[:4])
 
 
 def forces_and_virial(s, box, radii, alpha, pairs, unit_alpha=None) -> ForceResult:

@@ -113,7 +113,6 @@ def kernel(s, box, radii, alpha, unit, pairs, force, stats, n, m, dim, equal_rad
 def make_handler(dim: int, equal_radii: bool):
     """The FFI handler for ``dim``-D float64 positions, equal radii (one R) or per-droplet radii."""
     f64, i64 = np.float64, np.int64
-    n_radii_one = equal_radii
 
     @numba.cfunc(types.voidptr(types.voidptr), nopython=True, error_model="numpy", cache=True)
     def handler(frame):
@@ -139,7 +138,7 @@ def make_handler(dim: int, equal_radii: bool):
         s = carray(ptr(b_s[_DATA]), (n, dim), dtype=f64)
         box = carray(ptr(carray(ptr(args[1]), (6,), dtype=i64)[_DATA]), (dim,), dtype=f64)
         radii = carray(ptr(carray(ptr(args[2]), (6,), dtype=i64)[_DATA]),
-                       (1 if n_radii_one else n,), dtype=f64)
+                       (1 if equal_radii else n,), dtype=f64)
         alpha = carray(ptr(carray(ptr(args[3]), (6,), dtype=i64)[_DATA]), (1,), dtype=f64)[0]
         unit = carray(ptr(carray(ptr(args[4]), (6,), dtype=i64)[_DATA]), (1,), dtype=np.bool_)[0]
         pairs = carray(ptr(b_p[_DATA]), (2, m), dtype=np.int32)
