@@ -92,6 +92,9 @@ class Problem:
     #                              in the compiled loop), "auto": map on CPU, vmap elsewhere
     pair_kernel: str = "auto"    # "auto": the numba custom call for float64 on CPU, else JAX's
     #                              (``_pairkernel``); "jax" or "numba" to force one
+    fuse_loop: bool = True       # with the numba kernel, FIRE's whole inner loop (steps until
+    #                              the list must be re-pruned) is one custom call
+    #                              (``_pairkernel.fire_inner``); JAMJAX_FUSE_LOOP=0 turns it off
 
     def batch_mode(self) -> str:
         """"vmap" or "map". On CPU a vmapped batch is slower per replica than one replica alone
@@ -119,6 +122,45 @@ class Problem:
         if self.column is not None:
             out += ["body force", "walls"]
         return tuple(out)
+
+    def fused(self, dtype, mode: str) -> bool:
+        """Whether the runner steps with the fused numba FIRE loop: FIRE (not damped dynamics),
+        no column terms, the numba pair kernel, one replica or a ``map`` batch."""
+        if os.environ.get("JAMJAX_FUSE_LOOP", "1") == "0" or not self.fuse_loop:
+            return False
+        return (self.integrator == "fire" and self.column is None and mode == "map"
+                and _pairkernel.resolve(self.pair_kernel, dtype) == "numba")
+
+    def fire_inner(self, rep: Replica, params: Params, pl: PairList, unit, budget):
+        """Up to ``budget`` FIRE steps of one replica in one custom call, exactly the XLA inner
+        loop's (``_runner``): stops when the replica stops or its inner list is incomplete.
+        Returns (replica, steps taken, list complete)."""
+        f, cfg, search = rep.fire, self.fire, self.search
+        dtype = f.x["pos"].dtype
+        if self.n_box:
+            xvf = jnp.stack([f.x["box"], f.v["box"], f.force["box"]])
+        else:
+            xvf = jnp.zeros((3, 1), dtype)
+        fs = jnp.concatenate([jnp.stack([f.dt, f.a]).astype(dtype),
+                              jnp.stack([jnp.asarray(a, dtype) for a in f.aux])])
+        st = jnp.stack([f.n_pos, f.step, rep.status]).astype(jnp.int32)
+        prm = jnp.stack([jnp.asarray(a, dtype) for a in (
+            params.pressure, params.alpha, params.tol, params.dt_max, params.force_tol,
+            params.pressure_tol, search.skin, search.contact_max, self.box_mass, cfg.max_step,
+            cfg.max_box_step, cfg.f_inc, cfg.f_dec, cfg.a_start, cfg.f_a, cfg.dt_min_fraction,
+            UNJAMMED_FORCE)])
+        iprm = jnp.stack([jnp.asarray(a, jnp.int32) for a in (
+            params.max_steps, budget, unit, search.method == "dense", cfg.n_delay)])
+        x, v, force, xvf, fs, st = _pairkernel.fire_inner(
+            self.n_box, f.x["pos"], f.v["pos"], f.force["pos"], xvf, fs, st, rep.box_ref,
+            pl.ref_s, pl.ref_box, params.radii, prm, iprm, pl.idx)
+        nb = self.n_box
+        aux = Aux(*(fs[2 + k].astype(jnp.asarray(a).dtype) for k, a in enumerate(f.aux)))
+        fire = f._replace(x={"pos": x, "box": xvf[0, :nb]}, v={"pos": v, "box": xvf[1, :nb]},
+                          force={"pos": force, "box": xvf[2, :nb]}, aux=aux,
+                          dt=fs[0].astype(f.dt.dtype), a=fs[1].astype(f.a.dtype),
+                          n_pos=st[0].astype(f.n_pos.dtype), step=st[1].astype(f.step.dtype))
+        return rep._replace(fire=fire, status=st[2].astype(rep.status.dtype)), st[3], st[4] != 0
 
     @property
     def n_box(self) -> int:
@@ -350,10 +392,12 @@ class Problem:
             # that holds them (PairSearch.slot_sizes), for the whole batch at once. The numba
             # kernel skips an empty slot for ~1 ns, so with it the prefix branches gain nothing
             # measurable and only cost compile time: one loop over the whole list.
+            dtype = reps.fire.x["pos"].dtype
+            fused = self.fused(dtype, mode if batched else "map")
             sizes = search.slot_sizes(pl.idx.shape[-1])
-            if _pairkernel.resolve(self.pair_kernel, reps.fire.x["pos"].dtype) == "numba":
+            if _pairkernel.resolve(self.pair_kernel, dtype) == "numba":
                 sizes = sizes[:1]
-            loops = [inner_loop(m) for m in sizes]
+            loops = [] if fused else [inner_loop(m) for m in sizes]
 
             def outer_cond(c):
                 reps, pl, k = c
@@ -373,8 +417,51 @@ class Problem:
             s, box = vm(self.state_of)(reps)
             complete = jnp.all(vm(search.is_complete)(s, box, pl))
             reps, pl = jax.lax.cond(complete, lambda r, p: (refresh(r, p), p), rebuild, reps, pl)
+            if fused:
+                return fused_loop(reps, pl, params, n_steps, p_axes, batched, unit, rebuild)
             reps, pl, _ = jax.lax.while_loop(outer_cond, outer_body, (reps, pl, jnp.int32(0)))
             return reps, pl
+
+        def fused_loop(reps, pl, params, n_steps, p_axes, batched, unit, rebuild):
+            """The outer loop around ``fire_inner``: each replica steps until its own list is
+            incomplete (or it stops, or has taken ``n_steps`` in this call); then, if any list
+            is incomplete, every list is re-pruned (or the caller rebuilds the outer lists)."""
+            def inner_one(rep, p, pl_r, k):
+                rep, taken, complete = self.fire_inner(rep, p, pl_r, unit,
+                                                       jnp.maximum(n_steps - k, 0))
+                return rep, k + taken, complete
+
+            if batched:
+                p_b = Params(*(None if ax is None else a for a, ax in zip(params, p_axes)))
+
+                def inner_all(reps, pl, k):
+                    def one(xs):
+                        r, pl_r, pb, k_r = xs
+                        p = Params(*(a if ax is None else b
+                                     for a, b, ax in zip(params, pb, p_axes)))
+                        return jax.lax.cond(r.status == Status.RUNNING,
+                                            lambda r, k_r: inner_one(r, p, pl_r, k_r),
+                                            lambda r, k_r: (r, k_r, jnp.bool_(True)), r, k_r)
+                    return jax.lax.map(one, (reps, pl, p_b, k))
+                k0 = jnp.zeros(reps.status.shape, jnp.int32)
+            else:
+                def inner_all(reps, pl, k):
+                    return inner_one(reps, params, pl, k)
+                k0 = jnp.int32(0)
+
+            def cond(c):
+                reps, pl, k = c
+                go = jnp.any((reps.status == Status.RUNNING) & (k < n_steps))
+                return go & ~jnp.any(pl.error != 0)
+
+            def body(c):
+                reps, pl, k = c
+                reps, k, complete = inner_all(reps, pl, k)
+                reps, pl = jax.lax.cond(jnp.all(complete), lambda r, p: (r, p), rebuild,
+                                        reps, pl)
+                return reps, pl, k
+
+            return jax.lax.while_loop(cond, body, (reps, pl, k0))[:2]
 
         return jax.jit(run)
 

@@ -121,3 +121,43 @@ def forces_and_virial(s, box, radii, alpha, pairs, unit_alpha=None) -> ForceResu
     alpha = jnp.asarray(alpha, s.dtype)
     unit = (alpha == 1.0) if unit_alpha is None else unit_alpha
     return _forces(s, box, jnp.asarray(radii, s.dtype), alpha, pairs, unit)
+
+
+# ------------------------------------------------------------------ the fused FIRE inner loop
+
+@functools.lru_cache(maxsize=None)
+def _fire_target(dim: int, equal_radii: bool, n_box: int) -> str:
+    """Compile (or load) and register the fused FIRE loop's handler; its XLA target name."""
+    if dim not in (2, 3):
+        raise ValueError(f"the numba FIRE loop handles 2D and 3D, not {dim}D")
+    from ._pairkernel_numba import make_fire_handler
+
+    handler = make_fire_handler(dim, equal_radii, n_box)
+    name = f"jamjax_fire_f64_{dim}d_{'equal' if equal_radii else 'radii'}_box{n_box}"
+    new_capsule = ctypes.pythonapi.PyCapsule_New
+    new_capsule.restype = ctypes.py_object
+    new_capsule.argtypes = (ctypes.c_void_p, ctypes.c_char_p, ctypes.c_void_p)
+    jax.ffi.register_ffi_target(name, new_capsule(handler.address, None, None), platform="cpu")
+    return name
+
+
+def fire_inner(n_box, x, v, force, xvf_box, fs, st, box_ref, ref_s, ref_box, radii, prm, iprm,
+               pairs):
+    """Run the fused FIRE inner loop of one replica (``_pairkernel_numba.fire_loop``; packing
+    and meaning of the arguments in ``make_fire_handler``). Returns (x, v, force, xvf_box, fs,
+    st) with st = (n_pos, step, status, steps taken, complete)."""
+    n, d = x.shape
+    f64 = x.dtype
+    if f64 != jnp.float64:
+        raise ValueError(f"the numba FIRE loop is float64 only, got {f64}")
+    equal = radii.size == 1
+    sds = jax.ShapeDtypeStruct
+    call = jax.ffi.ffi_call(
+        _fire_target(d, bool(equal), int(n_box)),
+        (sds((n, d), f64), sds((n, d), f64), sds((n, d), f64), sds(xvf_box.shape, f64),
+         sds((7,), f64), sds((5,), jnp.int32), sds((2, n, d), f64), sds((2 * d + 3,), f64)),
+        vmap_method="sequential")
+    out = call(x, v, force, xvf_box, fs, st.astype(jnp.int32), box_ref, ref_s, ref_box,
+               jnp.reshape(radii, (-1,)).astype(f64), prm.astype(f64), iprm.astype(jnp.int32),
+               jnp.asarray(pairs, jnp.int32))
+    return out[:6]

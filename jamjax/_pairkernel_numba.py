@@ -242,3 +242,263 @@ def cell_pairs(x, box, cutoff, ncell, cap):
                 out[count, 1] = buf[a]
             count += 1
     return out, count
+
+
+# ------------------------------------------------------------------ FIRE inner loop
+
+# float parameters (``fire_params``) and int32 parameters of the fused inner loop, by index
+(P_PRESSURE, P_ALPHA, P_TOL, P_DT_MAX, P_FORCE_TOL, P_PRESSURE_TOL, P_SKIN, P_CONTACT_MAX,
+ P_BOX_MASS, P_MAX_STEP, P_MAX_BOX_STEP, P_F_INC, P_F_DEC, P_A_START, P_F_A, P_DT_MIN_FRACTION,
+ P_UNJAMMED, N_FLOAT_PARAMS) = range(18)
+(I_MAX_STEPS, I_BUDGET, I_UNIT, I_DENSE, I_N_DELAY, N_INT_PARAMS) = range(6)
+RUNNING, CONVERGED, DIVERGED, STEP_CAP = 0, 1, 2, 3
+
+
+@numba.njit(inline="always", cache=True)
+def _data(buffers, k):
+    """The data pointer of the k-th XLA_FFI_Buffer of an argument or result array."""
+    return ptr(carray(ptr(buffers[k]), (6,), dtype=np.int64)[_DATA])
+
+
+@numba.njit(inline="always", error_model="numpy", cache=True)
+def _generalised_forces(x, xb, fpos, fb, fs, s, raw, stats, box, box_ref, radii, prm, unit,
+                        pairs, n, m, dim, equal_radii, n_box):
+    """Forces and Aux at FIRE coordinates (``_minimize.Problem.force_fn``): writes fpos, fb,
+    fs[2:7] = (pressure, mean force, max force, energy, contacts) and the box into ``box``."""
+    vref = 1.0
+    for a in range(dim):
+        vref *= box_ref[a]
+    mass = math.sqrt(prm[P_BOX_MASS] * vref)
+    for a in range(dim):
+        if n_box == 0:
+            box[a] = box_ref[a]
+        elif n_box == 1:
+            box[a] = box_ref[a] * math.exp(xb[0] / mass)
+        else:
+            box[a] = box_ref[a] * math.exp(xb[a] / mass)
+    for i in range(n):
+        for a in range(dim):
+            s[i, a] = x[i, a] / box_ref[a]
+    kernel(s, box, radii, prm[P_ALPHA], unit, pairs, raw, stats, n, m, dim, equal_radii)
+    volume = 1.0
+    wsum = 0.0
+    for a in range(dim):
+        volume *= box[a]
+        wsum += stats[a]
+    if n_box == 1:
+        fb[0] = (wsum - dim * prm[P_PRESSURE] * volume) / mass
+    elif n_box == dim:
+        for a in range(dim):
+            fb[a] = (stats[a] - prm[P_PRESSURE] * volume) / mass
+    max2 = 0.0
+    for i in range(n):
+        f2 = 0.0
+        for a in range(dim):
+            f = raw[i, a]
+            f2 += f * f
+            fpos[i, a] = f * (box[a] / box_ref[a])
+        if f2 > max2 or f2 != f2:
+            max2 = f2
+    nc = stats[dim + 2]
+    fs[2] = wsum / (dim * volume)
+    fs[3] = stats[dim + 1] / max(nc, 1.0)
+    fs[4] = math.sqrt(max2)
+    fs[5] = stats[dim]
+    fs[6] = nc
+    return mass
+
+
+@numba.njit(inline="always", error_model="numpy", cache=True)
+def fire_loop(x, v, fpos, xb, vb, fb, fs, st, s, raw, stats, box, box_ref, ref_s, ref_box, radii,
+              prm, iprm, pairs, n, m, dim, equal_radii, n_box):
+    """Up to ``iprm[I_BUDGET]`` FIRE 2.0 steps of one replica (``_fire.fire_step`` with
+    ``_minimize.Problem``'s force function, step limit and status), in place, stopping when the
+    replica stops or its inner list stops being complete (``PairSearch.is_complete``).
+    ``fs`` = (dt, a, Aux...), ``st`` = (n_pos, step, status, steps taken, complete)."""
+    dt = fs[0]
+    a_mix = fs[1]
+    n_pos = st[0]
+    step = st[1]
+    status = st[2]
+    taken = 0
+    complete = 1
+    unit = iprm[I_UNIT] != 0
+    vref = 1.0
+    for a in range(dim):
+        vref *= box_ref[a]
+    mass = math.sqrt(prm[P_BOX_MASS] * vref)
+    dt_max = prm[P_DT_MAX]
+    n_delay = iprm[I_N_DELAY]
+    while taken < iprm[I_BUDGET] and status == RUNNING:
+        # (1) power and the scalar products, box leaf first (as jax's tree order)
+        fv = 0.0
+        vv = 0.0
+        ff = 0.0
+        for c in range(n_box):
+            fv += fb[c] * vb[c]
+            vv += vb[c] * vb[c]
+            ff += fb[c] * fb[c]
+        for i in range(n):
+            for a in range(dim):
+                f = fpos[i, a]
+                u = v[i, a]
+                fv += f * u
+                vv += u * u
+                ff += f * f
+        uphill = fv <= 0.0
+        past_delay = step >= n_delay
+        if uphill:
+            n_pos = 0
+        else:
+            n_pos += 1
+        grow = (not uphill) and n_pos > n_delay
+        shrink = uphill and past_delay
+        if grow:
+            dt = min(dt * prm[P_F_INC], dt_max)
+            a_mix = a_mix * prm[P_F_A]
+        elif shrink:
+            dt = max(dt * prm[P_F_DEC], dt_max * prm[P_DT_MIN_FRACTION])
+            a_mix = prm[P_A_START]
+        keep = 0.0 if uphill else 1.0
+        v1 = math.sqrt(max(keep * vv + 2.0 * dt * keep * fv + dt * dt * ff, 0.0))
+        if ff > 0.0:
+            mix = a_mix * v1 / math.sqrt(ff)
+        else:
+            mix = 0.0
+        c_v = (1.0 - a_mix) * keep
+        c_f = (1.0 - a_mix) * dt + mix
+        back = -0.5 * dt if uphill else 0.0
+        # (2) mixed Euler step, each droplet's displacement clipped
+        for i in range(n):
+            d2 = 0.0
+            for a in range(dim):
+                vn = c_v * v[i, a] + c_f * fpos[i, a]
+                d2 += (dt * vn) * (dt * vn)
+            d_pos = math.sqrt(d2)
+            scale = min(1.0, prm[P_MAX_STEP] / max(d_pos, 1e-300))
+            for a in range(dim):
+                vo = v[i, a]
+                vn = c_v * vo + c_f * fpos[i, a]
+                x[i, a] = x[i, a] + back * vo + scale * dt * vn
+                v[i, a] = scale * vn
+        for c in range(n_box):
+            vo = vb[c]
+            vn = c_v * vo + c_f * fb[c]
+            d_box = abs(dt * vn) / mass
+            scale = min(1.0, prm[P_MAX_BOX_STEP] / max(d_box, 1e-300))
+            xb[c] = xb[c] + back * vo + scale * dt * vn
+            vb[c] = scale * vn
+        # (3) new forces
+        _generalised_forces(x, xb, fpos, fb, fs, s, raw, stats, box, box_ref, radii, prm, unit,
+                            pairs, n, m, dim, equal_radii, n_box)
+        step += 1
+        taken += 1
+        # the list must still hold every pair that can touch (PairSearch.margin)
+        if iprm[I_DENSE] == 0:
+            m2 = 0.0
+            for i in range(n):
+                d2 = 0.0
+                for a in range(dim):
+                    ds = s[i, a] - ref_s[i, a]
+                    ds = (ds - np.rint(ds)) * box[a]
+                    d2 += ds * ds
+                if d2 > m2 or d2 != d2:
+                    m2 = d2
+            rho = box[0] / ref_box[0]
+            for a in range(1, dim):
+                rho = min(rho, box[a] / ref_box[a])
+            margin = (prm[P_SKIN] * rho - prm[P_CONTACT_MAX] * max(0.0, 1.0 - rho)
+                      - 2.0 * math.sqrt(m2))
+            if not margin > 0.0:
+                complete = 0
+                break
+        # status (Problem.status_of)
+        pressure = fs[2]
+        mean_f = fs[3]
+        max_f = fs[4]
+        if fs[6] > 0.0:
+            res_f = max_f / max(mean_f, 1e-300)
+        elif max_f > 0.0:
+            res_f = np.inf
+        else:
+            res_f = 0.0
+        res_p = abs(pressure / prm[P_PRESSURE] - 1.0) if n_box > 0 else 0.0
+        finite = np.isfinite(fs[5]) and np.isfinite(max_f) and np.isfinite(pressure)
+        converged = (res_f < prm[P_TOL] or max_f < prm[P_FORCE_TOL]) and res_p < prm[P_PRESSURE_TOL]
+        if n_box == 0 and mean_f < prm[P_UNJAMMED]:
+            converged = True
+        if not finite:
+            status = DIVERGED
+        elif converged:
+            status = CONVERGED
+        elif step >= iprm[I_MAX_STEPS]:
+            status = STEP_CAP
+    fs[0] = dt
+    fs[1] = a_mix
+    st[0] = n_pos
+    st[1] = step
+    st[2] = status
+    st[3] = taken
+    st[4] = complete
+
+
+@functools.lru_cache(maxsize=None)
+def make_fire_handler(dim: int, equal_radii: bool, n_box: int):
+    """The FFI handler of the fused FIRE inner loop (``_pairkernel.fire_inner``).
+
+    Arguments: x (N, d), v (N, d), force (N, d), xvf_box (3, max(n_box, 1)), fs (7,) float,
+    st (3,) int32, box_ref (d,), ref_s (N, d), ref_box (d,), radii (1,) or (N,),
+    prm (N_FLOAT_PARAMS,), iprm (N_INT_PARAMS,) int32, pairs (2, M) int32.
+    Results: x, v, force, xvf_box, fs, st (5,) int32, scratch (2, N, d), scratch (d + 3 + d,)."""
+    f64, i64, i32 = np.float64, np.int64, np.int32
+    nb1 = max(n_box, 1)
+
+    @numba.cfunc(types.voidptr(types.voidptr), nopython=True, error_model="numpy", cache=True)
+    def handler(frame):
+        cf = carray(frame, (15,), dtype=i64)
+        if cf[_EXT] != 0:
+            ext = carray(ptr(cf[_EXT]), (4,), dtype=i64)
+            if (ext[1] & 0xFFFFFFFF) == 1:          # XLA_FFI_Extension_Metadata
+                md = carray(ptr(ext[3]), (6,), dtype=i64)
+                md[1] = 32
+                md[2] = 0
+                md[3] = _API_MINOR << 32
+                md[4] = 0
+                md[5] = 0
+            return ptr(0)
+        if (cf[_STAGE] & 0xFFFFFFFF) != _EXECUTE:
+            return ptr(0)
+        args = carray(ptr(cf[_ARGS]), (13,), dtype=i64)
+        rets = carray(ptr(cf[_RETS]), (8,), dtype=i64)
+        b_x = carray(ptr(args[0]), (6,), dtype=i64)
+        b_p = carray(ptr(args[12]), (6,), dtype=i64)
+        n = carray(ptr(b_x[_DIMS]), (2,), dtype=i64)[0]
+        m = carray(ptr(b_p[_DIMS]), (2,), dtype=i64)[1]
+
+        x = carray(_data(rets, 0), (n, dim), dtype=f64)
+        v = carray(_data(rets, 1), (n, dim), dtype=f64)
+        fpos = carray(_data(rets, 2), (n, dim), dtype=f64)
+        xvf = carray(_data(rets, 3), (3, nb1), dtype=f64)
+        fs = carray(_data(rets, 4), (7,), dtype=f64)
+        st = carray(_data(rets, 5), (5,), dtype=i32)
+        scratch = carray(_data(rets, 6), (2, n, dim), dtype=f64)
+        small = carray(_data(rets, 7), (2 * dim + 3,), dtype=f64)
+        x[:, :] = carray(_data(args, 0), (n, dim), dtype=f64)
+        v[:, :] = carray(_data(args, 1), (n, dim), dtype=f64)
+        fpos[:, :] = carray(_data(args, 2), (n, dim), dtype=f64)
+        xvf[:, :] = carray(_data(args, 3), (3, nb1), dtype=f64)
+        fs[:] = carray(_data(args, 4), (7,), dtype=f64)
+        st[:3] = carray(_data(args, 5), (3,), dtype=i32)
+        box_ref = carray(_data(args, 6), (dim,), dtype=f64)
+        ref_s = carray(_data(args, 7), (n, dim), dtype=f64)
+        ref_box = carray(_data(args, 8), (dim,), dtype=f64)
+        radii = carray(_data(args, 9), (1 if equal_radii else n,), dtype=f64)
+        prm = carray(_data(args, 10), (N_FLOAT_PARAMS,), dtype=f64)
+        iprm = carray(_data(args, 11), (N_INT_PARAMS,), dtype=i32)
+        pairs = carray(ptr(b_p[_DATA]), (2, m), dtype=i32)
+        fire_loop(x, v, fpos, xvf[0], xvf[1], xvf[2], fs, st, scratch[0], scratch[1],
+                  small[:dim + 3], small[dim + 3:], box_ref, ref_s, ref_box, radii, prm, iprm,
+                  pairs, n, m, dim, equal_radii, n_box)
+        return ptr(0)
+
+    return handler

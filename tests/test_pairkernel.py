@@ -117,3 +117,86 @@ def test_cell_list_pairs_equal_the_kd_tree_pairs(dim, n, side):
     assert count == len(ref) and got.shape[0] == 10       # too small: the count says so
     got, count = cell_pairs(x, box, cutoff, ncell, count)
     np.testing.assert_array_equal(got[:count], ref)
+
+
+def _minimise(scene, fuse, B=1):
+    """The scene's protocol for ``B`` replicas (seeds 0 …), FIRE's inner loop fused or not."""
+    from jamjax._jam import batch_radii, run_protocol, schedule_of
+
+    setups = [_setup(scene, seed) for seed in range(B)]
+    problem = dataclasses.replace(_problem(scene, *setups), fuse_loop=fuse)
+    p_hat = setups[0].units.reduced_pressure(scene.state.pressure_Pa) if scene.fixed_pressure else None
+    return run_protocol(scene, problem, setups, [schedule_of(scene, p_hat)] * B,
+                        np.stack([st.s0 for st in setups]), np.stack([st.box0 for st in setups]),
+                        batch_radii(setups), label="test", progress=False)
+
+
+@pytest.mark.parametrize("B, box", [(1, "isotropic"), (2, "isotropic"), (1, "orthorhombic")])
+def test_fused_fire_loop_follows_the_xla_trajectory(B, box):
+    """600 FIRE steps compressing a bidisperse N = 128 packing at fixed pressure from its random
+    start (lists re-pruned and rebuilt as the runner asks), the inner loop fused into one custom
+    call or run as XLA ops: positions and box agree to 1e-9 and the list counts are identical,
+    for one replica, a ``map`` batch of two and an orthorhombic box."""
+    from test_slots import _relax
+
+    scene = jamjax.Scene.preset("bidisperse").updated(
+        {"particles.n": 128, "state.pressure_Pa": 100.0, "run.pairs": "cell_list", "state.box": box})
+    st = _setup(scene, 0)
+    base = _problem(scene, st)
+    assert base.fused(jnp.float64, "map")
+    out = {f: _relax(dataclasses.replace(base, fuse_loop=f), st, 600, B) for f in (False, True)}
+    (s0, b0, pl0, c0), (s1, b1, pl1, c1) = out[False], out[True]
+    d = np.mod(s1 - s0 + 0.5, 1.0) - 0.5
+    np.testing.assert_allclose(d * b0[:, None, :], 0.0, atol=1e-9)
+    np.testing.assert_allclose(b1, b0, rtol=1e-10)
+    assert c0 == c1
+    assert float(np.max(np.abs(b1 - st.box0))) > 1e-3                 # it did move
+    if box == "orthorhombic":
+        assert float(np.ptp(b1[0])) > 1e-6                            # and not isotropically
+
+
+FUSED_CASES = {
+    "3d fixed pressure": ({"particles.n": 128, "run.pairs": "cell_list"}, 1),
+    "3d fixed pressure, map batch of 2": ({"particles.n": 128, "run.pairs": "cell_list"}, 2),
+    "2d fixed volume, dense": ({"particles.n": 64, "run.dimension": 2, "run.pairs": "dense"}, 1),
+}
+
+
+@pytest.mark.parametrize("case", list(FUSED_CASES))
+def test_fused_fire_loop_converges_like_the_xla_loop(case):
+    """Jamming small packings to convergence with the default protocol (a pressure continuation
+    of two stages to tolerance 1e-8; a fixed-volume stage in 2D) with the fused and the XLA inner
+    loop: the same status, the first stage in the same number of steps (±1 % in a batch), the
+    whole run within 3 %
+    (the last digits differ, and a tight final stage amplifies that), and the same jammed state
+    (box to 1e-9, energy to 1e-7)."""
+    overrides, B = FUSED_CASES[case]
+    scene = jamjax.Scene.preset("bidisperse").updated(overrides)
+    if overrides.get("run.dimension") == 2:             # fixed volume: no pressure target
+        d = scene.to_dict()
+        d["state"].pop("pressure_Pa")
+        d["state"]["volume_fraction"] = 0.88
+        scene = jamjax.Scene.from_dict(d)
+    ref, got = _minimise(scene, False, B), _minimise(scene, True, B)
+    np.testing.assert_array_equal(got.status, ref.status)
+    assert np.all(ref.status == 1) and np.all(ref.steps > 300)        # converged, after work
+    first = [[h[0]["steps"] for h in r.history] for r in (got, ref)]
+    if B == 1:
+        assert first[0] == first[1]
+    else:   # the batch's lists are re-pruned on another schedule: same pairs, other slots
+        np.testing.assert_allclose(*first, rtol=0.01)
+    np.testing.assert_allclose(got.steps, ref.steps, rtol=0.03)
+    np.testing.assert_allclose(got.box, ref.box, rtol=1e-9)
+    np.testing.assert_allclose(got.energy, ref.energy, rtol=1e-7)
+
+
+def test_fused_fire_loop_is_used_where_it_applies(monkeypatch):
+    scene = jamjax.Scene.preset("bidisperse").updated({"particles.n": 64})
+    prob = _problem(scene, _setup(scene, 0))
+    assert prob.fused(jnp.float64, "map")
+    assert not prob.fused(jnp.float64, "vmap")                    # forced vmap: the XLA loop
+    assert not prob.fused(jnp.float32, "map")                     # float32: JAX kernel, XLA loop
+    assert not dataclasses.replace(prob, integrator="damped_md").fused(jnp.float64, "map")
+    assert not dataclasses.replace(prob, pair_kernel="jax").fused(jnp.float64, "map")
+    monkeypatch.setenv("JAMJAX_FUSE_LOOP", "0")
+    assert not prob.fused(jnp.float64, "map")
