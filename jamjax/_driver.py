@@ -62,6 +62,12 @@ def _state_fn(problem: Problem):
     return jax.jit(jax.vmap(problem.state_of))
 
 
+@functools.lru_cache(maxsize=32)
+def _residuals_fn(problem: Problem):
+    """(force, pressure) residuals of a batch, compiled (an eager vmap re-traces every chunk)."""
+    return jax.jit(jax.vmap(problem.residuals))
+
+
 def resolution_floor(dtype, box_max, mean_force, alpha):
     """The smallest force residual the precision can resolve.
 
@@ -136,6 +142,32 @@ def _take_params(params: Params, keep: np.ndarray) -> Params:
 
 
 SPLIT_MIN_N = 1000      # map batches of replicas this large run one replica at a time
+SORT_MIN_N = 8000       # one replica this large is minimised with its droplets in Morton order
+
+
+def morton_order(s: np.ndarray, bits: int = 10) -> np.ndarray:
+    """The permutation that puts fractional positions ``s`` (N, d) in Morton (Z-curve) order
+    of a 2^bits grid: droplets close in space get close labels, so the pair kernel's reads and
+    writes of partners stay in cache (what LAMMPS' ``atom_modify sort`` does). A stable sort:
+    ties keep their order."""
+    q = np.clip(np.floor(np.mod(s, 1.0) * (1 << bits)), 0, (1 << bits) - 1).astype(np.uint64)
+    n, dim = q.shape
+    code = np.zeros(n, np.uint64)
+    for b in range(bits):
+        for a in range(dim):
+            code |= ((q[:, a] >> np.uint64(b)) & np.uint64(1)) << np.uint64(b * dim + a)
+    return np.argsort(code, kind="stable")
+
+
+def _spatially_sorted(problem: Problem, B: int) -> bool:
+    """Whether a batch is minimised in Morton order (``morton_order``): one replica from
+    ``SORT_MIN_N`` droplets on a neighbour list (measured: docs/performance.md §3; below that
+    size the positions fit in cache and relabelling gains nothing). JAMJAX_SPATIAL_SORT=0
+    turns it off. The result is returned in the caller's order."""
+    import os
+
+    return (B == 1 and problem.n >= SORT_MIN_N and problem.search.method != "dense"
+            and os.environ.get("JAMJAX_SPATIAL_SORT", "1") != "0")
 
 
 def minimise_batch(problem: Problem, schedules: Sequence[Schedule], s, box, radii, dtype, *,
@@ -155,6 +187,21 @@ def minimise_batch(problem: Problem, schedules: Sequence[Schedule], s, box, radi
         return BatchResult(*(np.concatenate([getattr(p, f) for p in parts])
                              for f in BatchResult._fields[:-1]),
                            [h for p in parts for h in p.history])
+    if _spatially_sorted(problem, B):
+        order = morton_order(np.asarray(s, np.float64)[0])
+        r_np = np.asarray(radii)
+        r_sorted = r_np[..., order] if r_np.ndim else r_np
+        out = _minimise(problem, schedules, np.asarray(s)[:, order], box, r_sorted, dtype,
+                        label=label, progress=progress)
+        back = np.empty_like(order)
+        back[order] = np.arange(order.size)
+        return out._replace(s=out.s[:, back])
+    return _minimise(problem, schedules, s, box, radii, dtype, label=label, progress=progress)
+
+
+def _minimise(problem: Problem, schedules: Sequence[Schedule], s, box, radii, dtype, *,
+              label: str, progress: bool | None) -> BatchResult:
+    B = len(schedules)
     n_stages = max(len(sc.stages) for sc in schedules)
     # A replica with fewer stages repeats its last one: it is converged there already, so the
     # repetition takes no step.
@@ -162,6 +209,7 @@ def minimise_batch(problem: Problem, schedules: Sequence[Schedule], s, box, radi
     dts = [[sc.dt_max[min(k, len(sc.stages) - 1)] for sc in schedules] for k in range(n_stages)]
     run = problem.make_runner()
     state_of = _state_fn(problem)
+    residuals = _residuals_fn(problem)
     init = _init_fn(problem, jnp.ndim(radii) > 1)
     s = jnp.asarray(s, dtype)
     box = jnp.asarray(box, dtype)
@@ -205,14 +253,14 @@ def minimise_batch(problem: Problem, schedules: Sequence[Schedule], s, box, radi
         while True:
             reps, pl = run(reps, pl, p_act, chunk)
             jax.block_until_ready(reps.status)
-            if bool(jnp.any(pl.error != 0)):
+            if np.any(np.asarray(pl.error) != 0):
                 s_a, box_a = state_of(reps)
-                if bool(jnp.all((pl.error == 0) | (pl.error == NEEDS_OUTER))):
+                if np.all(np.isin(np.asarray(pl.error), (0, NEEDS_OUTER))):
                     pl = search.rebuild_lists(s_a, box_a, r_act, pl)
-                if bool(jnp.any(pl.error != 0)):
+                if np.any(np.asarray(pl.error) != 0):
                     pl, capacity = search.allocate(s_a, box_a, r_act, slack=START_SLACK)
                 continue
-            res_f, res_p = jax.vmap(problem.residuals)(reps.fire.aux, p_act._replace(radii=None))
+            res_f, res_p = residuals(reps.fire.aux, p_act._replace(radii=None))
             status = np.asarray(reps.status)
             running = status == Status.RUNNING
             worst = float(np.max(np.where(running, np.maximum(res_f, res_p), 0.0)))
@@ -262,7 +310,7 @@ def minimise_batch(problem: Problem, schedules: Sequence[Schedule], s, box, radi
             break
     bar.close()
     status = np.where(final == Status.RUNNING, Status.CONVERGED, final)
-    res_f, res_p = jax.vmap(problem.residuals)(reps.fire.aux, params._replace(radii=None))
+    res_f, res_p = residuals(reps.fire.aux, params._replace(radii=None))
     return BatchResult(np.asarray(s, np.float64), np.asarray(box, np.float64), status, steps_used,
                        np.asarray(res_f), np.asarray(res_p), np.asarray(reps.fire.aux.energy),
                        history)

@@ -258,12 +258,17 @@ class PairSearch:
             return pl
         s = jnp.mod(s, 1.0)
         capacity = pl.idx.shape[-1]
-        g = pair_geometry(s, box, radii, pl.nbrs.idx)
-        keep = g.valid & (g.delta > -self.skin)
-        slot = jnp.where(keep, jnp.cumsum(keep) - 1, capacity)
-        idx = jnp.full((2, capacity), self.n, jnp.int32).at[:, slot].set(
-            pl.nbrs.idx.astype(jnp.int32), mode="drop")
-        count = jnp.sum(keep).astype(jnp.int32)
+        if _pairkernel.resolve("auto", s.dtype) == "numba":
+            # one pass on the CPU (~10x faster than the gathers, cumsum and scatter below at
+            # N = 32 000, where a prune every ~8 steps made a third of the step's time)
+            idx, count = _pairkernel.prune_pairs(s, box, radii, pl.nbrs.idx, self.skin, capacity)
+        else:
+            g = pair_geometry(s, box, radii, pl.nbrs.idx)
+            keep = g.valid & (g.delta > -self.skin)
+            slot = jnp.where(keep, jnp.cumsum(keep) - 1, capacity)
+            idx = jnp.full((2, capacity), self.n, jnp.int32).at[:, slot].set(
+                pl.nbrs.idx.astype(jnp.int32), mode="drop")
+            count = jnp.sum(keep).astype(jnp.int32)
         err = pl.error | jnp.where(count > capacity, ERROR_CAPACITY, 0)
         return pl._replace(idx=idx, ref_s=s, ref_box=box, error=err.astype(jnp.int32),
                            builds=pl.builds.at[0].add(1), count=count)
@@ -354,7 +359,7 @@ def _host_pairs(search, s, box) -> list[np.ndarray]:
         ncell = np.floor(box_np[b] / cutoff).astype(np.int64)
         if _pairkernel._numba() is not None and np.all(ncell >= 3):
             # the same pairs as the k-d tree, already (i, j)-sorted; measured (exploratory, on
-            # random positions): 3.6x faster at N = 500, 1.2x at 2 000, 1.5x at 32 000
+            # random positions at φ = 0.66, stop 14): 2.9-3.4x faster at N = 500 ... 32 000
             from ._pairkernel_numba import cell_pairs
 
             cap = max(64, 40 * search.n)

@@ -161,3 +161,35 @@ def fire_inner(n_box, x, v, force, xvf_box, fs, st, box_ref, ref_s, ref_box, rad
                jnp.reshape(radii, (-1,)).astype(f64), prm.astype(f64), iprm.astype(jnp.int32),
                jnp.asarray(pairs, jnp.int32))
     return out[:6]
+
+
+# ------------------------------------------------------------------ inner-list pruning
+
+@functools.lru_cache(maxsize=None)
+def _prune_target(dim: int, equal_radii: bool) -> str:
+    if dim not in (2, 3):
+        raise ValueError(f"the numba list pruning handles 2D and 3D, not {dim}D")
+    from ._pairkernel_numba import make_prune_handler
+
+    handler = make_prune_handler(dim, equal_radii)
+    name = f"jamjax_prune_f64_{dim}d_{'equal' if equal_radii else 'radii'}"
+    new_capsule = ctypes.pythonapi.PyCapsule_New
+    new_capsule.restype = ctypes.py_object
+    new_capsule.argtypes = (ctypes.c_void_p, ctypes.c_char_p, ctypes.c_void_p)
+    jax.ffi.register_ffi_target(name, new_capsule(handler.address, None, None), platform="cpu")
+    return name
+
+
+def prune_pairs(s, box, radii, outer, skin, capacity: int):
+    """The pairs of ``outer`` (2, P) closer than contact + ``skin``, compacted in order into a
+    (2, capacity) list padded with N, and their count (> capacity: overflow) — what
+    ``PairSearch.prune`` selects with ``_energy.pair_geometry``, in one pass (float64, CPU)."""
+    n, d = s.shape
+    equal = jnp.ndim(radii) == 0
+    call = jax.ffi.ffi_call(
+        _prune_target(d, bool(equal)),
+        (jax.ShapeDtypeStruct((2, capacity), jnp.int32), jax.ShapeDtypeStruct((1,), jnp.int32)),
+        vmap_method="sequential")
+    idx, count = call(s, box.astype(s.dtype), jnp.reshape(radii, (-1,)).astype(s.dtype),
+                      jnp.asarray(outer, jnp.int32), jnp.reshape(jnp.asarray(skin, s.dtype), (1,)))
+    return idx, count[0]

@@ -155,7 +155,12 @@ def cell_pairs(x, box, cutoff, ncell, cap):
     """Pairs i < j of positions ``x`` (N, d) in the periodic box ``box`` (d,) closer than
     ``cutoff``, from a cell list of ``ncell`` (d,) cells per side (each ≥ 3 and at least
     ``cutoff`` wide), sorted by (i, j). Returns (pairs (P, 2) int32, P); P > cap means the
-    output did not fit (call again with cap ≥ P)."""
+    output did not fit (call again with cap ≥ P).
+
+    Each pair of neighbouring cells is visited once (a cell with itself and with the forward
+    half of its 3^d stencil: with ≥ 3 cells a side no two offsets reach the same cell, and no
+    cell pair is reached from both ends), over positions stored in cell order; the pairs are
+    then put in (i, j) order by a counting sort on i."""
     n, dim = x.shape
     ncell_total = 1
     for d in range(dim):
@@ -171,7 +176,6 @@ def cell_pairs(x, box, cutoff, ncell, cap):
                 k = 0
             c = c * ncell[d] + k
         cell[i] = c
-    # droplets grouped by cell (counting sort)
     start = np.zeros(ncell_total + 1, np.int64)
     for i in range(n):
         start[cell[i] + 1] += 1
@@ -186,61 +190,86 @@ def cell_pairs(x, box, cutoff, ncell, cap):
     for m in range(n):
         for d in range(dim):
             xs[m, d] = x[members[m], d]
+    # forward half of the 3^d stencil (offsets after 0 in lexicographic order)
+    n_off = 3 ** dim
+    half = np.empty((n_off // 2, dim), np.int64)
+    h = 0
+    for o in range(n_off // 2 + 1, n_off):
+        q = o
+        for d in range(dim - 1, -1, -1):
+            half[h, d] = q % 3 - 1
+            q //= 3
+        h += 1
     inv = np.empty(dim, x.dtype)
     for d in range(dim):
         inv[d] = 1.0 / box[d]
-    out = np.empty((cap, 2), np.int32)
-    buf = np.empty(64, np.int64)
     cut2 = cutoff * cutoff
+    pi_ = np.empty(cap, np.int32)   # found pairs (smaller, larger label)
+    pj_ = np.empty(cap, np.int32)
     count = 0
     coords = np.empty(dim, np.int64)
-    for i in range(n):
-        c = cell[i]
+    for c in range(ncell_total):
+        q = c
         for d in range(dim - 1, -1, -1):
-            coords[d] = c % ncell[d]
-            c //= ncell[d]
-        nb = 0
-        n_off = 3 ** dim
-        for o in range(n_off):
-            q = o
-            cc = 0
-            for d in range(dim):
-                k = coords[d] + (q % 3) - 1
-                q //= 3
-                if k < 0:
-                    k += ncell[d]
-                elif k >= ncell[d]:
-                    k -= ncell[d]
-                cc = cc * ncell[d] + k
-            for m in range(start[cc], start[cc + 1]):
-                j = members[m]
-                if j <= i:
-                    continue
-                r2 = 0.0
+            coords[d] = q % ncell[d]
+            q //= ncell[d]
+        a0, a1 = start[c], start[c + 1]
+        for h in range(-1, n_off // 2):
+            if h < 0:
+                cc = c
+            else:
+                cc = 0
                 for d in range(dim):
-                    u = x[i, d] - xs[m, d]
-                    u -= box[d] * np.rint(u * inv[d])
-                    r2 += u * u
-                if r2 <= cut2:
-                    if nb == buf.shape[0]:
-                        grown = np.empty(2 * nb, np.int64)
-                        grown[:nb] = buf
-                        buf = grown
-                    buf[nb] = j
-                    nb += 1
-        # insertion sort of this droplet's partners (a few tens)
-        for a in range(1, nb):
-            v = buf[a]
+                    k = coords[d] + half[h, d]
+                    if k < 0:
+                        k += ncell[d]
+                    elif k >= ncell[d]:
+                        k -= ncell[d]
+                    cc = cc * ncell[d] + k
+            b1 = start[cc + 1]
+            for a in range(a0, a1):
+                b0 = a + 1 if h < 0 else start[cc]
+                for b in range(b0, b1):
+                    r2 = 0.0
+                    for d in range(dim):
+                        u = xs[a, d] - xs[b, d]
+                        u -= box[d] * np.rint(u * inv[d])
+                        r2 += u * u
+                    if r2 <= cut2:
+                        if count < cap:
+                            i = members[a]
+                            j = members[b]
+                            if i < j:
+                                pi_[count] = i
+                                pj_[count] = j
+                            else:
+                                pi_[count] = j
+                                pj_[count] = i
+                        count += 1
+    out = np.empty((cap, 2), np.int32)
+    if count > cap:
+        return out, count
+    # sorted by (i, j): counting sort by i, then each droplet's partners (a few tens) in order
+    first = np.zeros(n + 1, np.int64)
+    for k in range(count):
+        first[pi_[k] + 1] += 1
+    for i in range(n):
+        first[i + 1] += first[i]
+    put = first[:-1].copy()
+    for k in range(count):
+        i = pi_[k]
+        out[put[i], 1] = pj_[k]
+        put[i] += 1
+    for i in range(n):
+        for a in range(first[i], first[i + 1]):
+            out[a, 0] = i
+        for a in range(first[i] + 1, first[i + 1]):
+            v = out[a, 1]
             b = a - 1
-            while b >= 0 and buf[b] > v:
-                buf[b + 1] = buf[b]
+            while b >= first[i] and out[b, 1] > v:
+                out[b + 1, 1] = out[b, 1]
                 b -= 1
-            buf[b + 1] = v
-        for a in range(nb):
-            if count < cap:
-                out[count, 0] = i
-                out[count, 1] = buf[a]
-            count += 1
+            out[b + 1, 1] = v
     return out, count
 
 
@@ -499,6 +528,81 @@ def make_fire_handler(dim: int, equal_radii: bool, n_box: int):
         fire_loop(x, v, fpos, xvf[0], xvf[1], xvf[2], fs, st, scratch[0], scratch[1],
                   small[:dim + 3], small[dim + 3:], box_ref, ref_s, ref_box, radii, prm, iprm,
                   pairs, n, m, dim, equal_radii, n_box)
+        return ptr(0)
+
+    return handler
+
+
+# ------------------------------------------------------------------ inner-list pruning
+
+@numba.njit(inline="always", error_model="numpy", cache=True)
+def prune(s, box, radii, outer, skin, idx, n, p, cap, dim, equal_radii):
+    """``PairSearch.prune``'s selection: the outer pairs with R_i + R_j − r > −skin, in order,
+    into the first slots of ``idx`` (the rest N). Returns how many there are (> cap: overflow)."""
+    count = 0
+    for k in range(p):
+        i = outer[0, k]
+        j = outer[1, k]
+        if i >= n or j >= n or i == j or i < 0 or j < 0:
+            continue
+        r2 = 0.0
+        for a in range(dim):
+            x = s[i, a] - s[j, a]
+            x = (x - np.rint(x)) * box[a]
+            r2 += x * x
+        r = math.sqrt(r2) if r2 > 0.0 else 0.0
+        if equal_radii:
+            contact = 2.0 * radii[0]
+        else:
+            contact = radii[i] + radii[j]
+        if contact - r > -skin:
+            if count < cap:
+                idx[0, count] = i
+                idx[1, count] = j
+            count += 1
+    for k in range(min(count, cap), cap):
+        idx[0, k] = n
+        idx[1, k] = n
+    return count
+
+
+@functools.lru_cache(maxsize=None)
+def make_prune_handler(dim: int, equal_radii: bool):
+    """The FFI handler of ``prune``: arguments s (N, d), box (d,), radii (1,) or (N,),
+    outer (2, P) int32, skin (1,); results idx (2, cap) int32, count (1,) int32."""
+    f64, i64, i32 = np.float64, np.int64, np.int32
+
+    @numba.cfunc(types.voidptr(types.voidptr), nopython=True, error_model="numpy", cache=True)
+    def handler(frame):
+        cf = carray(frame, (15,), dtype=i64)
+        if cf[_EXT] != 0:
+            ext = carray(ptr(cf[_EXT]), (4,), dtype=i64)
+            if (ext[1] & 0xFFFFFFFF) == 1:          # XLA_FFI_Extension_Metadata
+                md = carray(ptr(ext[3]), (6,), dtype=i64)
+                md[1] = 32
+                md[2] = 0
+                md[3] = _API_MINOR << 32
+                md[4] = 0
+                md[5] = 0
+            return ptr(0)
+        if (cf[_STAGE] & 0xFFFFFFFF) != _EXECUTE:
+            return ptr(0)
+        args = carray(ptr(cf[_ARGS]), (5,), dtype=i64)
+        rets = carray(ptr(cf[_RETS]), (2,), dtype=i64)
+        b_s = carray(ptr(args[0]), (6,), dtype=i64)
+        b_o = carray(ptr(args[3]), (6,), dtype=i64)
+        b_i = carray(ptr(rets[0]), (6,), dtype=i64)
+        n = carray(ptr(b_s[_DIMS]), (2,), dtype=i64)[0]
+        p = carray(ptr(b_o[_DIMS]), (2,), dtype=i64)[1]
+        cap = carray(ptr(b_i[_DIMS]), (2,), dtype=i64)[1]
+        s = carray(ptr(b_s[_DATA]), (n, dim), dtype=f64)
+        box = carray(_data(args, 1), (dim,), dtype=f64)
+        radii = carray(_data(args, 2), (1 if equal_radii else n,), dtype=f64)
+        outer = carray(ptr(b_o[_DATA]), (2, p), dtype=i32)
+        skin = carray(_data(args, 4), (1,), dtype=f64)[0]
+        idx = carray(ptr(b_i[_DATA]), (2, cap), dtype=i32)
+        count = carray(_data(rets, 1), (1,), dtype=i32)
+        count[0] = prune(s, box, radii, outer, skin, idx, n, p, cap, dim, equal_radii)
         return ptr(0)
 
     return handler

@@ -103,3 +103,36 @@ def test_step_cap_is_reported_not_hidden(small_jammed):
         p = jamjax.jam(s.updated({"run.max_steps": 50}), progress=False)
     assert not p.converged
     assert "step cap" in p.status and p.steps == 50
+
+
+def test_morton_order_is_a_local_permutation():
+    from jamjax._driver import morton_order
+
+    rng = np.random.default_rng(0)
+    s = rng.random((4000, 3))
+    order = morton_order(s)
+    assert sorted(order.tolist()) == list(range(4000))
+    # consecutive labels are about one mean spacing (4000^(-1/3) = 0.063) apart; random labels
+    # are ~0.66 apart
+    step = np.linalg.norm(np.diff(s[order], axis=0), axis=1)
+    assert np.median(step) < 1.5 * 4000 ** (-1 / 3)
+    assert np.median(np.linalg.norm(np.diff(s, axis=0), axis=1)) > 0.5
+    assert np.all(morton_order(s[:, :2])[:5] == morton_order(s[:, :2])[:5])    # 2D, deterministic
+
+
+def test_spatial_sort_returns_the_callers_order(monkeypatch):
+    """A large replica is minimised with its droplets relabelled in Morton order; the result
+    comes back in the caller's order: 400 steps of the same protocol with and without the
+    relabelling (forced on at N = 128) give the same positions to 1e-8 (sums round otherwise)."""
+    from jamjax import _driver
+
+    scene = jamjax.Scene.preset("bidisperse").updated({"particles.n": 128, "run.pairs": "cell_list",
+                                                       "run.max_steps": 400})
+    ref = jamjax.jam(scene, 0, progress=False)
+    monkeypatch.setattr(_driver, "SORT_MIN_N", 0)
+    got = jamjax.jam(scene, 0, progress=False)
+    assert got.steps == ref.steps == 400
+    np.testing.assert_allclose(got.radii, ref.radii)
+    d = np.mod(got.positions - ref.positions + 0.5 * ref.box, ref.box) - 0.5 * ref.box
+    np.testing.assert_allclose(d, 0.0, atol=1e-8 * float(np.max(ref.box)))
+    np.testing.assert_allclose(got.box, ref.box, rtol=1e-10)

@@ -145,7 +145,7 @@ def test_fused_fire_loop_follows_the_xla_trajectory(B, box):
     base = _problem(scene, st)
     assert base.fused(jnp.float64, "map")
     out = {f: _relax(dataclasses.replace(base, fuse_loop=f), st, 600, B) for f in (False, True)}
-    (s0, b0, pl0, c0), (s1, b1, pl1, c1) = out[False], out[True]
+    (s0, b0, _, c0), (s1, b1, _, c1) = out[False], out[True]
     d = np.mod(s1 - s0 + 0.5, 1.0) - 0.5
     np.testing.assert_allclose(d * b0[:, None, :], 0.0, atol=1e-9)
     np.testing.assert_allclose(b1, b0, rtol=1e-10)
@@ -200,3 +200,30 @@ def test_fused_fire_loop_is_used_where_it_applies(monkeypatch):
     assert not dataclasses.replace(prob, pair_kernel="jax").fused(jnp.float64, "map")
     monkeypatch.setenv("JAMJAX_FUSE_LOOP", "0")
     assert not prob.fused(jnp.float64, "map")
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+@pytest.mark.parametrize("equal", [False, True])
+def test_numba_prune_selects_what_the_jax_prune_selects(dim, equal, monkeypatch):
+    """``PairSearch.prune`` by the numba custom call and by JAX ops: the same inner list (pairs,
+    order, padding) and count, from an outer list with padding, a self pair and a pair across
+    the boundary; and the overflow count when the capacity is too small."""
+    from jamjax._neighbors import PairList, PairSearch, HostPairs
+
+    s, box, radii, pairs = _configuration(dim)
+    if equal:
+        radii = jnp.float64(1.0)
+    n = s.shape[0]
+    search = PairSearch("cell_list", n, dim, 2.1, skin=0.3)
+    z = jnp.zeros((), jnp.int32)
+    for capacity in (pairs.shape[1], 50):
+        pl = PairList(jnp.zeros((2, capacity), jnp.int32), s, box, s, box, z,
+                      jnp.zeros(2, jnp.int32), z, HostPairs(pairs))
+        got = search.prune(s, box, radii, pl)
+        monkeypatch.setenv("JAMJAX_PAIR_KERNEL", "jax")
+        ref = search.prune(s, box, radii, pl)
+        monkeypatch.delenv("JAMJAX_PAIR_KERNEL")
+        assert int(ref.count) > 100
+        assert int(got.count) == int(ref.count)
+        assert int(got.error) == int(ref.error) == (0 if capacity > int(ref.count) else 2)
+        np.testing.assert_array_equal(got.idx, ref.idx)
