@@ -42,7 +42,6 @@ import numpy as np
 
 from . import _pairkernel
 from ._energy import pair_geometry
-from ._jaxmd import partition, space
 
 __all__ = ["PairList", "PairSearch", "ERROR_JAXMD", "ERROR_CAPACITY", "NEEDS_OUTER"]
 
@@ -277,6 +276,8 @@ class PairSearch:
 @functools.lru_cache(maxsize=64)
 def _neighbor_fn(search: PairSearch):
     """One jax-md neighbour-list factory per search (the box is always passed at build time)."""
+    from ._jaxmd import partition, space   # only for host_outer=False: ~0.1 s of import
+
     box = jnp.ones(search.dim)
     displacement, _ = space.periodic_general(box, fractional_coordinates=True)
     return partition.neighbor_list(
@@ -345,35 +346,40 @@ def _install_outer(s, box, pl, idx, over):
 
 def _host_pairs(search, s, box) -> list[np.ndarray]:
     """Per replica, the (P, 2) pairs i < j closer than contact_max + outer_skin, sorted by
-    (i, j): deterministic, and i-ordered. A numba cell list where numba is there and the box
-    holds 3 cells a side, else a periodic k-d tree (the same pairs)."""
-    from scipy.spatial import cKDTree
-
+    (i, j): deterministic, and i-ordered (``periodic_pairs``)."""
     s_np = np.mod(np.asarray(s, np.float64), 1.0)
     box_np = np.asarray(box, np.float64)
     cutoff = search.contact_max + search.outer_skin
-    out = []
-    for b in range(s_np.shape[0]):
-        x = np.mod(s_np[b] * box_np[b], box_np[b])
-        x = np.where(x >= box_np[b], 0.0, x)       # mod can round up to the box side
-        ncell = np.floor(box_np[b] / cutoff).astype(np.int64)
-        if _pairkernel._numba() is not None and np.all(ncell >= 3):
-            # the same pairs as the k-d tree, already (i, j)-sorted; measured (exploratory, on
-            # random positions at φ = 0.66, stop 14): 2.9-3.4x faster at N = 500 ... 32 000
-            from ._pairkernel_numba import cell_pairs
+    return [periodic_pairs(s_np[b] * box_np[b], box_np[b], cutoff) for b in range(s_np.shape[0])]
 
-            cap = max(64, 40 * search.n)
-            pairs, count = cell_pairs(x, box_np[b], cutoff, ncell, cap)
-            if count > cap:
-                pairs, count = cell_pairs(x, box_np[b], cutoff, ncell, count)
-            out.append(pairs[:count])
-            continue
-        # leaves of 8, unbalanced: ~1.5x faster to build and query at N = 2000 than the defaults
-        tree = cKDTree(x, leafsize=8, balanced_tree=False, compact_nodes=False, boxsize=box_np[b])
-        pairs = tree.query_pairs(cutoff, output_type="ndarray")
-        key = pairs[:, 0].astype(np.int64) * search.n + pairs[:, 1]
-        out.append(pairs[np.argsort(key)])       # one key: ~7x faster than a lexsort
-    return out
+
+def periodic_pairs(x, box, cutoff) -> np.ndarray:
+    """The (P, 2) pairs i < j of positions ``x`` (N, d) in the periodic box ``box`` (d,) closer
+    than ``cutoff`` (distance ≤ cutoff), sorted by (i, j). A numba cell list where numba is
+    there and the box holds 3 cells a side, else a periodic k-d tree (the same pairs)."""
+    x = np.mod(np.asarray(x, np.float64), box)
+    x = np.where(x >= box, 0.0, x)       # mod can round up to the box side
+    n = x.shape[0]
+    ncell = np.floor(box / cutoff).astype(np.int64)
+    if _pairkernel._numba() is not None and np.all(ncell >= 3):
+        # measured (exploratory, on random positions at φ = 0.66, stop 14): 2.9-3.4x faster
+        # than the k-d tree at N = 500 ... 32 000
+        from ._pairkernel_numba import cell_pairs
+
+        cap = max(64, 40 * n)
+        pairs, count = cell_pairs(x, box, cutoff, ncell, cap)
+        if count > cap:
+            pairs, count = cell_pairs(x, box, cutoff, ncell, count)
+        return pairs[:count]
+    from scipy.spatial import cKDTree
+
+    # leaves of 8, unbalanced: ~1.5x faster to build and query at N = 2000 than the defaults
+    tree = cKDTree(x, leafsize=8, balanced_tree=False, compact_nodes=False, boxsize=box)
+    pairs = tree.query_pairs(cutoff, output_type="ndarray")
+    if pairs.size == 0:
+        return np.zeros((0, 2), np.int32)
+    key = pairs[:, 0].astype(np.int64) * n + pairs[:, 1]
+    return pairs[np.argsort(key)]       # one key: ~7x faster than a lexsort
 
 
 @functools.partial(jax.jit, static_argnums=(0,))

@@ -12,9 +12,9 @@ import dataclasses
 from typing import Any, NamedTuple
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from ._energy import contact_area, pair_force, reduced_radius, sphere_volume, wall_force, wall_overlaps
+from ._neighbors import periodic_pairs
 from ._units import Units
 
 __all__ = ["Contacts", "Packing", "find_contacts", "packing_from_positions", "WallContacts",
@@ -46,10 +46,7 @@ def find_contacts(positions, radii, box, alpha) -> Contacts:
     box = np.asarray(box, np.float64)
     wrapped = np.mod(positions, box)
     wrapped = np.where(wrapped >= box, wrapped - box, wrapped)  # mod can round up to L
-    tree = cKDTree(wrapped, boxsize=box)
-    pairs = tree.query_pairs(r=2.0 * float(radii.max()), output_type="ndarray")
-    if pairs.size == 0:
-        pairs = np.zeros((0, 2), np.int64)
+    pairs = periodic_pairs(wrapped, box, 2.0 * float(radii.max())).astype(np.int64)
     i, j = pairs[:, 0], pairs[:, 1]
     branch = wrapped[j] - wrapped[i]
     branch -= box * np.round(branch / box)

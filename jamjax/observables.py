@@ -18,7 +18,6 @@ import math
 from typing import NamedTuple
 
 import numpy as np
-from scipy import special
 
 from ._packing import Packing, external_forces, wall_contacts
 
@@ -191,6 +190,8 @@ class GammaFit(NamedTuple):
 def fit_gamma(forces) -> GammaFit:
     """MLE Gamma fit of positive samples (any units). Shape and mean are Fisher-orthogonal,
     so the errors are independent."""
+    from scipy import special   # here, not at import: ~0.15 s of every CLI start
+
     f = np.asarray(forces, np.float64)
     f = f[f > 0]
     m = f.size
