@@ -1,6 +1,6 @@
 """Where a FIRE step's time goes: the minimiser's compiled loop against its pieces.
 
-    python benchmarks/step_profile.py [--n 2000] [--baseline b01a02e] [--rounds 3] [--repeats 2]
+    python benchmarks/step_profile.py [--n 2000] [--baseline 3041875] [--rounds 3] [--repeats 2]
                                       [--head-only]
 
 A steady-state profile (no list rebuilds): the bidisperse preset at fixed volume φ = 0.66 is
@@ -183,7 +183,7 @@ def plot(res: dict) -> None:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=2000)
-    ap.add_argument("--baseline", default="b01a02e")
+    ap.add_argument("--baseline", default="3041875")
     ap.add_argument("--rounds", type=int, default=3, help="timed rounds per worker process")
     ap.add_argument("--repeats", type=int, default=2, help="worker processes per tree, in turns")
     ap.add_argument("--head-only", action="store_true", help="HEAD only; print, write nothing")

@@ -226,6 +226,7 @@ def _minimise(problem: Problem, schedules: Sequence[Schedule], s, box, radii, dt
     shrink = min(1.0, phi0 / EXPECTED_PHI) ** (1.0 / problem.dim) if problem.n_box else 1.0
     search = problem.search
     vmapped = problem.batch_mode() == "vmap"   # a vmapped batch pays for its stopped replicas
+    fused = problem.fused(dtype, problem.batch_mode() if B > 1 else "map")
     pl, capacity = search.allocate(s, box, radii, shrink=shrink, slack=START_SLACK)
     for k in range(n_stages):
         remaining = np.maximum(max_steps - steps_used, 0)
@@ -266,7 +267,10 @@ def _minimise(problem: Problem, schedules: Sequence[Schedule], s, box, radii, dt
             worst = float(np.max(np.where(running, np.maximum(res_f, res_p), 0.0)))
             if worst < CALM_RESIDUAL and not tightened:
                 tightened = True
-                if search.oversized(pl, capacity):
+                # The fused numba loop skips an idle slot for ~0.2 ns (an oversized list costs
+                # it nothing measurable), so its lists are not re-sized: that would cost a new
+                # allocation and a second trace and compile of the runner in every process.
+                if search.oversized(pl, capacity) and not fused:
                     s_a, box_a = state_of(reps)
                     pl, capacity = search.allocate(s_a, box_a, r_act)
             b_act, bs_act = best[act], best_step[act]
