@@ -1,7 +1,8 @@
 """Ensembles: packings per second for an ensemble (``jamjax.ensemble``: one batch; on CPU its
 replicas are stepped one after another inside the compiled loop, ``Problem.batching = "map"``,
 and also forced to ``vmap``) against a Python loop over the same seeds, and two cores (two
-processes, one core each) against one.
+processes, one core each: half the seeds each, and a pool taking chunks of seeds as processes
+free up, as ``jamjax sweep --workers 2`` does) against one.
 
 Cases: bidisperse N = 256 × 64 replicas and N = 2000 × 8, at Π = 100 Pa (p̂ ≈ 0.01: one FIRE
 stage, so replicas differ only by their seeds). Compilation is excluded: every timed call is
@@ -87,6 +88,41 @@ def _devices_seconds(n, seeds, devices):
     return float(t), int(ok)
 
 
+def _pool_worker(n, core, warm, tasks, results, barrier):
+    """One worker of ``_pool_seconds``: compile on ``warm`` seeds, wait for the others, then take
+    chunks of seeds from ``tasks`` until a None."""
+    _pin(core)
+    import jamjax
+
+    scene = _scene(n)
+    jamjax.ensemble(scene, warm, progress=False)
+    barrier.wait()
+    t0, ok = time.perf_counter(), 0
+    while (chunk := tasks.get()) is not None:
+        ok += int(jamjax.ensemble(scene, chunk, progress=False).converged.sum())
+    results.put((t0, time.perf_counter(), ok))
+
+
+def _pool_seconds(n, seeds, cores, chunk):
+    """The seeds in chunks of ``chunk`` handed to ``cores`` processes (one core each) as they
+    become free — what ``jamjax sweep --workers`` does with its batches (a process pool); wall
+    time from the common start to the last finish (CLOCK_MONOTONIC is system-wide)."""
+    ctx = mp.get_context("spawn")
+    tasks, results, barrier = ctx.Queue(), ctx.Queue(), ctx.Barrier(cores)
+    for k in range(0, len(seeds), chunk):
+        tasks.put(seeds[k:k + chunk])
+    for _ in range(cores):
+        tasks.put(None)
+    procs = [ctx.Process(target=_pool_worker, args=(n, c, seeds[:chunk], tasks, results, barrier))
+             for c in range(cores)]
+    for p in procs:
+        p.start()
+    out = [results.get() for _ in procs]
+    for p in procs:
+        p.join()
+    return max(o[1] for o in out) - min(o[0] for o in out), sum(o[2] for o in out)
+
+
 def _in_processes(fn, n, seeds, cores, **kw):
     """Split the seeds over processes pinned to different cores; wall time of the whole."""
     ctx = mp.get_context("spawn")
@@ -100,7 +136,8 @@ def _in_processes(fn, n, seeds, cores, **kw):
     for p in procs:
         p.join()
     # each process times itself after its own warm-up; the slower one sets the pace
-    return max(r[0] for r in results), sum(r[1] for r in results), time.perf_counter() - t0
+    return (max(r[0] for r in results), sum(r[1] for r in results), time.perf_counter() - t0,
+            sorted(r[0] for r in results))
 
 
 def main():
@@ -135,18 +172,24 @@ def main():
         t_ens, ok_e = _in_processes(_ensemble_seconds, n, seeds, 1)[:2]
         t_vmap, ok_v = _in_processes(_ensemble_seconds, n, seeds, 1, batching="vmap")[:2]
         t_loop, ok_l = _in_processes(_loop_seconds, n, seeds, 1)[:2]
-        t_two, ok_2 = _in_processes(_ensemble_seconds, n, seeds, 2)[:2]
+        t_two, ok_2, _, t_each = _in_processes(_ensemble_seconds, n, seeds, 2)
+        chunk = max(1, b // 8)
+        t_pool, ok_p = _pool_seconds(n, seeds, 2, chunk)
         row = {"n": n, "replicas": b, "ensemble_s": t_ens, "ensemble_vmap_s": t_vmap,
-               "loop_s": t_loop, "two_cores_s": t_two,
+               "loop_s": t_loop, "two_cores_s": t_two, "two_cores_each_s": t_each,
                "ensemble_over_loop": t_loop / t_ens, "vmap_over_loop": t_loop / t_vmap,
-               "two_over_one": t_ens / t_two, "converged": [ok_e, ok_v, ok_l, ok_2]}
+               "two_over_one": t_ens / t_two, "two_pool_s": t_pool, "pool_chunk": chunk,
+               "two_pool_over_one": t_ens / t_pool, "converged": [ok_e, ok_v, ok_l, ok_2, ok_p]}
         rows.append(row)
         print(f"N = {n:>5} x {b:>3}: ensemble {b / t_ens:.3f} packings/s (CPU default: map), "
               f"forced vmap {b / t_vmap:.3f}/s, loop {b / t_loop:.3f}/s "
               f"(ensemble/loop = {row['ensemble_over_loop']:.2f}, vmap/loop = "
               f"{row['vmap_over_loop']:.2f}); two cores (two processes, half the "
-              f"replicas each) {b / t_two:.3f}/s ({row['two_over_one']:.2f} x one core); "
-              f"converged {ok_e}/{ok_v}/{ok_l}/{ok_2} of {b}", flush=True)
+              f"replicas each) {b / t_two:.3f}/s ({row['two_over_one']:.2f} x one core; the "
+              f"processes took {t_each[0]:.2f} and {t_each[1]:.2f} s); two processes taking "
+              f"chunks of {chunk} seeds as they free up (jamjax sweep --workers 2) "
+              f"{b / t_pool:.3f}/s ({row['two_pool_over_one']:.2f} x one core); "
+              f"converged {ok_e}/{ok_v}/{ok_l}/{ok_2}/{ok_p} of {b}", flush=True)
     path = ROOT / "benchmarks" / "results" / name
     if args.only is not None and path.exists():
         old = json.loads(path.read_text())
