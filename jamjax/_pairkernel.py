@@ -71,14 +71,18 @@ def resolve(choice: str, dtype) -> str:
 # ------------------------------------------------------------------ the handler
 
 @functools.lru_cache(maxsize=None)
-def _target(dim: int, equal_radii: bool) -> str:
-    """Compile (or load from numba's cache) and register the handler; its XLA target name."""
+def _target(kind: str, dim: int, equal_radii: bool, n_box: int = 0) -> str:
+    """Compile (or load from numba's cache) the handler of ``kind`` — "pairs" (the pair kernel),
+    "fire" (the fused FIRE loop, for ``n_box`` box coordinates) or "prune" (the inner-list
+    pruning) — register it as an XLA CPU target and return the target's name."""
     if dim not in (2, 3):
-        raise ValueError(f"the numba pair kernel handles 2D and 3D, not {dim}D")
-    from ._pairkernel_numba import make_handler
+        raise ValueError(f"the numba {kind} handler handles 2D and 3D, not {dim}D")
+    from . import _pairkernel_numba as nb
 
-    handler = make_handler(dim, equal_radii)
-    name = f"jamjax_pairs_f64_{dim}d_{'equal' if equal_radii else 'radii'}"
+    handler = {"pairs": lambda: nb.make_handler(dim, equal_radii),
+               "fire": lambda: nb.make_fire_handler(dim, equal_radii, n_box),
+               "prune": lambda: nb.make_prune_handler(dim, equal_radii)}[kind]()
+    name = f"jamjax_{kind}_f64_{dim}d_{'equal' if equal_radii else 'radii'}_box{n_box}"
     new_capsule = ctypes.pythonapi.PyCapsule_New
     new_capsule.restype = ctypes.py_object
     new_capsule.argtypes = (ctypes.c_void_p, ctypes.c_char_p, ctypes.c_void_p)
@@ -90,7 +94,7 @@ def _ffi_forces(s, box, radii, alpha, pairs, unit):
     n, d = s.shape
     equal = jnp.ndim(radii) == 0
     call = jax.ffi.ffi_call(
-        _target(d, bool(equal)),
+        _target("pairs", d, bool(equal)),
         (jax.ShapeDtypeStruct((n, d), s.dtype), jax.ShapeDtypeStruct((d + 3,), s.dtype)),
         vmap_method="sequential")
     force, stats = call(s, box, jnp.reshape(radii, (-1,)).astype(s.dtype),
@@ -125,22 +129,6 @@ def forces_and_virial(s, box, radii, alpha, pairs, unit_alpha=None) -> ForceResu
 
 # ------------------------------------------------------------------ the fused FIRE inner loop
 
-@functools.lru_cache(maxsize=None)
-def _fire_target(dim: int, equal_radii: bool, n_box: int) -> str:
-    """Compile (or load) and register the fused FIRE loop's handler; its XLA target name."""
-    if dim not in (2, 3):
-        raise ValueError(f"the numba FIRE loop handles 2D and 3D, not {dim}D")
-    from ._pairkernel_numba import make_fire_handler
-
-    handler = make_fire_handler(dim, equal_radii, n_box)
-    name = f"jamjax_fire_f64_{dim}d_{'equal' if equal_radii else 'radii'}_box{n_box}"
-    new_capsule = ctypes.pythonapi.PyCapsule_New
-    new_capsule.restype = ctypes.py_object
-    new_capsule.argtypes = (ctypes.c_void_p, ctypes.c_char_p, ctypes.c_void_p)
-    jax.ffi.register_ffi_target(name, new_capsule(handler.address, None, None), platform="cpu")
-    return name
-
-
 def fire_inner(n_box, x, v, force, xvf_box, fs, st, box_ref, ref_s, ref_box, radii, prm, iprm,
                pairs):
     """Run the fused FIRE inner loop of one replica (``_pairkernel_numba.fire_loop``; packing
@@ -153,7 +141,7 @@ def fire_inner(n_box, x, v, force, xvf_box, fs, st, box_ref, ref_s, ref_box, rad
     equal = radii.size == 1
     sds = jax.ShapeDtypeStruct
     call = jax.ffi.ffi_call(
-        _fire_target(d, bool(equal), int(n_box)),
+        _target("fire", d, bool(equal), int(n_box)),
         (sds((n, d), f64), sds((n, d), f64), sds((n, d), f64), sds(xvf_box.shape, f64),
          sds((7,), f64), sds((5,), jnp.int32), sds((2, n, d), f64), sds((2 * d + 3,), f64)),
         vmap_method="sequential")
@@ -165,21 +153,6 @@ def fire_inner(n_box, x, v, force, xvf_box, fs, st, box_ref, ref_s, ref_box, rad
 
 # ------------------------------------------------------------------ inner-list pruning
 
-@functools.lru_cache(maxsize=None)
-def _prune_target(dim: int, equal_radii: bool) -> str:
-    if dim not in (2, 3):
-        raise ValueError(f"the numba list pruning handles 2D and 3D, not {dim}D")
-    from ._pairkernel_numba import make_prune_handler
-
-    handler = make_prune_handler(dim, equal_radii)
-    name = f"jamjax_prune_f64_{dim}d_{'equal' if equal_radii else 'radii'}"
-    new_capsule = ctypes.pythonapi.PyCapsule_New
-    new_capsule.restype = ctypes.py_object
-    new_capsule.argtypes = (ctypes.c_void_p, ctypes.c_char_p, ctypes.c_void_p)
-    jax.ffi.register_ffi_target(name, new_capsule(handler.address, None, None), platform="cpu")
-    return name
-
-
 def prune_pairs(s, box, radii, outer, skin, capacity: int):
     """The pairs of ``outer`` (2, P) closer than contact + ``skin``, compacted in order into a
     (2, capacity) list padded with N, and their count (> capacity: overflow) — what
@@ -187,7 +160,7 @@ def prune_pairs(s, box, radii, outer, skin, capacity: int):
     n, d = s.shape
     equal = jnp.ndim(radii) == 0
     call = jax.ffi.ffi_call(
-        _prune_target(d, bool(equal)),
+        _target("prune", d, bool(equal)),
         (jax.ShapeDtypeStruct((2, capacity), jnp.int32), jax.ShapeDtypeStruct((1,), jnp.int32)),
         vmap_method="sequential")
     idx, count = call(s, box.astype(s.dtype), jnp.reshape(radii, (-1,)).astype(s.dtype),

@@ -34,6 +34,23 @@ _EXECUTE = 3
 _API_MINOR = 3
 
 
+@numba.njit(inline="always", cache=True)
+def _executing(cf):
+    """False for a call frame the handler only answers: a metadata query (extension type 1,
+    answered with API version 0.3, no traits, no state) or a stage other than execute."""
+    if cf[_EXT] != 0:
+        ext = carray(ptr(cf[_EXT]), (4,), dtype=np.int64)
+        if (ext[1] & 0xFFFFFFFF) == 1:          # XLA_FFI_Extension_Metadata
+            md = carray(ptr(ext[3]), (6,), dtype=np.int64)
+            md[1] = 32                          # api_version.struct_size
+            md[2] = 0                           # api_version.extension_start
+            md[3] = _API_MINOR << 32            # major 0, minor
+            md[4] = 0                           # traits
+            md[5] = 0                           # state_type_id: none
+        return False
+    return (cf[_STAGE] & 0xFFFFFFFF) == _EXECUTE
+
+
 @numba.njit(inline="always", error_model="numpy", cache=True)
 def kernel(s, box, radii, alpha, unit, pairs, force, stats, n, m, dim, equal_radii):
     """The pair loop (``dim`` and ``equal_radii`` are the handler's constants, folded in when
@@ -117,17 +134,7 @@ def make_handler(dim: int, equal_radii: bool):
     @numba.cfunc(types.voidptr(types.voidptr), nopython=True, error_model="numpy", cache=True)
     def handler(frame):
         cf = carray(frame, (15,), dtype=i64)
-        if cf[_EXT] != 0:
-            ext = carray(ptr(cf[_EXT]), (4,), dtype=i64)
-            if (ext[1] & 0xFFFFFFFF) == 1:          # XLA_FFI_Extension_Metadata
-                md = carray(ptr(ext[3]), (6,), dtype=i64)
-                md[1] = 32                          # api_version.struct_size
-                md[2] = 0                           # api_version.extension_start
-                md[3] = _API_MINOR << 32            # major 0, minor
-                md[4] = 0                           # traits
-                md[5] = 0                           # state_type_id: none
-            return ptr(0)
-        if (cf[_STAGE] & 0xFFFFFFFF) != _EXECUTE:
+        if not _executing(cf):
             return ptr(0)
         args = carray(ptr(cf[_ARGS]), (6,), dtype=i64)
         rets = carray(ptr(cf[_RETS]), (2,), dtype=i64)
@@ -485,17 +492,7 @@ def make_fire_handler(dim: int, equal_radii: bool, n_box: int):
     @numba.cfunc(types.voidptr(types.voidptr), nopython=True, error_model="numpy", cache=True)
     def handler(frame):
         cf = carray(frame, (15,), dtype=i64)
-        if cf[_EXT] != 0:
-            ext = carray(ptr(cf[_EXT]), (4,), dtype=i64)
-            if (ext[1] & 0xFFFFFFFF) == 1:          # XLA_FFI_Extension_Metadata
-                md = carray(ptr(ext[3]), (6,), dtype=i64)
-                md[1] = 32
-                md[2] = 0
-                md[3] = _API_MINOR << 32
-                md[4] = 0
-                md[5] = 0
-            return ptr(0)
-        if (cf[_STAGE] & 0xFFFFFFFF) != _EXECUTE:
+        if not _executing(cf):
             return ptr(0)
         args = carray(ptr(cf[_ARGS]), (13,), dtype=i64)
         rets = carray(ptr(cf[_RETS]), (8,), dtype=i64)
@@ -575,17 +572,7 @@ def make_prune_handler(dim: int, equal_radii: bool):
     @numba.cfunc(types.voidptr(types.voidptr), nopython=True, error_model="numpy", cache=True)
     def handler(frame):
         cf = carray(frame, (15,), dtype=i64)
-        if cf[_EXT] != 0:
-            ext = carray(ptr(cf[_EXT]), (4,), dtype=i64)
-            if (ext[1] & 0xFFFFFFFF) == 1:          # XLA_FFI_Extension_Metadata
-                md = carray(ptr(ext[3]), (6,), dtype=i64)
-                md[1] = 32
-                md[2] = 0
-                md[3] = _API_MINOR << 32
-                md[4] = 0
-                md[5] = 0
-            return ptr(0)
-        if (cf[_STAGE] & 0xFFFFFFFF) != _EXECUTE:
+        if not _executing(cf):
             return ptr(0)
         args = carray(ptr(cf[_ARGS]), (5,), dtype=i64)
         rets = carray(ptr(cf[_RETS]), (2,), dtype=i64)
