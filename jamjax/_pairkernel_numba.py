@@ -297,60 +297,17 @@ def _data(buffers, k):
 
 
 @numba.njit(inline="always", error_model="numpy", cache=True)
-def _generalised_forces(x, xb, fpos, fb, fs, s, raw, stats, box, box_ref, radii, prm, unit,
-                        pairs, n, m, dim, equal_radii, n_box):
-    """Forces and Aux at FIRE coordinates (``_minimize.Problem.force_fn``): writes fpos, fb,
-    fs[2:7] = (pressure, mean force, max force, energy, contacts) and the box into ``box``."""
-    vref = 1.0
-    for a in range(dim):
-        vref *= box_ref[a]
-    mass = math.sqrt(prm[P_BOX_MASS] * vref)
-    for a in range(dim):
-        if n_box == 0:
-            box[a] = box_ref[a]
-        elif n_box == 1:
-            box[a] = box_ref[a] * math.exp(xb[0] / mass)
-        else:
-            box[a] = box_ref[a] * math.exp(xb[a] / mass)
-    for i in range(n):
-        for a in range(dim):
-            s[i, a] = x[i, a] / box_ref[a]
-    kernel(s, box, radii, prm[P_ALPHA], unit, pairs, raw, stats, n, m, dim, equal_radii)
-    volume = 1.0
-    wsum = 0.0
-    for a in range(dim):
-        volume *= box[a]
-        wsum += stats[a]
-    if n_box == 1:
-        fb[0] = (wsum - dim * prm[P_PRESSURE] * volume) / mass
-    elif n_box == dim:
-        for a in range(dim):
-            fb[a] = (stats[a] - prm[P_PRESSURE] * volume) / mass
-    max2 = 0.0
-    for i in range(n):
-        f2 = 0.0
-        for a in range(dim):
-            f = raw[i, a]
-            f2 += f * f
-            fpos[i, a] = f * (box[a] / box_ref[a])
-        if f2 > max2 or f2 != f2:
-            max2 = f2
-    nc = stats[dim + 2]
-    fs[2] = wsum / (dim * volume)
-    fs[3] = stats[dim + 1] / max(nc, 1.0)
-    fs[4] = math.sqrt(max2)
-    fs[5] = stats[dim]
-    fs[6] = nc
-    return mass
-
-
-@numba.njit(inline="always", error_model="numpy", cache=True)
 def fire_loop(x, v, fpos, xb, vb, fb, fs, st, s, raw, stats, box, box_ref, ref_s, ref_box, radii,
               prm, iprm, pairs, n, m, dim, equal_radii, n_box):
     """Up to ``iprm[I_BUDGET]`` FIRE 2.0 steps of one replica (``_fire.fire_step`` with
     ``_minimize.Problem``'s force function, step limit and status), in place, stopping when the
     replica stops or its inner list stops being complete (``PairSearch.is_complete``).
-    ``fs`` = (dt, a, Aux...), ``st`` = (n_pos, step, status, steps taken, complete)."""
+    ``fs`` = (dt, a, Aux...), ``st`` = (n_pos, step, status, steps taken, complete).
+
+    Two passes over the droplets a step besides the pair kernel: the update (mixed Euler step and
+    clip, fractional positions, the list's margin) and the force pass (generalised forces, the
+    largest force, and the next step's F·v, |v|², |F|²). The box coordinates move first: they do
+    not depend on the positions."""
     dt = fs[0]
     a_mix = fs[1]
     n_pos = st[0]
@@ -365,22 +322,26 @@ def fire_loop(x, v, fpos, xb, vb, fb, fs, st, s, raw, stats, box, box_ref, ref_s
     mass = math.sqrt(prm[P_BOX_MASS] * vref)
     dt_max = prm[P_DT_MAX]
     n_delay = iprm[I_N_DELAY]
+    max_step = prm[P_MAX_STEP]
+    free2 = (0.99 * max_step) ** 2      # a droplet moving less is not clipped (scale exactly 1)
+    # the scalar products of the state at entry (then: accumulated in each step's force pass),
+    # box leaf first (as jax's tree order)
+    fv = 0.0
+    vv = 0.0
+    ff = 0.0
+    for c in range(n_box):
+        fv += fb[c] * vb[c]
+        vv += vb[c] * vb[c]
+        ff += fb[c] * fb[c]
+    for i in range(n):
+        for a in range(dim):
+            f = fpos[i, a]
+            u = v[i, a]
+            fv += f * u
+            vv += u * u
+            ff += f * f
     while taken < iprm[I_BUDGET] and status == RUNNING:
-        # (1) power and the scalar products, box leaf first (as jax's tree order)
-        fv = 0.0
-        vv = 0.0
-        ff = 0.0
-        for c in range(n_box):
-            fv += fb[c] * vb[c]
-            vv += vb[c] * vb[c]
-            ff += fb[c] * fb[c]
-        for i in range(n):
-            for a in range(dim):
-                f = fpos[i, a]
-                u = v[i, a]
-                fv += f * u
-                vv += u * u
-                ff += f * f
+        # (1) power: time step and mixing
         uphill = fv <= 0.0
         past_delay = step >= n_delay
         if uphill:
@@ -404,19 +365,7 @@ def fire_loop(x, v, fpos, xb, vb, fb, fs, st, s, raw, stats, box, box_ref, ref_s
         c_v = (1.0 - a_mix) * keep
         c_f = (1.0 - a_mix) * dt + mix
         back = -0.5 * dt if uphill else 0.0
-        # (2) mixed Euler step, each droplet's displacement clipped
-        for i in range(n):
-            d2 = 0.0
-            for a in range(dim):
-                vn = c_v * v[i, a] + c_f * fpos[i, a]
-                d2 += (dt * vn) * (dt * vn)
-            d_pos = math.sqrt(d2)
-            scale = min(1.0, prm[P_MAX_STEP] / max(d_pos, 1e-300))
-            for a in range(dim):
-                vo = v[i, a]
-                vn = c_v * vo + c_f * fpos[i, a]
-                x[i, a] = x[i, a] + back * vo + scale * dt * vn
-                v[i, a] = scale * vn
+        # (2) the box coordinates, the new box
         for c in range(n_box):
             vo = vb[c]
             vn = c_v * vo + c_f * fb[c]
@@ -424,22 +373,85 @@ def fire_loop(x, v, fpos, xb, vb, fb, fs, st, s, raw, stats, box, box_ref, ref_s
             scale = min(1.0, prm[P_MAX_BOX_STEP] / max(d_box, 1e-300))
             xb[c] = xb[c] + back * vo + scale * dt * vn
             vb[c] = scale * vn
-        # (3) new forces
-        _generalised_forces(x, xb, fpos, fb, fs, s, raw, stats, box, box_ref, radii, prm, unit,
-                            pairs, n, m, dim, equal_radii, n_box)
+        for a in range(dim):
+            if n_box == 0:
+                box[a] = box_ref[a]
+            elif n_box == 1:
+                box[a] = box_ref[a] * math.exp(xb[0] / mass)
+            else:
+                box[a] = box_ref[a] * math.exp(xb[a] / mass)
+        # (3) the droplets: mixed Euler step, each droplet's displacement clipped; fractional
+        # positions; the largest displacement since the list was built (PairSearch.margin)
+        m2 = 0.0
+        for i in range(n):
+            d2 = 0.0
+            for a in range(dim):
+                vn = c_v * v[i, a] + c_f * fpos[i, a]
+                d2 += (dt * vn) * (dt * vn)
+            if d2 < free2:
+                scale = 1.0
+            else:
+                scale = min(1.0, max_step / max(math.sqrt(d2), 1e-300))
+            dm2 = 0.0
+            for a in range(dim):
+                vo = v[i, a]
+                vn = c_v * vo + c_f * fpos[i, a]
+                xi = x[i, a] + back * vo + scale * dt * vn
+                x[i, a] = xi
+                v[i, a] = scale * vn
+                si = xi / box_ref[a]
+                s[i, a] = si
+                ds = si - ref_s[i, a]
+                ds = (ds - np.rint(ds)) * box[a]
+                dm2 += ds * ds
+            if dm2 > m2 or dm2 != dm2:
+                m2 = dm2
+        # (4) forces (Problem.force_fn)
+        kernel(s, box, radii, prm[P_ALPHA], unit, pairs, raw, stats, n, m, dim, equal_radii)
+        volume = 1.0
+        wsum = 0.0
+        for a in range(dim):
+            volume *= box[a]
+            wsum += stats[a]
+        if n_box == 1:
+            fb[0] = (wsum - dim * prm[P_PRESSURE] * volume) / mass
+        elif n_box == dim:
+            for a in range(dim):
+                fb[a] = (stats[a] - prm[P_PRESSURE] * volume) / mass
+        fv = 0.0
+        vv = 0.0
+        ff = 0.0
+        for c in range(n_box):
+            fv += fb[c] * vb[c]
+            vv += vb[c] * vb[c]
+            ff += fb[c] * fb[c]
+        max2 = 0.0
+        for i in range(n):
+            f2 = 0.0
+            for a in range(dim):
+                f = raw[i, a]
+                f2 += f * f
+                g = f * (box[a] / box_ref[a])
+                fpos[i, a] = g
+                u = v[i, a]
+                fv += g * u
+                vv += u * u
+                ff += g * g
+            if f2 > max2 or f2 != f2:
+                max2 = f2
+        nc = stats[dim + 2]
+        pressure = wsum / (dim * volume)
+        mean_f = stats[dim + 1] / max(nc, 1.0)
+        max_f = math.sqrt(max2)
+        fs[2] = pressure
+        fs[3] = mean_f
+        fs[4] = max_f
+        fs[5] = stats[dim]
+        fs[6] = nc
         step += 1
         taken += 1
-        # the list must still hold every pair that can touch (PairSearch.margin)
+        # (5) the list must still hold every pair that can touch (PairSearch.margin)
         if iprm[I_DENSE] == 0:
-            m2 = 0.0
-            for i in range(n):
-                d2 = 0.0
-                for a in range(dim):
-                    ds = s[i, a] - ref_s[i, a]
-                    ds = (ds - np.rint(ds)) * box[a]
-                    d2 += ds * ds
-                if d2 > m2 or d2 != d2:
-                    m2 = d2
             rho = box[0] / ref_box[0]
             for a in range(1, dim):
                 rho = min(rho, box[a] / ref_box[a])
@@ -448,11 +460,8 @@ def fire_loop(x, v, fpos, xb, vb, fb, fs, st, s, raw, stats, box, box_ref, ref_s
             if not margin > 0.0:
                 complete = 0
                 break
-        # status (Problem.status_of)
-        pressure = fs[2]
-        mean_f = fs[3]
-        max_f = fs[4]
-        if fs[6] > 0.0:
+        # (6) status (Problem.status_of)
+        if nc > 0.0:
             res_f = max_f / max(mean_f, 1e-300)
         elif max_f > 0.0:
             res_f = np.inf
