@@ -10,6 +10,7 @@ the whole batch, only add or drop pairs that are not in contact).
 from __future__ import annotations
 
 import functools
+import os
 from typing import NamedTuple, Sequence
 
 import jax
@@ -164,8 +165,6 @@ def _spatially_sorted(problem: Problem, B: int) -> bool:
     ``SORT_MIN_N`` droplets on a neighbour list (measured: docs/performance.md §3; below that
     size the positions fit in cache and relabelling gains nothing). JAMJAX_SPATIAL_SORT=0
     turns it off. The result is returned in the caller's order."""
-    import os
-
     return (B == 1 and problem.n >= SORT_MIN_N and problem.search.method != "dense"
             and os.environ.get("JAMJAX_SPATIAL_SORT", "1") != "0")
 

@@ -364,7 +364,7 @@ def periodic_pairs(x, box, cutoff) -> np.ndarray:
     if _pairkernel._numba() is not None and np.all(ncell >= 3):
         # measured (exploratory, on random positions at φ = 0.66, stop 14): 2.9-3.4x faster
         # than the k-d tree at N = 500 ... 32 000
-        from ._pairkernel_numba import cell_pairs
+        from ._celllist import cell_pairs
 
         cap = max(64, 40 * n)
         pairs, count = cell_pairs(x, box, cutoff, ncell, cap)

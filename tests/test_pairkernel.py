@@ -102,7 +102,7 @@ def test_cell_list_pairs_equal_the_kd_tree_pairs(dim, n, side):
     side in the last case), including the retry when the first output array is too small."""
     from scipy.spatial import cKDTree
 
-    from jamjax._pairkernel_numba import cell_pairs
+    from jamjax._celllist import cell_pairs
 
     rng = np.random.default_rng(dim * n)
     box = side * np.linspace(1.0, 1.3, dim)
