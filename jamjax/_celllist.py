@@ -4,13 +4,14 @@ Imported only where numba is there; numba's on-disk cache keeps its machine code
 
 from __future__ import annotations
 
-import numba
 import numpy as np
+
+from . import _numbacache
 
 __all__ = ["cell_pairs"]
 
 
-@numba.njit(cache=True, error_model="numpy")
+@_numbacache.njit(error_model="numpy")
 def cell_pairs(x, box, cutoff, ncell, cap):
     """Pairs i < j of positions ``x`` (N, d) in the periodic box ``box`` (d,) closer than
     ``cutoff``, from a cell list of ``ncell`` (d,) cells per side (each ≥ 3 and at least

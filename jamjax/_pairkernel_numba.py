@@ -16,6 +16,8 @@ import numpy as np
 from numba import carray, types
 from numba.extending import intrinsic
 
+from . import _numbacache
+
 __all__ = ["make_handler"]
 
 
@@ -133,7 +135,7 @@ def make_handler(dim: int, equal_radii: bool):
     """The FFI handler for ``dim``-D float64 positions, equal radii (one R) or per-droplet radii."""
     f64, i64 = np.float64, np.int64
 
-    @numba.cfunc(types.voidptr(types.voidptr), nopython=True, error_model="numpy", cache=True)
+    @_numbacache.cfunc(types.voidptr(types.voidptr), nopython=True, error_model="numpy")
     def handler(frame):
         cf = carray(frame, (15,), dtype=i64)
         if not _executing(cf):
@@ -377,7 +379,7 @@ def make_fire_handler(dim: int, equal_radii: bool, n_box: int):
     f64, i64, i32 = np.float64, np.int64, np.int32
     nb1 = max(n_box, 1)
 
-    @numba.cfunc(types.voidptr(types.voidptr), nopython=True, error_model="numpy", cache=True)
+    @_numbacache.cfunc(types.voidptr(types.voidptr), nopython=True, error_model="numpy")
     def handler(frame):
         cf = carray(frame, (15,), dtype=i64)
         if not _executing(cf):
@@ -457,7 +459,7 @@ def make_prune_handler(dim: int, equal_radii: bool):
     outer (2, P) int32, skin (1,); results idx (2, cap) int32, count (1,) int32."""
     f64, i64, i32 = np.float64, np.int64, np.int32
 
-    @numba.cfunc(types.voidptr(types.voidptr), nopython=True, error_model="numpy", cache=True)
+    @_numbacache.cfunc(types.voidptr(types.voidptr), nopython=True, error_model="numpy")
     def handler(frame):
         cf = carray(frame, (15,), dtype=i64)
         if not _executing(cf):

@@ -227,3 +227,29 @@ def test_numba_prune_selects_what_the_jax_prune_selects(dim, equal, monkeypatch)
         assert int(got.count) == int(ref.count)
         assert int(got.error) == int(ref.error) == (0 if capacity > int(ref.count) else 2)
         np.testing.assert_array_equal(got.idx, ref.idx)
+
+
+def test_cached_handlers_load_without_numba_s_full_start_up():
+    """jamjax's numba functions load from numba's cache without refreshing numba's target
+    context (``_numbacache``: ~0.4 s of every process): in a fresh process with the cache warm,
+    building the handlers and running the cell list imports none of numba's NumPy lowering
+    (numba.np.linalg, which imports scipy.linalg) — and the handlers still run."""
+    import subprocess
+    import sys
+
+    from jamjax import _celllist, _pairkernel_numba
+    for h in (_pairkernel_numba.make_handler(3, False), _pairkernel_numba.make_fire_handler(3, False, 1),
+              _pairkernel_numba.make_prune_handler(3, False)):
+        assert h._cache.load_overload.__qualname__.startswith("_skip_refresh")   # warms the cache too
+    assert _celllist.cell_pairs._cache.load_overload.__qualname__.startswith("_skip_refresh")
+    x = np.random.default_rng(1).random((300, 3)) * 8.5
+    _celllist.cell_pairs(x, np.full(3, 8.5), 1.0, np.full(3, 4), 10)       # compiles if it must
+    code = (
+        "import sys, numpy as np\n"
+        "from jamjax import _pairkernel_numba as k, _celllist\n"
+        "k.make_handler(3, False); k.make_fire_handler(3, False, 1); k.make_prune_handler(3, False)\n"
+        "x = np.random.default_rng(1).random((300, 3)) * 8.5\n"
+        "p, n = _celllist.cell_pairs(x, np.full(3, 8.5), 1.0, np.full(3, 4), 10)\n"
+        "print(n > 0, 'numba.np.linalg' in sys.modules, 'scipy.linalg' in sys.modules)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["True", "False", "False"], out.stdout + out.stderr
