@@ -485,7 +485,8 @@ _TOML_ESCAPES = {"\\": "\\\\", '"': '\\"',
 
 def _name(key: Any) -> str:
     """A section or key name for a one-line message (quoted when it holds odd characters)."""
-    return key if isinstance(key, str) and key.isprintable() and key else repr(key)
+    plain = isinstance(key, str) and key.isprintable() and key and key == key.strip()
+    return key if plain else repr(key)
 
 
 def _toml_value(v: Any) -> str:
