@@ -82,11 +82,18 @@ def resolution_floor(dtype, box_max, mean_force, alpha):
     return 2.0 * eps * np.asarray(box_max) / delta
 
 
+def _device(x, dtype) -> jax.Array:
+    """``x`` as a device array of ``dtype``, converted on the host and transferred: no JAX op
+    to trace (``jnp.asarray`` of a host array stages it through a compiled identity, one per
+    shape and dtype)."""
+    return jax.device_put(np.asarray(x, dtype))
+
+
 def _volume_fraction(radii, box, problem: Problem) -> float:
     r = np.asarray(radii)
     r = np.broadcast_to(r[0] if r.ndim == 2 else r, (problem.n,))
     v = np.pi * r**2 if problem.dim == 2 else 4.0 / 3.0 * np.pi * r**3
-    return float(np.sum(v) / np.prod(np.asarray(box[0])))
+    return float(np.sum(v) / np.prod(np.asarray(box)[0]))
 
 
 def _stall_check(reps, status, residual, best, best_step, box, alpha, dtype):
@@ -210,10 +217,12 @@ def _minimise(problem: Problem, schedules: Sequence[Schedule], s, box, radii, dt
     state_of = _state_fn(problem)
     residuals = _residuals_fn(problem)
     init = _init_fn(problem, jnp.ndim(radii) > 1)
-    s = jnp.asarray(s, dtype)
-    box = jnp.asarray(box, dtype)
-    radii = jnp.asarray(radii, dtype)
-    alpha = jnp.asarray([sc.alpha for sc in schedules], dtype)
+    # Host arrays go to the device by transfer: every eager jnp op (jnp.asarray of a host
+    # array too) costs a trace, a lowering and a cache load (~10 ms each in a fresh process).
+    s = _device(s, dtype)
+    box = _device(box, dtype)
+    radii = _device(radii, dtype)
+    alpha = _device([sc.alpha for sc in schedules], dtype)
     max_steps = np.array([sc.max_steps for sc in schedules], np.int64)
     steps_used = np.zeros(B, np.int64)
     final = np.full(B, int(Status.RUNNING))       # a replica that failed a stage stays stopped
@@ -231,16 +240,19 @@ def _minimise(problem: Problem, schedules: Sequence[Schedule], s, box, radii, dt
         remaining = np.maximum(max_steps - steps_used, 0)
         last = [k >= len(sc.stages) - 1 for sc in schedules]
         tols = [tol for _, tol in stages[k]]
-        params = Params(jnp.asarray([p for p, _ in stages[k]], dtype), alpha,
-                        jnp.asarray(tols, dtype), jnp.asarray(dts[k], dtype),
-                        jnp.asarray(remaining, jnp.int32), radii,
-                        jnp.asarray([sc.force_tol if l else 0.0 for sc, l in zip(schedules, last)], dtype),
-                        jnp.asarray([sc.pressure_tol if l and sc.pressure_tol is not None else tol
-                                     for sc, l, tol in zip(schedules, last, tols)], dtype))
+        pressures = [p for p, _ in stages[k]]
+        params = Params(_device(pressures, dtype), alpha,
+                        _device(tols, dtype), _device(dts[k], dtype),
+                        _device(remaining, np.int32), radii,
+                        _device([sc.force_tol if l else 0.0 for sc, l in zip(schedules, last)], dtype),
+                        _device([sc.pressure_tol if l and sc.pressure_tol is not None else tol
+                                 for sc, l, tol in zip(schedules, last, tols)], dtype))
         reps = init(s, box, params)
         frozen = final != Status.RUNNING
-        reps = reps._replace(status=jnp.where(frozen, final, reps.status).astype(jnp.int32))
-        bar.start_stage(k, float(np.min(params.pressure)))
+        if frozen.any():
+            reps = reps._replace(status=_device(np.where(frozen, final, np.asarray(reps.status)),
+                                                np.int32))
+        bar.start_stage(k, float(np.min(pressures)))
         chunk, tightened = 200, False
         chunk_max = int(np.clip(CHUNK_WORK / (problem.n * B), 500, 50_000))
         best = np.full(B, np.inf)            # stall detection: best residual so far ...
@@ -305,8 +317,8 @@ def _minimise(problem: Problem, schedules: Sequence[Schedule], s, box, radii, dt
         s, box = state_of(reps)
         for b, sc in enumerate(schedules):
             if not frozen[b] and k < len(sc.stages):
-                history[b].append(dict(pressure_reduced=float(params.pressure[b]),
-                                       tolerance=float(params.tol[b]), steps=int(steps[b]),
+                history[b].append(dict(pressure_reduced=float(pressures[b]),
+                                       tolerance=float(tols[b]), steps=int(steps[b]),
                                        status=Status(int(status[b])).name.lower()))
         final = np.where(status == Status.CONVERGED, final, status)
         if not np.any(final == Status.RUNNING):

@@ -110,24 +110,43 @@ class _Setup(NamedTuple):
     column: ColumnTerms | None = None
 
 
-def _key_of(key, scene: Scene):
-    if key is None:
-        return jax.random.PRNGKey(scene.run.seed), scene.run.seed
-    if isinstance(key, (int, np.integer)):
-        return jax.random.PRNGKey(int(key)), int(key)
-    return key, None
+# The radii's key and the random start in [0, 1)^d, from a key or from an integer seed, each one
+# compiled call: the same numbers as eager PRNGKey, split and uniform, which cost a trace, a
+# lowering and a cache load each in every process (tests/test_minimize.py checks they agree).
+def _split_and_draw(key, n: int, dim: int):
+    k_radii, k_pos = jax.random.split(key)
+    return k_radii, jax.random.uniform(k_pos, (n, dim), dtype=jnp.float64)
+
+
+def _seed_split_and_draw(seed, n: int, dim: int):
+    return _split_and_draw(jax.random.PRNGKey(seed), n, dim)
+
+
+_draws = jax.jit(_split_and_draw, static_argnums=(1, 2))
+_draws_from_seed = jax.jit(_seed_split_and_draw, static_argnums=(1, 2))
+
+
+def _random_start(key, scene: Scene):
+    """(radii's key, random start (N, d) in [0, 1), seed or None) for ``key``: None (the
+    scene's seed), an integer seed or a JAX key."""
+    n, dim = scene.particles.n, scene.run.dimension
+    seed = scene.run.seed if key is None else int(key) if isinstance(key, (int, np.integer)) else None
+    if seed is None:
+        return (*_draws(key, n, dim), None)
+    if 0 <= seed < 2**63:
+        return (*_draws_from_seed(np.int64(seed), n, dim), seed)
+    return (*_draws(jax.random.PRNGKey(seed), n, dim), seed)
 
 
 def _setup(scene: Scene, key) -> _Setup:
-    key, seed = _key_of(key, scene)
-    k_radii, k_pos = jax.random.split(key)
+    k_radii, s_random, seed = _random_start(key, scene)
     radii_um = sample_radii_um(scene.particles, k_radii)
     mean_um = float(np.mean(radii_um))
     units = Units(mean_um, scene.material.interfacial_tension_N_per_m)
     radii = radii_um / mean_um
     dim = scene.run.dimension
     if scene.column:
-        return _column_setup(scene, units, radii, k_pos, seed)
+        return _column_setup(scene, units, radii, s_random, seed)
     phi0 = scene.state.volume_fraction if not scene.fixed_pressure else scene.run.initial_volume_fraction
     side = (np.sum(_sphere_volumes(radii, dim)) / phi0) ** (1.0 / dim)
     # Periodic images must not touch each other even when the packing is dense (φ ≈ 1).
@@ -135,7 +154,7 @@ def _setup(scene: Scene, key) -> _Setup:
     if side_min < 4.0 * radii.max():
         raise SceneError(f"particles.n = {scene.particles.n}: too few droplets for a periodic box "
                          f"(a droplet would touch its own image); use more droplets")
-    s0 = np.asarray(jax.random.uniform(k_pos, (scene.particles.n, dim), dtype=jnp.float64))
+    s0 = np.asarray(s_random)
     setup = _Setup(units, radii, bool(np.all(radii == radii[0])), s0, np.full(dim, side), seed)
     _check_resolution(scene, setup)
     return setup
@@ -147,7 +166,7 @@ def bond_number(scene: Scene, units: Units) -> float:
     return scene.material.density_difference_kg_per_m3 * g * units.length_m**2 / units.sigma_N_per_m
 
 
-def _column_setup(scene: Scene, units: Units, radii, k_pos, seed) -> _Setup:
+def _column_setup(scene: Scene, units: Units, radii, s_random, seed) -> _Setup:
     """A column: square cross-section of side W (periodic), walls at z = 0 and z = H, where
     H holds the droplets at run.initial_volume_fraction; the periodic box along z is H plus a
     gap wider than any pair cutoff, so no pair interacts through it. The random start fills
@@ -167,7 +186,7 @@ def _column_setup(scene: Scene, units: Units, radii, k_pos, seed) -> _Setup:
     height = max(volume / (phi0 * width ** (dim - 1)), 6.0 * r_max)
     gap = 3.0 * (2.0 * r_max) + 4.0
     box = np.array([width] * (dim - 1) + [height + gap])
-    s0 = np.array(jax.random.uniform(k_pos, (scene.particles.n, dim), dtype=jnp.float64))
+    s0 = np.array(s_random)
     s0[:, -1] = (r_max + s0[:, -1] * (height - 2.0 * r_max)) / box[-1]
     column = ColumnTerms(float(height), float(bond_number(scene, units)))
     return _Setup(units, radii, bool(np.all(radii == radii[0])), s0, box, seed, column)

@@ -122,15 +122,18 @@ class PairSearch:
         usual spare capacity (a random start that is still rearranging). Returns
         (lists, inner capacity).
         """
-        s = jnp.mod(s, 1.0)
+        # Host arithmetic, then a transfer each: an eager jnp op (jnp.asarray of a host array
+        # too) costs a trace, a lowering and a cache load (~10 ms) in every process. np.mod is
+        # jnp.mod (C fmod, then the sign fix).
+        s = jax.device_put(np.mod(np.asarray(s), 1.0))
         B = s.shape[0]
-        zeros = jnp.zeros(B, jnp.int32)
-        builds = jnp.zeros((B, 2), jnp.int32)
+        zeros = jax.device_put(np.zeros(B, np.int32))
+        builds = jax.device_put(np.zeros((B, 2), np.int32))
         if self.method == "dense":
             i, j = np.triu_indices(self.n, 1)
-            idx = jnp.broadcast_to(jnp.asarray(np.stack([i, j]), jnp.int32), (B, 2, i.size))
+            idx = jax.device_put(np.broadcast_to(np.stack([i, j]).astype(np.int32), (B, 2, i.size)))
             return PairList(idx, s, box, s, box, zeros, builds, zeros + i.size, None), int(i.size)
-        sized_box = box * shrink
+        sized_box = jax.device_put(np.asarray(box) * shrink)
         if self.host_outer:
             # The outer list comes from the host k-d tree (rebuild_lists): no jax-md list to
             # allocate (its eager, op-by-op allocation cost ~2 s per call, most of a warm CLI
@@ -138,9 +141,9 @@ class PairSearch:
             # (~40 % of the slots at N = 2000, so a re-prune is ~1.4x cheaper).
             pairs = _host_pairs(self, s, sized_box)
             outer = _bucket(self.capacity_factor * slack * max(len(p) for p in pairs) + 16)
-            nbrs = HostPairs(jnp.full((B, 2, outer), self.n, jnp.int32))
-            pl = PairList(jnp.zeros((B, 2, 1), jnp.int32), s, box, s, box, zeros, builds, zeros,
-                          nbrs)
+            nbrs = HostPairs(jax.device_put(np.full((B, 2, outer), self.n, np.int32)))
+            pl = PairList(jax.device_put(np.zeros((B, 2, 1), np.int32)), s, box, s, box, zeros,
+                          builds, zeros, nbrs)
             pl = _outer_host(self, s, sized_box, pl, pairs)
             return self._allocate_inner(s, box, radii, pl, shrink, slack, capacity)
         # Template: the replica with the smallest box has the coarsest fractional cells.
@@ -169,12 +172,13 @@ class PairSearch:
         in_r = 0 if jnp.ndim(radii) > 1 else None
         B = s.shape[0]
         if capacity is None:
-            counts = _count_in_range(s, box * shrink, radii, pl.nbrs.idx, self.skin, in_r)
-            capacity = _bucket(self.capacity_factor * slack * int(jnp.max(counts)) + 16)
-        pl = pl._replace(idx=jnp.zeros((B, 2, capacity), jnp.int32),
-                         builds=jnp.zeros((B, 2), jnp.int32))
+            counts = _count_in_range(s, jax.device_put(np.asarray(box) * shrink), radii, pl.nbrs.idx,
+                                     self.skin, in_r)
+            capacity = _bucket(self.capacity_factor * slack * int(np.max(np.asarray(counts))) + 16)
+        pl = pl._replace(idx=jax.device_put(np.zeros((B, 2, capacity), np.int32)),
+                         builds=jax.device_put(np.zeros((B, 2), np.int32)))
         pl = self.rebuild_lists(s, box, radii, pl)
-        if bool(jnp.any(pl.error)):
+        if bool(np.any(np.asarray(pl.error))):
             return self.allocate(s, box, radii, shrink=shrink, slack=slack,
                                  capacity=_bucket(1.5 * capacity))
         return pl, capacity
@@ -200,7 +204,7 @@ class PairSearch:
 
     def oversized(self, pl: PairList, capacity: int) -> bool:
         """True when the inner list is much larger than needed (after a violent start)."""
-        return self.method != "dense" and capacity > 1.5 * int(jnp.max(pl.count)) + 64
+        return self.method != "dense" and capacity > 1.5 * int(np.max(np.asarray(pl.count))) + 64
 
     # ------------------------------------------------------------------ in the loop (jittable)
     def rebuild_lists(self, s, box, radii, pl: PairList) -> PairList:
@@ -213,7 +217,7 @@ class PairSearch:
         random start needs one every ~40 steps (benchmarks/lammps_peer.py, docs/performance.md).
         """
         in_r = 0 if jnp.ndim(radii) > 1 else None
-        pl = pl._replace(error=pl.error & ~NEEDS_OUTER)
+        pl = pl._replace(error=jax.device_put(np.asarray(pl.error) & ~NEEDS_OUTER))
         if self.host_outer and self.method != "dense":
             pl = _outer_host(self, s, box, pl)
         else:

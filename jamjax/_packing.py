@@ -13,7 +13,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from ._energy import contact_area, pair_force, reduced_radius, sphere_volume, wall_force, wall_overlaps
+from ._energy import contact_area, reduced_radius, sphere_volume, wall_force, wall_overlaps
 from ._neighbors import periodic_pairs
 from ._units import Units
 
@@ -56,9 +56,11 @@ def find_contacts(positions, radii, box, alpha) -> Contacts:
     i, j, branch, distance, overlap = i[keep], j[keep], branch[keep], distance[keep], overlap[keep]
     order = np.lexsort((j, i))
     i, j, branch, distance, overlap = i[order], j[order], branch[order], distance[order], overlap[order]
-    rt = np.asarray(reduced_radius(radii[i], radii[j]))
-    force = np.asarray(pair_force(overlap, rt, float(alpha)), np.float64)
-    area = np.asarray(contact_area(overlap, rt), np.float64)
+    rt = reduced_radius(radii[i], radii[j])
+    # pair_force and contact_area in NumPy (every overlap here is positive): the same formulae
+    # without the trace, lowering and cache load of each eager jnp op in a fresh process.
+    force = rt * (np.pi * (overlap / rt)) ** float(alpha)
+    area = np.pi * rt * overlap
     return Contacts(i, j, branch, distance, overlap, rt, force, area)
 
 

@@ -136,3 +136,22 @@ def test_spatial_sort_returns_the_callers_order(monkeypatch):
     d = np.mod(got.positions - ref.positions + 0.5 * ref.box, ref.box) - 0.5 * ref.box
     np.testing.assert_allclose(d, 0.0, atol=1e-8 * float(np.max(ref.box)))
     np.testing.assert_allclose(got.box, ref.box, rtol=1e-10)
+
+
+@pytest.mark.parametrize("seed", [0, 2**40 + 3, "key"])
+def test_random_start_is_the_eager_draw(seed):
+    """The start is drawn in one compiled call (``_jam._random_start``); its numbers are
+    exactly those of eager PRNGKey, split and uniform, for an integer seed and for a key."""
+    import jax
+    import jax.numpy as jnp
+
+    from jamjax._jam import _random_start
+
+    scene = jamjax.load_scene("bidisperse", jamjax.parse_overrides(["particles.n=40"]))
+    key = jax.random.PRNGKey(7 if seed == "key" else seed)
+    k_radii, k_pos = jax.random.split(key)
+    expected = np.asarray(jax.random.uniform(k_pos, (40, 3), dtype=jnp.float64))
+    kr, s, got_seed = _random_start(key if seed == "key" else seed, scene)
+    assert got_seed == (None if seed == "key" else seed)
+    np.testing.assert_array_equal(np.asarray(s), expected)
+    np.testing.assert_array_equal(np.asarray(kr), np.asarray(k_radii))
