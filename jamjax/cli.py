@@ -106,9 +106,6 @@ def main(argv: list[str] | None = None) -> int:
         return _fit_alpha(args)
     _pin_to_one_core()
     t_start = time.perf_counter()
-    import matplotlib
-
-    matplotlib.use("Agg")  # files only, no windows
     import jamjax
     from jamjax import _io, _plot
 
@@ -129,6 +126,10 @@ def main(argv: list[str] | None = None) -> int:
             _io.write_contacts(packing, tmp / "contacts.npz")
             if scene.output.gsd != "none":
                 _io.write_gsd(packing, tmp / "packing.gsd")
+            if scene.output.plots:   # matplotlib only when there are plots (~0.25 s to import)
+                import matplotlib
+
+                matplotlib.use("Agg")  # files only, no windows
             if scene.output.plots and scene.column:
                 slab = scene.output.slab_pressure_Pa or 125.0
                 _plot.plot_column_profile(packing, tmp / "profile.png", slab)
