@@ -264,5 +264,19 @@ def _sweep(args) -> int:
     return 0 if ok == len(rows) else 1
 
 
+def run(argv: list[str] | None = None) -> None:
+    """The ``jamjax`` command: ``main``, then exit. After ``jam`` and ``fit-alpha`` (one process,
+    every output written and closed, the compiled code already in JAX's persistent cache) the
+    interpreter's shutdown — tearing down JAX, XLA and numba's LLVM — is skipped: it took
+    0.35–0.5 s of a ~7 s run on this machine. ``sweep`` (process pools, dask) exits normally."""
+    argv = sys.argv[1:] if argv is None else argv
+    code = main(argv)
+    if argv and argv[0] in ("jam", "fit-alpha") and not os.environ.get("JAMJAX_NORMAL_EXIT"):
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    sys.exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    run()
