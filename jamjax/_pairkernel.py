@@ -23,6 +23,7 @@ from __future__ import annotations
 import ctypes
 import functools
 import os
+import threading
 
 import jax
 import jax.numpy as jnp
@@ -70,11 +71,26 @@ def resolve(choice: str, dtype) -> str:
 
 # ------------------------------------------------------------------ the handler
 
-@functools.lru_cache(maxsize=None)
+_TARGETS: dict[tuple, str] = {}
+# The replicas of ``ensemble(..., devices=k)`` are traced in k threads at once: without the lock
+# two of them could each compile a handler and the second registration of the name would fail
+# ("Duplicate FFI handler registration ... with different bundle addresses").
+_TARGETS_LOCK = threading.Lock()
+
+
 def _target(kind: str, dim: int, equal_radii: bool, n_box: int = 0) -> str:
     """Compile (or load from numba's cache) the handler of ``kind`` — "pairs" (the pair kernel),
     "fire" (the fused FIRE loop, for ``n_box`` box coordinates) or "prune" (the inner-list
-    pruning) — register it as an XLA CPU target and return the target's name."""
+    pruning) — register it as an XLA CPU target and return the target's name (once per process,
+    whichever thread asks first)."""
+    key = (kind, int(dim), bool(equal_radii), int(n_box))
+    with _TARGETS_LOCK:
+        if key not in _TARGETS:
+            _TARGETS[key] = _register(*key)
+        return _TARGETS[key]
+
+
+def _register(kind: str, dim: int, equal_radii: bool, n_box: int) -> str:
     if dim not in (2, 3):
         raise ValueError(f"the numba {kind} handler handles 2D and 3D, not {dim}D")
     from . import _pairkernel_numba as nb

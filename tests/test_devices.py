@@ -9,8 +9,8 @@ import sys
 SCRIPT = r"""
 import json, jax, numpy as np, jamjax, jamjax.observables as obs
 sc = jamjax.Scene.preset("bidisperse").updated({"particles.n": 128, "state.pressure_Pa": 100.0})
+two = jamjax.ensemble(sc, 4, progress=False, devices=2)   # first: its threads register the kernels
 one = jamjax.ensemble(sc, 4, progress=False)
-two = jamjax.ensemble(sc, 4, progress=False, devices=2)
 try:
     jamjax.ensemble(sc, 4, progress=False, devices=3)
     err = None
