@@ -6,6 +6,7 @@ path they are returned (and show in a notebook).
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -29,10 +30,8 @@ def _pyplot():
 
 
 def _gamma_pdf(x, n):
-    from scipy import special
-
-    k = n + 1.0
-    return np.exp(k * np.log(k) + (k - 1) * np.log(np.maximum(x, 1e-300)) - k * x - special.gammaln(k))
+    k = n + 1.0   # a scalar: math.lgamma, not scipy.special (~0.15 s to import)
+    return np.exp(k * np.log(k) + (k - 1) * np.log(np.maximum(x, 1e-300)) - k * x - math.lgamma(k))
 
 
 def _title(p: Packing) -> str:

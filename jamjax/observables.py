@@ -187,11 +187,43 @@ class GammaFit(NamedTuple):
         return self.n + 1.0
 
 
+# ψ and ψ' for x > 0 by the recurrences ψ(x) = ψ(x + 1) − 1/x, ψ'(x) = ψ'(x + 1) + 1/x² up to
+# x ≥ 10, then their asymptotic series (Abramowitz & Stegun 6.3.18, 6.4.12; the Bernoulli terms
+# to x^-16): within ~1e-15 of scipy.special (tests/test_observables.py), without importing
+# scipy.special (~0.15 s of every CLI process).
+_PSI_SERIES = (1 / 12, -1 / 120, 1 / 252, -1 / 240, 1 / 132, -691 / 32760, 1 / 12, -3617 / 8160)
+_TRIGAMMA_SERIES = (1 / 6, -1 / 30, 1 / 42, -1 / 30, 5 / 66, -691 / 2730, 7 / 6, -3617 / 510)
+
+
+def _digamma(x: float) -> float:
+    shift = 0.0
+    while x < 10.0:
+        shift -= 1.0 / x
+        x += 1.0
+    inv2 = 1.0 / (x * x)
+    series, power = 0.0, inv2
+    for c in _PSI_SERIES:
+        series += c * power
+        power *= inv2
+    return shift + math.log(x) - 0.5 / x - series
+
+
+def _trigamma(x: float) -> float:
+    shift = 0.0
+    while x < 10.0:
+        shift += 1.0 / (x * x)
+        x += 1.0
+    inv2 = 1.0 / (x * x)
+    series, power = 0.0, inv2 / x
+    for c in _TRIGAMMA_SERIES:
+        series += c * power
+        power *= inv2
+    return shift + 1.0 / x + 0.5 * inv2 + series
+
+
 def fit_gamma(forces) -> GammaFit:
     """MLE Gamma fit of positive samples (any units). Shape and mean are Fisher-orthogonal,
     so the errors are independent."""
-    from scipy import special   # here, not at import: ~0.15 s of every CLI start
-
     f = np.asarray(forces, np.float64)
     f = f[f > 0]
     m = f.size
@@ -201,7 +233,7 @@ def fit_gamma(forces) -> GammaFit:
     s = math.log(mean) - float(np.mean(np.log(f)))
     if s <= 0:  # all equal
         return GammaFit(float("inf"), float("nan"), mean, 0.0, m, float("nan"))
-    g = lambda k: math.log(k) - special.digamma(k) - s  # noqa: E731  (decreasing in k)
+    g = lambda k: math.log(k) - _digamma(k) - s  # noqa: E731  (decreasing in k)
     k0 = (3 - s + math.sqrt((s - 3) ** 2 + 24 * s)) / (12 * s)  # Minka's approximation
     lo, hi = k0 / 4, k0 * 4
     while g(lo) < 0:
@@ -216,16 +248,16 @@ def fit_gamma(forces) -> GammaFit:
         if gk == 0:
             break
         lo, hi = (k, hi) if gk > 0 else (lo, k)
-        new = k - gk / (1.0 / k - float(special.polygamma(1, k)))
+        new = k - gk / (1.0 / k - _trigamma(k))
         if not lo < new < hi:
             new = 0.5 * (lo + hi)
         done = abs(new - k) <= 1e-14 * k
         k = new
         if done:
             break
-    info = special.polygamma(1, k) - 1.0 / k
+    info = _trigamma(k) - 1.0 / k
     theta = mean / k
-    loglik = float(np.sum((k - 1) * np.log(f) - f / theta) - m * (special.gammaln(k) + k * math.log(theta)))
+    loglik = float(np.sum((k - 1) * np.log(f) - f / theta) - m * (math.lgamma(k) + k * math.log(theta)))
     return GammaFit(k - 1.0, 1.0 / math.sqrt(m * info), mean, mean / math.sqrt(m * k), m, loglik)
 
 

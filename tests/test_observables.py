@@ -1,5 +1,7 @@
 """Observables on hand-made packings and synthetic force samples."""
 
+import math
+
 import numpy as np
 import pytest
 from scipy import stats
@@ -76,3 +78,18 @@ def test_stress_of_a_simple_cubic_crystal_is_isotropic_and_equals_minus_dU_dV():
     assert obs.pressure(p) == pytest.approx(-dU_da / dV_da, rel=1e-12)
     assert obs.volume_fraction(p) == pytest.approx(n * 4 / 3 * np.pi / (4 * a) ** 3)
     assert np.max(obs.net_force_residual(p)) < 1e-12
+
+
+def test_digamma_and_trigamma_match_scipy():
+    """fit_gamma's own ψ and ψ' (it no longer imports scipy.special) agree with scipy's to a
+    few ulp over 1e-3 … 1e4, the recurrence's hand-over at 10 included; the fit is scipy's MLE."""
+    from scipy import optimize, special
+
+    xs = np.concatenate([np.geomspace(1e-3, 1e4, 500), [0.5, 1.0, 9.999999, 10.0, 10.000001]])
+    for x in xs:
+        assert obs._digamma(x) == pytest.approx(special.digamma(x), rel=4e-15, abs=4e-15)
+        assert obs._trigamma(x) == pytest.approx(special.polygamma(1, x), rel=4e-15)
+    f = stats.gamma(2.3, scale=0.7).rvs(500, random_state=np.random.default_rng(3))
+    s = math.log(f.mean()) - np.mean(np.log(f))
+    k = optimize.brentq(lambda k: math.log(k) - special.digamma(k) - s, 1e-3, 1e3, xtol=1e-15)
+    assert obs.fit_gamma(f).n + 1.0 == pytest.approx(k, rel=1e-13)
