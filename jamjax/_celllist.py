@@ -11,6 +11,18 @@ from . import _numbacache
 __all__ = ["cell_pairs"]
 
 
+@_numbacache.njit(inline="always", error_model="numpy")
+def _bucket_starts(keys, count, n_buckets):
+    """Counting sort's offsets: bucket b of ``keys[:count]`` (values in [0, n_buckets)) holds
+    positions starts[b] … starts[b + 1] − 1."""
+    starts = np.zeros(n_buckets + 1, np.int64)
+    for k in range(count):
+        starts[keys[k] + 1] += 1
+    for b in range(n_buckets):
+        starts[b + 1] += starts[b]
+    return starts
+
+
 @_numbacache.njit(error_model="numpy")
 def cell_pairs(x, box, cutoff, ncell, cap):
     """Pairs i < j of positions ``x`` (N, d) in the periodic box ``box`` (d,) closer than
@@ -37,11 +49,7 @@ def cell_pairs(x, box, cutoff, ncell, cap):
                 k = 0
             c = c * ncell[d] + k
         cell[i] = c
-    start = np.zeros(ncell_total + 1, np.int64)
-    for i in range(n):
-        start[cell[i] + 1] += 1
-    for c in range(ncell_total):
-        start[c + 1] += start[c]
+    start = _bucket_starts(cell, n, ncell_total)
     fill = start[:-1].copy()
     members = np.empty(n, np.int64)
     for i in range(n):
@@ -111,11 +119,7 @@ def cell_pairs(x, box, cutoff, ncell, cap):
     if count > cap:
         return out, count
     # sorted by (i, j): counting sort by i, then each droplet's partners (a few tens) in order
-    first = np.zeros(n + 1, np.int64)
-    for k in range(count):
-        first[pi_[k] + 1] += 1
-    for i in range(n):
-        first[i + 1] += first[i]
+    first = _bucket_starts(pi_, count, n)
     put = first[:-1].copy()
     for k in range(count):
         i = pi_[k]

@@ -177,6 +177,19 @@ def _data(buffers, k):
     return ptr(carray(ptr(buffers[k]), (6,), dtype=np.int64)[_DATA])
 
 
+@numba.njit(inline="always", cache=True)
+def _box_products(fb, vb, n_box):
+    """F·v, v·v, F·F of the box coordinates (the first terms of FIRE's scalar products)."""
+    fv = 0.0
+    vv = 0.0
+    ff = 0.0
+    for c in range(n_box):
+        fv += fb[c] * vb[c]
+        vv += vb[c] * vb[c]
+        ff += fb[c] * fb[c]
+    return fv, vv, ff
+
+
 @numba.njit(inline="always", error_model="numpy", cache=True)
 def fire_loop(x, v, fpos, xb, vb, fb, fs, st, s, raw, stats, box, box_ref, ref_s, ref_box, radii,
               prm, iprm, pairs, n, m, dim, equal_radii, n_box):
@@ -207,13 +220,7 @@ def fire_loop(x, v, fpos, xb, vb, fb, fs, st, s, raw, stats, box, box_ref, ref_s
     free2 = (0.99 * max_step) ** 2      # a droplet moving less is not clipped (scale exactly 1)
     # the scalar products of the state at entry (then: accumulated in each step's force pass),
     # box leaf first (as jax's tree order)
-    fv = 0.0
-    vv = 0.0
-    ff = 0.0
-    for c in range(n_box):
-        fv += fb[c] * vb[c]
-        vv += vb[c] * vb[c]
-        ff += fb[c] * fb[c]
+    fv, vv, ff = _box_products(fb, vb, n_box)
     for i in range(n):
         for a in range(dim):
             f = fpos[i, a]
@@ -299,13 +306,7 @@ def fire_loop(x, v, fpos, xb, vb, fb, fs, st, s, raw, stats, box, box_ref, ref_s
         elif n_box == dim:
             for a in range(dim):
                 fb[a] = (stats[a] - prm[P_PRESSURE] * volume) / mass
-        fv = 0.0
-        vv = 0.0
-        ff = 0.0
-        for c in range(n_box):
-            fv += fb[c] * vb[c]
-            vv += vb[c] * vb[c]
-            ff += fb[c] * fb[c]
+        fv, vv, ff = _box_products(fb, vb, n_box)
         max2 = 0.0
         for i in range(n):
             f2 = 0.0
