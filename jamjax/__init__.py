@@ -5,53 +5,22 @@ osmotic pressure (or volume fraction) in a periodic box until they jam; the pack
 contact forces and their distribution P(f) are the result (Brujić, Edwards, Hopkinson & Makse,
 Physica A 327, 201 (2003)).
 
-Importing jamjax turns on JAX's 64-bit mode (``jax_enable_x64``): near jamming the pressure is
-~1e-4 σ/⟨R⟩ and float32 cannot resolve it. A scene can still ask for ``precision = "float32"``;
-its arrays are then float32.
+Importing jamjax changes nothing in the process: jamjax's own computations run in 64-bit mode
+inside ``jax.enable_x64(True)``, the caller's JAX code keeps its precision, and no XLA flag or
+environment variable is set or read. Layers, lowest first: ``physics`` (the contact law, once),
+``neighbors``, ``minimize``, ``backends`` (the ``jax`` and ``numba`` engines), ``protocols``
+(jam, relax, ensemble), ``results`` and ``contacts``, the analysis (``observables``, ``column``,
+``theory``, ``grad``, ``inference``), ``io`` (scenes, files, plots) and ``apps`` (the CLI).
 """
 
-import os as _os
-
-# XLA:CPU offloads some elementwise fusions to YNNPACK, which made a FIRE step with the JAX pair
-# kernel ~1.5x slower, and its newer (MLIR) fusion emitters ~1.15-1.2x (benchmarks/step_profile.py
-# in stop 12, variants 'HEAD, YNNPACK on' / 'HEAD, fusion emitters on', since dropped). The
-# flags only take effect if jamjax is imported before JAX runs its first computation; set
-# JAMJAX_KEEP_XLA_FLAGS=1 to leave XLA_FLAGS alone. A flag already in XLA_FLAGS is kept.
-if not _os.environ.get("JAMJAX_KEEP_XLA_FLAGS"):
-    for _name, _value in (("xla_cpu_experimental_ynn_fusion_type", ""),
-                          ("xla_cpu_use_fusion_emitters", "false")):
-        _flags = _os.environ.get("XLA_FLAGS", "")
-        if _name not in _flags:
-            _os.environ["XLA_FLAGS"] = (_flags + f" --{_name}={_value}").strip()
-
-# JAMJAX_CPU_DEVICES=k exposes k XLA host devices (jamjax.ensemble(..., devices=k) shards the
-# replica axis over them); it must be set before JAX initialises its backend.
-_cpu_devices = _os.environ.get("JAMJAX_CPU_DEVICES")
-if _cpu_devices and "xla_force_host_platform_device_count" not in _os.environ.get("XLA_FLAGS", ""):
-    _os.environ["XLA_FLAGS"] = (_os.environ.get("XLA_FLAGS", "")
-                                + f" --xla_force_host_platform_device_count={int(_cpu_devices)}").strip()
-
-import jax  # noqa: E402
-
-jax.config.update("jax_enable_x64", True)
-
-from . import column, observables  # noqa: E402
-from ._ensemble import Ensemble, ensemble  # noqa: E402
-from ._jam import JamWarning, jam, relax, sample_radii_um  # noqa: E402
-from ._packing import Contacts, Packing, find_contacts, packing_from_positions  # noqa: E402
-from ._scene import (  # noqa: E402
-    PRESETS,
-    Material,
-    Output,
-    Particles,
-    Run,
-    Scene,
-    SceneError,
-    State,
-    load_scene,
-    parse_overrides,
-)
-from ._units import Units  # noqa: E402
+from . import column, io, observables, physics, theory
+from .contacts import find_contacts, packing_from_positions
+from .io.scene import (PRESETS, Material, Output, Particles, Run, Scene, SceneError, State,
+                       load_scene, parse_overrides)
+from .physics.units import Units
+from .protocols import (Ensemble, JamWarning, ensemble, jam, random_start, relax, relax_ensemble,
+                        sample_radii_um)
+from .results import Contacts, Packing
 
 __version__ = "0.1.0"
 
@@ -59,6 +28,7 @@ __all__ = [
     "jam",
     "relax",
     "ensemble",
+    "relax_ensemble",
     "Ensemble",
     "Scene",
     "Particles",
@@ -74,9 +44,13 @@ __all__ = [
     "Contacts",
     "find_contacts",
     "packing_from_positions",
+    "random_start",
     "Units",
     "JamWarning",
     "sample_radii_um",
     "observables",
     "column",
+    "theory",
+    "physics",
+    "io",
 ]

@@ -36,7 +36,10 @@ from typing import NamedTuple
 import numpy as np
 
 from . import observables as obs
-from ._packing import Packing, wall_contacts
+from .contacts import wall_contacts
+from .geometry import surface_height, volume_above
+from .physics import law
+from .results import Packing
 
 __all__ = [
     "surface_height",
@@ -67,20 +70,6 @@ def _z(p: Packing) -> np.ndarray:
     return p.positions[:, -1]
 
 
-def volume_above(p: Packing, z) -> np.ndarray:
-    """Droplet volume above each height in ``z`` (array), the droplets a plane cuts split by it
-    (spherical caps in 3D, circular segments in 2D)."""
-    z = np.atleast_1d(np.asarray(z, np.float64))
-    c, R = _z(p)[None, :], p.radii[None, :]
-    t = np.clip(z[:, None] - c, -R, R)          # plane height relative to the centre
-    if p.dim == 3:
-        h = R - t                               # cap height above the plane
-        v = np.pi * h**2 * (3.0 * R - h) / 3.0
-    else:
-        v = R**2 * np.arccos(t / R) - t * np.sqrt(np.maximum(R**2 - t**2, 0.0))
-    return v.sum(axis=1)
-
-
 def hydrostatic_pressure(p: Packing, z) -> np.ndarray:
     """Π(z) = Δρ g ∫_z^∞ φ dz' (reduced), from ``volume_above``."""
     _require_column(p)
@@ -92,7 +81,7 @@ def weight_above(p: Packing, z) -> np.ndarray:
     Equal to ``plane_stress`` by force balance, to the force residual."""
     _require_column(p)
     z = np.atleast_1d(np.asarray(z, np.float64))
-    w = p.column.bond * (4.0 / 3.0 * np.pi * p.radii**3 if p.dim == 3 else np.pi * p.radii**2)
+    w = law.buoyant_weight(p.column.bond, law.sphere_volume(p.radii, p.dim))
     above = _z(p)[None, :] > z[:, None]
     return (above * w[None, :]).sum(axis=1) / _area(p)
 
@@ -117,21 +106,6 @@ def plane_stress(p: Packing, z) -> np.ndarray:
     cross_w = (lo_w[None, :] < z[:, None]) & (z[:, None] < hi_w[None, :])
     out = out + (cross_w * w.force[None, :]).sum(axis=1)
     return out / _area(p)
-
-
-def surface_height(p: Packing, bin_width: float = 0.5) -> float:
-    """Height of the free surface: the top of the column where φ (in bins of ``bin_width``)
-    last exceeds half of its median over the lower half of the column."""
-    _require_column(p)
-    top = float(np.max(_z(p) + p.radii))
-    edges = np.arange(0.0, top + bin_width, bin_width)
-    va = volume_above(p, edges)
-    phi = (va[:-1] - va[1:]) / (_area(p) * bin_width)
-    mid = 0.5 * (edges[:-1] + edges[1:])
-    lower = (mid > 4.0) & (mid < 0.5 * top)
-    ref = float(np.median(phi[lower])) if lower.any() else float(np.max(phi))
-    dense = np.nonzero(phi >= 0.5 * ref)[0]
-    return float(edges[dense[-1] + 1]) if dense.size else top
 
 
 class Profile(NamedTuple):

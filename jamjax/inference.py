@@ -39,11 +39,13 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import observables as obs
-from ._energy import pair_force, pair_geometry
-from ._ensemble import ensemble, relax_ensemble
-from ._implicit import adjoint_term, dy_dalpha, stationary_point
-from ._packing import Packing
-from ._scene import Scene, SceneError, load_scene
+from ._x64 import x64
+from .grad.implicit import adjoint_term, dy_dalpha, stationary_point
+from .io.scene import Scene, SceneError, load_scene
+from .physics import law
+from .physics.pairs import pair_area, pair_force, pair_geometry
+from .protocols.ensemble import ensemble, relax_ensemble
+from .results import Packing
 
 __all__ = ["Observed", "load_observed", "FitResult", "fit_alpha", "alpha_loss", "loss_scan",
            "simulated_values", "scale_by_secant", "ForceBalanceFit", "fit_force_balance",
@@ -119,7 +121,7 @@ def _simulated_values(st, y, alpha, observation: str, force_unit_N: float):
     s, box = st.unpack(y)
     g = pair_geometry(s, box, st.radii, st.pairs)
     if observation == "areas":
-        reduced = jnp.pi * g.delta             # σ A / R̃ with A = π R̃ δ
+        reduced = pair_area(g.delta, g.rt) / g.rt      # σ A / R̃: the Princen-apparent force
     else:
         reduced = pair_force(g.delta, g.rt, alpha)
     return reduced * force_unit_N
@@ -158,6 +160,7 @@ def _stationaries(packings: Sequence[Packing]):
     return out
 
 
+@x64
 def loss_and_grad(packings: Sequence[Packing], prob: _Problem, *, tol: float = 1e-10):
     """The loss at these packings' α, and dL/dα through their minima (implicit adjoint)."""
     sts = _stationaries(packings)
@@ -179,6 +182,7 @@ def loss_and_grad(packings: Sequence[Packing], prob: _Problem, *, tol: float = 1
     return float(value), float(total), max(residuals)
 
 
+@x64
 def alpha_loss(packings: Sequence[Packing], prob: _Problem) -> float:
     sts = _stationaries(packings)
     units = [p.units.force_N / prob.scale for p in packings]
@@ -242,6 +246,7 @@ class FitResult:
                 "wall_s": self.wall_s, "timing": self.timing, "history": list(self.history)}
 
 
+@x64
 def fit_alpha(observed: Observed, scene: Scene | str, *, observation: str = "areas",
               replicas: int = 4, seed: int | None = None, learning_rate: float = 0.1,
               max_iterations: int = 40, alpha_tol: float = 2e-3, tolerance: float = 1e-10,
@@ -339,6 +344,7 @@ def _curvature(packings, prob, scene, alpha, h) -> float:
     return (grads[1] - grads[0]) / (2 * h)
 
 
+@x64
 def loss_scan(packings: Sequence[Packing], observed: Observed, scene: Scene,
               alphas: Sequence[float]) -> dict[str, list[float]]:
     """The loss of both observation models at each α (identifiability): the packings are
@@ -366,7 +372,8 @@ def simulated_values(packings: Sequence[Packing], observation: str) -> np.ndarra
     for p in packings:
         keep = obs.force_bearing(p)
         c = p.contacts
-        reduced = np.pi * c.overlap[keep] if observation == "areas" else c.force[keep]
+        reduced = (c.area[keep] / c.reduced_radius[keep] if observation == "areas"
+                   else c.force[keep])
         vals.append(reduced * p.units.force_N)
     return np.concatenate(vals)
 
@@ -405,15 +412,15 @@ class _Balance:
         b -= self.box * np.round(b / self.box)
         self.dist = np.linalg.norm(b, axis=1)
         self.n_hat = b / self.dist[:, None]
-        self.rt = 2 * radii[self.i] * radii[self.j] / (radii[self.i] + radii[self.j])
-        x = np.asarray(area_um2, float) / self.rt**2
-        self.keep = x > 0
-        self.log_x = np.log(np.where(self.keep, x, 1.0))
+        self.rt = law.reduced_radius(radii[self.i], radii[self.j])
+        area = np.asarray(area_um2, float)
+        self.keep = area > 0
+        self.delta = np.where(self.keep, area, 1.0) / (law.PI * self.rt)   # A = π R̃ δ
         self.n, self.d = pos.shape
 
     def forces(self, alpha):
         """σ-free forces R̃ (A/R̃²)^α (µm units: multiply by σ·1e-6 for newtons)."""
-        return np.where(self.keep, self.rt * np.exp(alpha * self.log_x), 0.0)
+        return np.where(self.keep, law.overlap_force(self.delta, self.rt, alpha), 0.0)
 
     def residual(self, alpha, rows=None):
         f = self.forces(alpha)

@@ -19,7 +19,10 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ._packing import Packing, external_forces, wall_contacts
+from .contacts import external_forces, wall_contacts
+from .geometry import surface_height
+from .physics import law
+from .results import Packing
 
 __all__ = [
     "volume_fraction",
@@ -44,19 +47,13 @@ __all__ = [
 ]
 
 
-def _sphere_volume(radii, dim):
-    return np.pi * radii**2 if dim == 2 else 4.0 / 3.0 * np.pi * radii**3
-
-
 def volume_fraction(p: Packing) -> float:
     """φ = Σ v_i / V (overlaps counted twice, as is usual for soft spheres). For a column, V is
     the volume below its free surface (``jamjax.column.surface_height``)."""
+    volume = float(np.sum(law.sphere_volume(p.radii, p.dim)))
     if p.column is not None:
-        from .column import surface_height
-
-        return float(np.sum(_sphere_volume(p.radii, p.dim))
-                     / (np.prod(p.box[:-1]) * surface_height(p)))
-    return float(np.sum(_sphere_volume(p.radii, p.dim)) / p.volume)
+        return volume / float(np.prod(p.box[:-1]) * surface_height(p))
+    return volume / p.volume
 
 
 def contact_numbers(p: Packing, contact_mask: np.ndarray | None = None) -> np.ndarray:

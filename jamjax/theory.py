@@ -52,6 +52,8 @@ import numpy as np
 from jax.scipy.special import gammaln
 from scipy import optimize, special, stats
 
+from ._x64 import x64
+
 __all__ = [
     "GammaFit",
     "PopulationResult",
@@ -186,6 +188,7 @@ def _population_dynamics(key, n_contacts, population, sweeps, burn_in, record):
     return PopulationResult(f, mean_factor, recorded[burn_in:].reshape(-1))
 
 
+@x64
 def population_dynamics(
     key: jax.Array,
     N: int,
@@ -202,7 +205,8 @@ def population_dynamics(
     λ_i ~ U(0, 1); the new population is divided by its mean (the bare map
     multiplies the mean by (N − 1)/3, so it would blow up or vanish for N ≠ 4).
     Starts from f = 1; the second moment relaxes by 9/(5(N − 1)) per sweep.
-    Needs x64.  Shapes and N are static (changing them recompiles).
+    Runs in 64-bit mode (its arrays are float64) whatever the caller's precision.  Shapes
+    and N are static (changing them recompiles).
     Cost ~ (N − 1) M sweeps: about 2.5 s for N = 4, M = 2e5, 200 sweeps on 2 CPU cores.
 
     Example:
@@ -210,8 +214,6 @@ def population_dynamics(
         >>> res.population.shape, res.mean_factor.shape, res.samples.shape
         ((10000,), (40,), (20000,))
     """
-    if not jax.config.jax_enable_x64:
-        raise RuntimeError("population_dynamics needs x64: jax.config.update('jax_enable_x64', True)")
     _check_contacts(N)
     if population < 2:
         raise ValueError(f"population must be >= 2, got {population}")

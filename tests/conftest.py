@@ -1,11 +1,17 @@
-"""Shared test set-up: x64 on (importing jamjax does it), seeded keys, small systems."""
+"""Shared test set-up: seeded keys, small systems, and 64-bit JAX where a test calls JAX itself.
+
+x64 is not turned on for the whole session: jamjax must run its own computations in 64-bit
+mode however the caller's JAX is set up, and the suite checks that it does (tests/test_guest.py).
+Tests that call JAX functions directly use the ``x64`` fixture."""
 
 import jax
 import pytest
 
-import jamjax  # noqa: F401  (turns on jax_enable_x64)
 
-jax.config.update("jax_enable_x64", True)
+@pytest.fixture
+def x64():
+    with jax.enable_x64(True):
+        yield
 
 
 @pytest.fixture

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 import jamjax
-from jamjax.cli import main
+from jamjax.apps.cli import main
 
 # 64 equal discs in 2D at 100 Pa: jams in ~1600 FIRE steps, a few seconds on a 2-core CPU.
 TINY = ["--set", "particles.n=64", "--set", "run.dimension=2", "--set", "state.pressure_Pa=100"]
@@ -21,15 +21,6 @@ SUMMARY_KEYS = {"phi", "Z", "Z_no_rattlers", "n_rattlers", "pressure_Pa", "press
                 "max_force_residual", "steps", "converged", "wall_s", "alpha", "n_particles", "seed",
                 "fit_n", "fit_n_err"}
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
-
-
-@pytest.fixture(autouse=True, scope="module")
-def _keep_cpu_affinity():
-    """main() pins the process to one core; give the rest of the test session its cores back."""
-    cores = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else None
-    yield
-    if cores is not None:
-        os.sched_setaffinity(0, cores)
 
 
 def one_error_line(err: str) -> str:
@@ -90,7 +81,7 @@ def test_bad_input_is_one_line_and_exit_2(capsys, bad_files, args, needles):
 
 def test_subprocess_bad_scene_exit_2_without_traceback(tmp_path):
     proc = subprocess.run(
-        [sys.executable, "-m", "jamjax.cli", "jam", "monodisperse", "--set",
+        [sys.executable, "-m", "jamjax", "jam", "monodisperse", "--set",
          "particles.radii_um=[-1.0]", "--out", str(tmp_path / "out")],
         capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2, proc.stderr
@@ -220,6 +211,36 @@ def test_unwritable_output_location_is_one_line(tmp_path, capsys, where):
     assert str(tmp_path / "file") in line
     assert "exists" not in line or where == "file"  # not mkdir's misleading "File exists"
     assert (tmp_path / "file").read_text() == "a regular file\n"
+
+
+def test_version_and_affinity(tmp_path):
+    """``jamjax --version`` names the package's version; a run leaves the process free to use
+    every core it was given (no affinity of its own)."""
+    proc = subprocess.run([sys.executable, "-m", "jamjax", "--version"], capture_output=True,
+                          text=True, timeout=60)
+    assert proc.returncode == 0 and proc.stdout.strip() == f"jamjax {jamjax.__version__}"
+    if hasattr(os, "sched_getaffinity"):
+        before = os.sched_getaffinity(0)
+        assert main(["jam", "monodisperse", *TINY, "--out", str(tmp_path / "o"), "--quiet"]) == 0
+        assert os.sched_getaffinity(0) == before
+
+
+def test_a_whole_jam_on_the_jax_backend(tmp_path):
+    """`jamjax jam --set run.backend=jax` (128 discs: jax-md's cell list on the device): the
+    reference engine runs the whole protocol to the same criteria; summary.json says which
+    engine ran (numba for ``auto`` on CPU), and the two reach the same packing."""
+    out = {}
+    for backend in ("jax", "auto"):
+        d = tmp_path / backend
+        assert main(["jam", "monodisperse", *TINY, "--set", "particles.n=128", "--set",
+                     f"run.backend={backend}", "--out", str(d), "--quiet"]) == 0
+        out[backend] = json.loads((d / "summary.json").read_text())
+    s = out["jax"]
+    assert s["backend"] == "jax" and out["auto"]["backend"] == "numba"
+    assert s["converged"] and s["max_force_residual"] <= 1e-8
+    assert s["pressure_Pa"] == pytest.approx(100.0, rel=1e-6)
+    assert s["phi"] == pytest.approx(out["auto"]["phi"], abs=2e-3)
+    assert s["Z_no_rattlers"] == pytest.approx(out["auto"]["Z_no_rattlers"], abs=0.05)
 
 
 def test_scene_values_reach_the_run(jammed):

@@ -1,5 +1,6 @@
 """The centrifuged column: wall and body-force law, what a scene builds, hydrostatics, outputs."""
 
+import dataclasses
 import json
 
 import jax
@@ -10,9 +11,13 @@ import pytest
 import jamjax
 import jamjax.column as col
 import jamjax.observables as obs
-from jamjax import _jam, cli
-from jamjax._energy import ColumnTerms, column_forces
-from jamjax._minimize import Params
+from jamjax.apps import cli
+from jamjax.backends import jax as jax_engine
+from jamjax.contacts import wall_contacts
+from jamjax.minimize import Params
+from jamjax.neighbors import device
+from jamjax.physics import ColumnTerms, column_forces
+from jamjax.protocols.setup import problem_of, setup
 
 N_COLUMN = 200
 
@@ -68,14 +73,14 @@ def test_column_only_keys_are_refused_elsewhere_and_dropped_with_the_column():
 
 def test_too_narrow_a_column_is_refused():
     with pytest.raises(jamjax.SceneError, match="column_width_um"):
-        _jam._setup(_column_scene(**{"state.column_width_um": 10.0}), 0)
+        setup(_column_scene(**{"state.column_width_um": 10.0}), 0)
 
 
 # ------------------------------------------------------------------ the law
 
 
 @pytest.mark.parametrize("alpha", [1.0, 1.5])
-def test_wall_force_is_the_mirror_contact_and_minus_the_energy_gradient(alpha):
+def test_wall_force_is_the_mirror_contact_and_minus_the_energy_gradient(alpha, x64):
     """A droplet of radius R at height z over the bottom wall: f = σ R (2π (R − z)/R)^α
     (its contact with its mirror image, A = 2π R (R − z)); the weight w = Bo 4/3 π R³ pulls
     it down; the force is −∂U/∂z of the column energy, at and away from touching."""
@@ -107,36 +112,36 @@ def test_wall_force_is_the_mirror_contact_and_minus_the_energy_gradient(alpha):
 # ------------------------------------------------------------------ only what is called for
 
 
-def test_body_force_and_walls_are_built_only_for_a_column():
+def test_body_force_and_walls_are_built_only_for_a_column(x64):
     """The problem lists its terms; a periodic FIRE scene has no body force, walls, drag or mass,
     its compiled force function (jaxpr) is the same whatever Δρ, η, ρ say, and a column's has
     more operations."""
     base = jamjax.Scene.preset("bidisperse").updated({"particles.n": 128})
-    setup = _jam._setup(base, 0)
-    problem = _jam._problem(base, setup)
+    st = setup(base, 0)
+    problem = problem_of(base, st)
     assert problem.terms == ("contacts", "box (isotropic)")
     other = base.updated({"material.density_difference_kg_per_m3": 999.0,
                           "material.viscosity_Pa_s": 2.0, "material.density_kg_per_m3": 10.0})
-    assert _jam._problem(other, setup) == problem
-    fixed_v = _jam._problem(base.updated({"state.volume_fraction": 0.6}), setup)
+    assert problem_of(other, st) == problem
+    fixed_v = problem_of(base.updated({"state.volume_fraction": 0.6}), st)
     assert fixed_v.terms == ("contacts",)
 
     c_scene = _column_scene()
-    c_setup = _jam._setup(c_scene, 0)
-    c_problem = _jam._problem(c_scene, c_setup)
+    c_setup = setup(c_scene, 0)
+    c_problem = problem_of(c_scene, c_setup)
     assert c_problem.terms == ("contacts", "body force", "walls")
 
     def jaxpr(prob, st):
-        pl, _ = prob.search.allocate(jnp.asarray(st.s0)[None], jnp.asarray(st.box0)[None],
-                                     jnp.asarray(st.radii))
-        params = Params(*(jnp.asarray(v) for v in (1e-3, 1.0, 1e-8, 0.5, 100)), jnp.asarray(st.radii),
+        s0, box0, radii = jnp.asarray(st.s0), jnp.asarray(st.box0), jnp.asarray(st.radii)
+        pl = device.allocate(prob.pairs, s0[None], box0[None], radii)
+        params = Params(*(jnp.asarray(v) for v in (1e-3, 1.0, 1e-8, 0.5, 100)), radii,
                         jnp.asarray(0.0), jnp.asarray(1e-8))
-        x = prob.initial_x(jnp.asarray(st.s0), jnp.asarray(st.box0))
-        return jax.make_jaxpr(prob.force_fn(params, jnp.asarray(st.box0), pl.idx[0]))(x)
+        x = {"pos": s0 * box0, "box": jnp.zeros(prob.n_box)}
+        return jax.make_jaxpr(jax_engine.force_fn(prob, params, box0, pl.inner[0]))(x)
 
-    plain, again = jaxpr(problem, setup), jaxpr(_jam._problem(other, setup), setup)
+    plain, again = jaxpr(problem, st), jaxpr(problem_of(other, st), st)
     assert str(plain) == str(again)
-    no_column = jaxpr(c_problem.__class__(**{**c_problem.__dict__, "column": None}), c_setup)
+    no_column = jaxpr(dataclasses.replace(c_problem, column=None), c_setup)
     with_column = jaxpr(c_problem, c_setup)
     assert len(with_column.eqns) > len(no_column.eqns)
 
@@ -149,7 +154,7 @@ def test_column_settles_into_force_balance(packing):
     carries the whole buoyant weight; nothing touches the top wall (free surface)."""
     assert packing.converged, packing.status
     assert float(np.max(obs.net_force_residual(packing))) < 1e-7
-    walls = jamjax._packing.wall_contacts(packing)
+    walls = wall_contacts(packing)
     assert walls.n > 0 and np.all(walls.side == 0)
     weight = packing.column.bond * np.sum(4 / 3 * np.pi * packing.radii**3)
     assert np.sum(walls.force) == pytest.approx(weight, rel=1e-7)
@@ -223,7 +228,7 @@ def test_columns_refuse_what_they_do_not_support():
 
 
 def test_a_sweep_of_columns_is_refused_at_load(tmp_path):
-    from jamjax._sweep import load_sweep
+    from jamjax.apps.sweep import load_sweep
 
     f = tmp_path / "s.toml"
     f.write_text('scene = "centrifuge"\nseeds = 2\n[grid]\n"state.body_force_g" = [1000.0, 6000.0]\n')

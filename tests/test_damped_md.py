@@ -9,11 +9,12 @@ import pytest
 
 import jamjax
 import jamjax.observables as obs
-from jamjax import _jam
-from jamjax._fire import FireState, damped_step
+from jamjax.minimize import FireState, damped_step
+from jamjax.protocols import schedule
+from jamjax.protocols.setup import problem_of, setup
 
 
-def test_damped_step_follows_the_damped_oscillator():
+def test_damped_step_follows_the_damped_oscillator(x64):
     """m x'' = −k x − γ x' (underdamped, ζ = 0.25): the integrator tracks the exact solution
     x(t) = e^{−ζωt}(cos ω_d t + ζω/ω_d sin ω_d t) to O(dt)."""
     m, k, gamma, dt, steps = 2.0, 3.0, 1.2247, 1e-3, 4000
@@ -36,13 +37,13 @@ def test_drag_is_built_only_for_the_damped_protocol():
     """A FIRE scene builds the same static problem (so the same compiled code) whatever the
     viscosity and density say; only damped_md sets the drag integrator, with γ̂ from Stokes."""
     base = jamjax.Scene.preset("bidisperse").updated({"particles.n": 128})
-    setup = _jam._setup(base, 0)
+    st = setup(base, 0)
     viscous = base.updated({"material.viscosity_Pa_s": 1.0, "material.density_kg_per_m3": 500.0})
-    assert _jam._problem(base, setup) == _jam._problem(viscous, setup)
-    assert _jam._problem(base, setup).integrator == "fire"
+    assert problem_of(base, st) == problem_of(viscous, st)
+    assert problem_of(base, st).integrator == "fire"
     # water, 1 µm oil droplets: γ̂ = 6πηR / √(ρ 4/3 π R³ σ) ≈ 2.9
-    g = _jam.md_drag(base, setup)
-    r = setup.units.length_um * 1e-6
+    g = schedule.md_drag(base, st.units.length_um)
+    r = st.units.length_um * 1e-6
     assert g == pytest.approx(6 * math.pi * 1e-3 * r / math.sqrt(1e3 * 4 / 3 * math.pi * r**3 * 9.8e-3))
     assert 2.5 < g < 3.3
 
@@ -62,5 +63,5 @@ def test_damped_md_reaches_a_static_packing_like_fires():
     assert np.max(obs.net_force_residual(md)) < 2e-8
     assert abs(obs.volume_fraction(md) - obs.volume_fraction(fire)) < 0.01
     legs = [h for h in md.history if h.get("status") == "strain leg"]
-    assert [h["volume_fraction"] for h in legs] == list(_jam.MD_CYCLE)
+    assert [h["volume_fraction"] for h in legs] == list(schedule.MD_CYCLE)
     assert obs.coordination(md) >= 5.5

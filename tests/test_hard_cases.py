@@ -16,8 +16,9 @@ import pytest
 
 import jamjax
 import jamjax.observables as obs
-from jamjax._energy import energy, forces_and_virial
-from jamjax._neighbors import PairSearch
+from jamjax.neighbors import device
+from jamjax.neighbors.lists import ListSpec
+from jamjax.physics import energy, forces_and_virial
 
 SIGMA = 9.8e-3
 
@@ -85,17 +86,17 @@ def test_extreme_polydispersity_converges_small_droplets_rattle(polydisperse_pac
     assert np.max(obs.net_force_residual(p)) < 1e-8  # no pair was missed by the lists
 
 
-def test_extreme_polydispersity_lists_equal_all_pairs(polydisperse_packing):
-    """At the final packing, the pruned per-pair list gives the forces of all N(N−1)/2 pairs."""
+def test_extreme_polydispersity_lists_equal_all_pairs(polydisperse_packing, x64):
+    """At the final packing, the pruned per-pair device list gives the forces of all
+    N(N−1)/2 pairs."""
     scene, p = polydisperse_packing
     s = jnp.asarray(p.positions / p.box)[None]
     box = jnp.asarray(p.box)[None]
     radii = jnp.asarray(p.radii)
-    search = PairSearch("cell_list", p.n, 3, 2 * float(p.radii.max()))
-    pl, _ = search.allocate(s, box, radii)
+    pl = device.allocate(ListSpec("cell_list", p.n, 3, 2 * float(p.radii.max())), s, box, radii)
     i, j = np.triu_indices(p.n, 1)
     exact = forces_and_virial(s[0], box[0], radii, 1.0, jnp.asarray(np.stack([i, j])))
-    listed = forces_and_virial(s[0], box[0], radii, 1.0, pl.idx[0])
+    listed = forces_and_virial(s[0], box[0], radii, 1.0, pl.inner[0])
     np.testing.assert_allclose(listed.force, exact.force, rtol=1e-12, atol=1e-14)
     np.testing.assert_allclose(listed.virial, exact.virial, rtol=1e-12)
     # and the jam on the dense path reaches the same kind of state
@@ -104,7 +105,7 @@ def test_extreme_polydispersity_lists_equal_all_pairs(polydisperse_packing):
     assert abs(obs.volume_fraction(q) - obs.volume_fraction(p)) < 0.02
 
 
-def test_gradients_on_a_packing_with_rattlers(polydisperse_packing):
+def test_gradients_on_a_packing_with_rattlers(polydisperse_packing, x64):
     _, p = polydisperse_packing
     assert obs.rattlers(p).any()
     s = jnp.asarray(p.positions / p.box)
@@ -164,7 +165,7 @@ def test_float32_works_where_it_resolves():
 # --------------------------------------------------------------------------- 6. degenerate
 
 
-def test_coincident_droplets_are_pushed_apart():
+def test_coincident_droplets_are_pushed_apart(x64):
     """Two droplets at the same point (no direction to push): they separate, and the packing
     converges."""
     rng = np.random.default_rng(0)
@@ -183,7 +184,7 @@ def test_coincident_droplets_are_pushed_apart():
     assert np.linalg.norm(((p.positions[0] - p.positions[1] + side / 2) % side) - side / 2) > 1.9
 
 
-def test_exact_touching_gives_zero_force_and_finite_gradients():
+def test_exact_touching_gives_zero_force_and_finite_gradients(x64):
     s = jnp.array([[0.1, 0.5, 0.5], [0.2, 0.5, 0.5]])  # 2.0 apart in a box of 20: δ = 0
     box, radii, pairs = jnp.full(3, 20.0), jnp.asarray(1.0), jnp.array([[0], [1]])
     res = forces_and_virial(s, box, radii, 1.25, pairs)
@@ -215,7 +216,7 @@ def test_same_scene_and_seed_give_the_same_packing_bit_for_bit():
 
 def test_interrupted_jam_leaves_nothing_and_the_next_run_completes(tmp_path):
     out = tmp_path / "res"
-    cmd = [sys.executable, "-m", "jamjax.cli", "jam", "bidisperse", "--out", str(out), "--quiet",
+    cmd = [sys.executable, "-m", "jamjax", "jam", "bidisperse", "--out", str(out), "--quiet",
            "--set", "particles.n=300", "--set", "state.pressure_Pa=1.0"]
     env = dict(os.environ, JAMJAX_CACHE_DIR="")
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)

@@ -10,9 +10,10 @@ import pytest
 
 import jamjax
 import jamjax.observables as obs
-from jamjax import _io, cli, inference
-from jamjax._energy import pair_force, pair_geometry
-from jamjax._implicit import adjoint_term, implicit_grad, stationary_point
+from jamjax import inference, io
+from jamjax.apps import cli
+from jamjax.grad import adjoint_term, implicit_grad, stationary_point
+from jamjax.physics import law, pair_force, pair_geometry
 
 ALPHA = 1.25
 
@@ -39,7 +40,7 @@ def mean_force(st, y, a):
 
 def volume_fraction(st, y, a):
     s, box = st.unpack(y)
-    return jnp.sum(4 / 3 * jnp.pi * st.radii**3) / jnp.prod(box)
+    return jnp.sum(law.sphere_volume(st.radii, 3)) / jnp.prod(box)
 
 
 def second_moment(st, y, a):
@@ -56,7 +57,7 @@ def mean_apparent_force(st, y, a):
 
 @pytest.mark.parametrize("observable", [mean_force, volume_fraction, second_moment,
                                         mean_apparent_force], ids=lambda f: f.__name__)
-def test_implicit_gradient_matches_central_differences(packing, observable):
+def test_implicit_gradient_matches_central_differences(packing, observable, x64):
     """dO/dα through the minimum (positions and box) against relaxing at α ± h from the same
     packing, evaluated on the same contact network; within 2 % (it is ~1e-6 in practice)."""
     scene, p = packing
@@ -76,7 +77,7 @@ def test_implicit_gradient_matches_central_differences(packing, observable):
     assert float(grad) == pytest.approx(fd, rel=0.02, abs=1e-6 * abs(float(value)))
 
 
-def test_singular_hessian_gives_finite_gradients_with_rattlers(packing):
+def test_singular_hessian_gives_finite_gradients_with_rattlers(packing, x64):
     """Translations and rattlers make H singular; the projected, shifted solve stays finite,
     also for a right-hand side that has components along those modes."""
     _, p = packing
@@ -110,7 +111,7 @@ def synthetic(alpha_true, tmp_path, n=64, seeds=range(100, 104)):
     paths = []
     for k, q in enumerate(ens):
         paths.append(tmp_path / f"contacts{k}.npz")
-        _io.write_contacts(q, paths[-1])
+        io.write_contacts(q, paths[-1])
     return scene, paths
 
 

@@ -106,7 +106,7 @@ def test_step_cap_is_reported_not_hidden(small_jammed):
 
 
 def test_morton_order_is_a_local_permutation():
-    from jamjax._driver import morton_order
+    from jamjax.neighbors.cells import morton_order
 
     rng = np.random.default_rng(0)
     s = rng.random((4000, 3))
@@ -120,38 +120,45 @@ def test_morton_order_is_a_local_permutation():
     assert np.all(morton_order(s[:, :2])[:5] == morton_order(s[:, :2])[:5])    # 2D, deterministic
 
 
-def test_spatial_sort_returns_the_callers_order(monkeypatch):
-    """A large replica is minimised with its droplets relabelled in Morton order; the result
-    comes back in the caller's order: 400 steps of the same protocol with and without the
-    relabelling (forced on at N = 128) give the same positions to 1e-8 (sums round otherwise)."""
-    from jamjax import _driver
+def test_spatial_sort_returns_the_callers_order():
+    """A large replica is minimised with its droplets relabelled in Morton order (the numba
+    engine); the result comes back in the caller's order: 400 steps of the same protocol with
+    and without the relabelling (forced on at N = 128) give the same positions to 1e-8 (sums
+    round otherwise)."""
+    from jamjax.backends.numba import NumbaEngine
+    from jamjax.protocols import schedule
+    from jamjax.protocols.driver import minimise
+    from jamjax.protocols.setup import problem_of, setup
 
     scene = jamjax.Scene.preset("bidisperse").updated({"particles.n": 128, "run.pairs": "cell_list",
                                                        "run.max_steps": 400})
-    ref = jamjax.jam(scene, 0, progress=False)
-    monkeypatch.setattr(_driver, "SORT_MIN_N", 0)
-    got = jamjax.jam(scene, 0, progress=False)
-    assert got.steps == ref.steps == 400
-    np.testing.assert_allclose(got.radii, ref.radii)
-    d = np.mod(got.positions - ref.positions + 0.5 * ref.box, ref.box) - 0.5 * ref.box
-    np.testing.assert_allclose(d, 0.0, atol=1e-8 * float(np.max(ref.box)))
+    st = setup(scene, 0)
+    problem = problem_of(scene, st)
+    sched = [schedule.schedule_of(scene, st.units.reduced_pressure(10.0))]
+    out = [minimise(NumbaEngine(problem, sort_min_n=k), sched, st.s0[None], st.box0[None],
+                    st.radii, np.float64, label="t", progress=False) for k in (10**9, 0)]
+    ref, got = out
+    assert list(got.steps) == list(ref.steps) == [400]
+    d = np.mod(got.s - ref.s + 0.5, 1.0) - 0.5
+    np.testing.assert_allclose(d * ref.box[:, None, :], 0.0, atol=1e-8 * float(np.max(ref.box)))
     np.testing.assert_allclose(got.box, ref.box, rtol=1e-10)
 
 
 @pytest.mark.parametrize("seed", [0, 2**40 + 3, "key"])
 def test_random_start_is_the_eager_draw(seed):
-    """The start is drawn in one compiled call (``_jam._random_start``); its numbers are
-    exactly those of eager PRNGKey, split and uniform, for an integer seed and for a key."""
+    """The start is drawn in one compiled call (``jamjax.random_start``); its numbers are
+    exactly those of eager PRNGKey, split and uniform (in x64), for an integer seed and a key."""
     import jax
     import jax.numpy as jnp
 
-    from jamjax._jam import _random_start
+    from jamjax.protocols.setup import random_start
 
     scene = jamjax.load_scene("bidisperse", jamjax.parse_overrides(["particles.n=40"]))
-    key = jax.random.PRNGKey(7 if seed == "key" else seed)
-    k_radii, k_pos = jax.random.split(key)
-    expected = np.asarray(jax.random.uniform(k_pos, (40, 3), dtype=jnp.float64))
-    kr, s, got_seed = _random_start(key if seed == "key" else seed, scene)
+    with jax.enable_x64(True):
+        key = jax.random.PRNGKey(7 if seed == "key" else seed)
+        k_radii, k_pos = jax.random.split(key)
+        expected = np.asarray(jax.random.uniform(k_pos, (40, 3), dtype=jnp.float64))
+    kr, s, got_seed = random_start(scene, key if seed == "key" else seed)
     assert got_seed == (None if seed == "key" else seed)
     np.testing.assert_array_equal(np.asarray(s), expected)
     np.testing.assert_array_equal(np.asarray(kr), np.asarray(k_radii))

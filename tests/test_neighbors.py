@@ -1,4 +1,5 @@
-"""Pair lists: complete after box changes, reallocated on overflow, equal to all pairs."""
+"""Pair lists on the device (the JAX backend's, jax-md): equal to all pairs, complete after box
+changes, rebuilt or reallocated when they must be; and compressions that keep every contact."""
 
 import jax
 import jax.numpy as jnp
@@ -7,29 +8,37 @@ import pytest
 
 import jamjax
 import jamjax.observables as obs
-from jamjax._energy import forces_and_virial
-from jamjax._neighbors import ERROR_CAPACITY, ERROR_JAXMD, PairSearch
+from jamjax.neighbors import device
+from jamjax.neighbors.lists import ERROR_INNER, ERROR_OUTER, ListSpec, list_margin
+from jamjax.physics import forces_and_virial
 
+pytestmark = pytest.mark.usefixtures("x64")
 N = 400
+SPEC = ListSpec("cell_list", N, 3, 2.1)
 
 
 @pytest.fixture(scope="module")
 def system():
-    key = jax.random.PRNGKey(3)
-    radii = jnp.where(jnp.arange(N) % 2 == 0, 1.05, 0.95)
-    side = float((jnp.sum(4 / 3 * jnp.pi * radii**3) / 0.45) ** (1 / 3))
-    s = jax.random.uniform(key, (1, N, 3))
-    box = jnp.full((1, 3), side)
-    return s, box, radii
+    """400 bidisperse droplets at φ = 0.45 (NumPy float64; each test runs in x64)."""
+    rng = np.random.default_rng(3)
+    radii = np.where(np.arange(N) % 2 == 0, 1.05, 0.95)
+    side = float((np.sum(4 / 3 * np.pi * radii**3) / 0.45) ** (1 / 3))
+    return rng.random((1, N, 3)), np.full((1, 3), side), radii
+
+
+def one(pl):
+    return jax.tree_util.tree_map(lambda x: x[0], pl)
 
 
 def all_pairs_forces(s, box, radii):
     i, j = np.triu_indices(N, 1)
-    return forces_and_virial(s, box, radii, 1.0, jnp.asarray(np.stack([i, j])))
+    return forces_and_virial(jnp.asarray(s), jnp.asarray(box), jnp.asarray(radii), 1.0,
+                             jnp.asarray(np.stack([i, j])))
 
 
 def list_forces(s, box, radii, pl):
-    return forces_and_virial(s, box, radii, 1.0, pl.idx[0])
+    return forces_and_virial(jnp.asarray(s), jnp.asarray(box), jnp.asarray(radii), 1.0,
+                             pl.inner[0])
 
 
 def assert_same(a, b):
@@ -38,120 +47,87 @@ def assert_same(a, b):
     assert int(a.n_contacts) == int(b.n_contacts)
 
 
+def allocate(s, box, radii, **kw):
+    return device.allocate(SPEC, jnp.asarray(s), jnp.asarray(box), jnp.asarray(radii), **kw)
+
+
 def test_list_equals_all_pairs(system):
     s, box, radii = system
-    search = PairSearch("cell_list", N, 3, 2.1)
-    pl, _ = search.allocate(s, box, radii)
-    assert int(pl.error[0]) == 0
+    pl = allocate(s, box, radii)
+    assert int(pl.error[0]) == 0 and int(pl.count[0]) > N
     assert_same(list_forces(s[0], box[0], radii, pl), all_pairs_forces(s[0], box[0], radii))
 
 
-def test_host_outer_list_gives_jaxmds_inner_list(system):
-    """The k-d tree outer build (default) and jax-md's build prune to the same inner pairs, in
-    an orthorhombic box after the droplets moved, for each replica of a batch of two."""
-    import dataclasses
-
-    s, box, radii = system
-    s2 = jnp.concatenate([s, jnp.mod(s[::-1] + 0.013, 1.0)])
-    box2 = jnp.concatenate([box, box * jnp.asarray([[0.97, 1.02, 1.0]])])
-    host = PairSearch("cell_list", N, 3, 2.1)
-    device = dataclasses.replace(host, host_outer=False)
-    pl, cap = host.allocate(s2, box2, radii)
-    pl_d, _ = device.allocate(s2, box2, radii, capacity=cap)
-    # the host list holds the pairs in range, jax-md's those of its inflated cutoff
-    assert pl.nbrs.idx.shape[-1] < pl_d.nbrs.idx.shape[-1]
-    moved = jnp.mod(s2 + 0.004 * jax.random.normal(jax.random.PRNGKey(1), s2.shape), 1.0)
-    a = host.rebuild_lists(moved, box2 * 0.99, radii, pl)
-    b = device.rebuild_lists(moved, box2 * 0.99, radii, pl_d)
-    assert not np.any(np.asarray(a.error)) and not np.any(np.asarray(b.error))
-    for r in range(2):
-        ia, ib = np.asarray(a.idx[r]), np.asarray(b.idx[r])
-        pairs = lambda x: set(map(tuple, x[:, x[0] < N].T.tolist()))  # noqa: E731
-        assert pairs(ia) == pairs(ib) and len(pairs(ia)) > N
-    assert_same(list_forces(moved[1], box2[1] * 0.99, radii, jax.tree_util.tree_map(lambda x: x[1:], a)),
-                all_pairs_forces(moved[1], box2[1] * 0.99, radii))
+def test_the_margin_accounts_for_motion_and_a_shrinking_box():
+    """``list_margin``: the skin, less twice the largest displacement, less what a shrink of
+    the box can bring into range (c_max (1 − ρ)); a growing box adds nothing."""
+    assert list_margin(0.0, 1.0, 0.2, 2.1) == pytest.approx(0.2)
+    assert list_margin(0.05, 1.0, 0.2, 2.1) == pytest.approx(0.1)
+    assert list_margin(0.0, 0.97, 0.2, 2.1) == pytest.approx(0.2 * 0.97 - 2.1 * 0.03)
+    assert list_margin(0.0, 1.05, 0.2, 2.1) == pytest.approx(0.2 * 1.05)
 
 
 def test_small_box_change_keeps_the_list_complete(system):
-    """A 3 % shrink stays inside the margin: no rebuild is needed and none is asked for."""
+    """A 3 % shrink stays inside the inner list's margin (and the forces are exact); 10 % does
+    not, but the outer list still holds every pair the inner one needs."""
     s, box, radii = system
-    search = PairSearch("cell_list", N, 3, 2.1)
-    pl, _ = search.allocate(s, box, radii)
-    small = box * 0.97
-    assert bool(search.is_complete(s[0], small[0], jax.tree_util.tree_map(lambda x: x[0], pl)))
-    assert_same(list_forces(s[0], small[0], radii, pl), all_pairs_forces(s[0], small[0], radii))
-
-
-@pytest.mark.parametrize("shrink", [0.9, 0.7])
-def test_box_shrink_is_detected_and_the_list_rebuilt_on_the_host(system, shrink):
-    """The default outer build (host k-d tree): after a box shrink the margin test flags the
-    list; a rebuild, or a reallocation when the denser box holds more pairs than the outer
-    list (ERROR_JAXMD), makes it equal to all pairs again."""
-    s, box, radii = system
-    search = PairSearch("cell_list", N, 3, 2.1)
-    pl, _ = search.allocate(s, box, radii)
-    small = box * shrink
-    exact = all_pairs_forces(s[0], small[0], radii)
-    assert not bool(search.is_complete(s[0], small[0], jax.tree_util.tree_map(lambda x: x[0], pl)))
-    pl = search.rebuild_lists(s, small, radii, pl)
-    if shrink == 0.7:
-        assert int(pl.error[0]) & ERROR_JAXMD        # (1/0.7)³ ≈ 2.9x the pairs in range
-        pl, _ = search.allocate(s, small, radii)
-    assert int(pl.error[0]) == 0
-    assert bool(search.is_complete(s[0], small[0], jax.tree_util.tree_map(lambda x: x[0], pl)))
-    assert_same(list_forces(s[0], small[0], radii, pl), exact)
+    pl = one(allocate(s, box, radii))
+    s0 = jnp.asarray(s[0])
+    small = box[0] * 0.97
+    assert bool(device.is_complete(SPEC, s0, jnp.asarray(small), pl))
+    assert_same(forces_and_virial(s0, jnp.asarray(small), jnp.asarray(radii), 1.0, pl.inner),
+                all_pairs_forces(s[0], small, radii))
+    assert not bool(device.is_complete(SPEC, s0, jnp.asarray(box[0] * 0.9), pl))
+    assert bool(device.outer_valid(SPEC, s0, jnp.asarray(box[0] * 0.97), pl))
 
 
 @pytest.mark.parametrize("shrink", [0.9, 0.7])
 def test_box_shrink_is_detected_and_the_list_rebuilt(system, shrink):
-    """jax-md's outer build (``host_outer = False``): a box shrink with no droplet motion: the
-    margin test flags the list (jax-md's own trigger would not), a rebuild (or, past the cell
-    grid's headroom, a reallocation) makes it equal to all pairs again."""
-    import dataclasses
-
+    """A box shrink with no droplet motion (which jax-md's displacement trigger would not see):
+    the margin flags the list; a rebuild, or — past the cell grid's headroom, or when the
+    denser box holds more pairs than the outer list — a reallocation, makes it equal to all
+    pairs again."""
     s, box, radii = system
-    search = dataclasses.replace(PairSearch("cell_list", N, 3, 2.1), host_outer=False)
-    pl, _ = search.allocate(s, box, radii)
-    small = box * shrink
-    before = list_forces(s[0], small[0], radii, pl)
-    exact = all_pairs_forces(s[0], small[0], radii)
+    pl = one(allocate(s, box, radii))
+    small = jnp.asarray(box[0] * shrink)
+    s0 = jnp.asarray(s[0])
+    exact = all_pairs_forces(s[0], small, radii)
     if shrink == 0.7:
-        assert int(before.n_contacts) < int(exact.n_contacts)  # the stale list misses contacts
-    assert not bool(search.is_complete(s[0], small[0], jax.tree_util.tree_map(lambda x: x[0], pl)))
-    one = jax.tree_util.tree_map(lambda x: x[0], pl)
-    one = search.rebuild_outer(s[0], small[0], one)
-    if shrink < search.headroom:
-        # jax-md's cells are now too fine: flagged, and the caller must reallocate
-        assert int(one.error) & ERROR_JAXMD
-        pl, _ = search.allocate(s, small, radii)
-        one = jax.tree_util.tree_map(lambda x: x[0], pl)
+        stale = forces_and_virial(s0, small, jnp.asarray(radii), 1.0, pl.inner)
+        assert int(stale.n_contacts) < int(exact.n_contacts)   # the stale list misses contacts
+    assert not bool(device.is_complete(SPEC, s0, small, pl))
+    # 10 %: the outer list still holds every pair in reach; 30 %: it must be rebuilt
+    assert bool(device.outer_valid(SPEC, s0, small, pl)) == (shrink == 0.9)
+    pl = device.rebuild_outer(SPEC, s0, small, pl)
+    if shrink < SPEC.headroom:
+        assert int(pl.error) & ERROR_OUTER      # jax-md's cells are too fine now: reallocate
+        pl = one(allocate(s, small[None], radii))
     else:
-        assert int(one.error) == 0
-        one = search.prune(s[0], small[0], radii, one)
-        assert int(one.error) == 0
-    assert bool(search.is_complete(s[0], small[0], one))
-    assert_same(forces_and_virial(s[0], small[0], radii, 1.0, one.idx), exact)
+        pl = device.prune(SPEC, s0, small, jnp.asarray(radii), pl)
+        assert int(pl.error) == 0
+    assert bool(device.is_complete(SPEC, s0, small, pl))
+    assert_same(forces_and_virial(s0, small, jnp.asarray(radii), 1.0, pl.inner), exact)
 
 
 def test_capacity_overflow_is_flagged_then_reallocated(system):
     s, box, radii = system
-    search = PairSearch("cell_list", N, 3, 2.1)
-    pl, cap = search.allocate(s, box, radii)
-    tiny = jax.tree_util.tree_map(lambda x: x[0], pl)._replace(idx=pl.idx[0][:, :64])
-    tiny = search.prune(s[0], box[0], radii, tiny)
-    assert int(tiny.error) & ERROR_CAPACITY
-    pl2, cap2 = search.allocate(s, box, radii, capacity=64)  # asks for too little: grows
-    assert cap2 > 64 and int(pl2.error[0]) == 0
+    pl = one(allocate(s, box, radii))
+    tiny = device.prune(SPEC, jnp.asarray(s[0]), jnp.asarray(box[0]), jnp.asarray(radii),
+                        pl._replace(inner=pl.inner[:, :64]))
+    assert int(tiny.error) & ERROR_INNER
+    pl2 = allocate(s, box, radii, capacity=64)         # asks for too little: grows
+    assert pl2.inner.shape[-1] > 64 and int(pl2.error[0]) == 0
     assert_same(list_forces(s[0], box[0], radii, pl2), all_pairs_forces(s[0], box[0], radii))
 
 
-def test_compression_from_a_dilute_start_keeps_every_contact():
-    """Fixed pressure from φ0 = 0.3: the box shrinks by more than 30 % while the cell list is
-    in use. The packing's contacts are then recomputed independently (a periodic k-d tree):
-    if the minimiser had missed a pair, the forces would not balance."""
+@pytest.mark.parametrize("backend", ["jax", "numba"])
+def test_compression_from_a_dilute_start_keeps_every_contact(backend):
+    """Fixed pressure from φ0 = 0.3: the box shrinks by more than 30 % while the lists are in
+    use. The packing's contacts are then found independently (the host cell list): if the
+    minimiser had missed a pair, the forces would not balance."""
     s = jamjax.Scene.preset("bidisperse").updated({
         "particles.n": N, "state.pressure_Pa": 100.0, "run.pairs": "cell_list",
-        "run.initial_volume_fraction": 0.3, "run.tolerance": 1e-9})
+        "run.initial_volume_fraction": 0.3, "run.tolerance": 1e-9, "run.backend": backend})
     p = jamjax.jam(s, progress=False)
     assert p.converged, p.status
     L0 = (np.sum(4 / 3 * np.pi * p.radii**3) / 0.3) ** (1 / 3)

@@ -1,4 +1,5 @@
-"""Sweeps: grid × seeds, vmapped batches, resumable after SIGKILL, failures recorded, Dask."""
+"""Sweeps: grid × seeds, batched as ensembles, resumable after SIGKILL, failures recorded,
+Dask."""
 
 import csv
 import os
@@ -9,8 +10,9 @@ import time
 
 import pytest
 
-from jamjax import SceneError, cli
-from jamjax._sweep import load_sweep, plan, run_sweep
+from jamjax import SceneError
+from jamjax.apps import cli
+from jamjax.apps.sweep import load_sweep, plan, run_sweep
 
 SWEEP = """
 scene = "bidisperse"
@@ -75,7 +77,7 @@ def test_grid_times_seeds_in_batches(reference, sweep_file):
 
 def test_sigkill_then_restart_equals_an_uninterrupted_run(reference, sweep_file, tmp_path):
     out = tmp_path / "out"
-    cmd = [sys.executable, "-m", "jamjax.cli", "sweep", str(sweep_file), "--out", str(out), "--quiet"]
+    cmd = [sys.executable, "-m", "jamjax", "sweep", str(sweep_file), "--out", str(out), "--quiet"]
     proc = subprocess.Popen(cmd, env=env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.time() + 120
     while time.time() < deadline and proc.poll() is None:

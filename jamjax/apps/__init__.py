@@ -1,0 +1,2 @@
+"""Applications: the command line (``cli``) and sweeps (``sweep``); the only modules that read
+argv or the environment."""

@@ -1,0 +1,249 @@
+"""Command line: ``jamjax jam SCENE [--out DIR] [--set section.key=value ...]``,
+``jamjax sweep SWEEP.toml --out DIR``, ``jamjax fit-alpha OBSERVED --scene SCENE --out DIR`` and
+``jamjax --version``.
+
+With ``apps.sweep``, the only module that reads argv or the environment (``JAMJAX_CACHE_DIR``,
+``XDG_CACHE_HOME``; README lists them). Errors in the input are printed as one line
+(``jamjax: error: ...``) with exit status 2; a run that does not converge exits 1.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+import warnings
+from pathlib import Path
+
+__all__ = ["main"]
+
+
+def _compilation_cache() -> None:
+    """Keep compiled minimisers between runs (JAX's persistent cache): a repeated or similar
+    run skips most of its compile time. ``JAMJAX_CACHE_DIR`` overrides the location; set it to
+    an empty string to turn the cache off."""
+    path = os.environ.get("JAMJAX_CACHE_DIR")
+    if path is None:
+        base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+        path = os.path.join(base, "jamjax", "jax")
+    if not path:
+        return
+    import jax
+
+    try:
+        os.makedirs(path, exist_ok=True)
+    except OSError:
+        return
+    jax.config.update("jax_compilation_cache_dir", path)
+    # every compiled function, however quick to compile: a run makes ~50 small ones (eager
+    # array ops, list pruning, residuals) that together cost ~2.5 s to recompile
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+
+
+def _parser() -> argparse.ArgumentParser:
+    from importlib.metadata import version
+
+    ap = argparse.ArgumentParser(prog="jamjax", description=__doc__.splitlines()[0])
+    ap.add_argument("--version", action="version", version=f"jamjax {version('jamjax')}")
+    sub = ap.add_subparsers(dest="command", required=True)
+    jam = sub.add_parser("jam", help="jam one packing of a scene and write its results")
+    jam.add_argument("scene", help="preset name (bidisperse, polydisperse, experiment, "
+                                   "monodisperse) or a scene TOML file")
+    jam.add_argument("--out", type=Path, default=None,
+                     help="results directory (default: jamjax-out/<scene>)")
+    jam.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                     help="override a scene key, e.g. --set particles.n=500 (repeatable)")
+    jam.add_argument("--force", action="store_true",
+                     help="replace an output directory that holds a different run")
+    jam.add_argument("--quiet", action="store_true", help="no progress line")
+    fa = sub.add_parser("fit-alpha", help="infer the force-law exponent from observed contacts")
+    fa.add_argument("observed", nargs="+", type=Path,
+                    help="contacts.npz file(s) (pooled): force [N], area [um^2], reduced_radius")
+    fa.add_argument("--scene", required=True,
+                    help="scene giving the pressure, size distribution and sigma; its "
+                         "material.alpha is the starting guess")
+    fa.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    fa.add_argument("--observe", choices=["areas", "forces"], default="areas",
+                    help="what the observations are (default: areas, what an experiment measures)")
+    fa.add_argument("--replicas", type=int, default=4, help="simulated packings (default 4)")
+    fa.add_argument("--out", type=Path, required=True, help="results directory")
+    fa.add_argument("--scan", type=int, default=9, help="alpha values in the loss scan (0: none)")
+    fa.add_argument("--force", action="store_true")
+    fa.add_argument("--quiet", action="store_true")
+    sw = sub.add_parser("sweep", help="run a grid of scene keys x seeds (resumable)")
+    sw.add_argument("sweep", type=Path, help="sweep TOML file")
+    sw.add_argument("--out", type=Path, required=True, help="results directory")
+    sw.add_argument("--workers", type=int, default=1,
+                    help="local worker processes, one core each (default 1)")
+    where = sw.add_mutually_exclusive_group()
+    where.add_argument("--scheduler", metavar="ADDRESS",
+                       help="submit batches to this Dask scheduler (workers must see --out)")
+    where.add_argument("--dask", action="store_true",
+                       help="start a local Dask cluster with --workers processes")
+    sw.add_argument("--force", action="store_true", help="replace a directory holding another sweep")
+    sw.add_argument("--quiet", action="store_true", help="no progress bar")
+    return ap
+
+
+def _error(msg: str, code: int = 2) -> int:
+    print(f"jamjax: error: {msg}", file=sys.stderr)
+    return code
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    if args.command == "sweep":
+        return _sweep(args)
+    if args.command == "fit-alpha":
+        return _fit_alpha(args)
+    t_start = time.perf_counter()
+    import jamjax
+    from jamjax import io
+
+    _compilation_cache()
+    try:
+        overrides = jamjax.parse_overrides(args.overrides)
+        scene = jamjax.load_scene(args.scene, overrides)
+    except jamjax.SceneError as err:
+        return _error(str(err))
+    out = args.out or Path("jamjax-out") / scene.name
+    marker = {"scene_spec": io.to_json(scene.to_dict())}
+    _agg()
+    try:
+        with io.atomic_directory(out, force=args.force, same_run=marker) as tmp, \
+                warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            packing = jamjax.jam(scene, progress=not args.quiet)
+            data = io.write_results(packing, tmp, extra=lambda: {
+                "process_wall_s": time.perf_counter() - t_start,
+                "warnings": [str(w.message) for w in caught]})
+    except jamjax.SceneError as err:
+        return _error(str(err))
+    except (io.ResultsExist, PermissionError, NotADirectoryError) as err:
+        return _error(str(err))
+    except OSError as err:
+        return _error(f"{out}: {err.strerror or err}")
+    for w in caught:
+        print(f"jamjax: warning: {w.message}", file=sys.stderr)
+    if scene.column:
+        col = data["column"]
+        hyd = col["hydrostatic"].get("max_deviation")
+        slab = col["slab"]
+        slab_text = (f"slab at {slab['pressure_Pa']:g} Pa ({slab['depth_um']:.0f} µm deep): phi = "
+                     f"{slab['phi']:.4f}, Z = {slab['Z']:.3f}, n = {slab['fit_n']:.3f} ± "
+                     f"{slab['fit_n_err']:.3f}" if "fit_n" in slab else slab.get("error", ""))
+        print(f"{out}: {'converged' if data['converged'] else data['status']} in {data['steps']} "
+              f"steps, {data['wall_s']:.1f} s; column {col['surface_height_um']:.0f} µm high, "
+              f"phi = {data['phi']:.4f}, bottom pressure {data['pressure_Pa']:.4g} Pa, hydrostatic "
+              f"check {'-' if hyd is None else f'{hyd:.2%}'}; {slab_text}")
+        return 0 if data["converged"] else 1
+    print(f"{out}: {'converged' if data['converged'] else data['status']} in {data['steps']} steps, "
+          f"{data['wall_s']:.1f} s ({data['backend']}); phi = {data['phi']:.4f}, "
+          f"Z = {data['Z_no_rattlers']:.3f} (no rattlers), P = {data['pressure_Pa']:.4g} Pa, "
+          f"n = {data['fit_n']:.3f} ± {data['fit_n_err']:.3f}")
+    return 0 if data["converged"] else 1
+
+
+def _agg() -> None:
+    """The CLI draws into files only: matplotlib's Agg backend (set before pyplot loads)."""
+    os.environ.setdefault("MPLBACKEND", "Agg")
+
+
+def _fit_alpha(args) -> int:
+    _agg()
+    import json
+
+    import numpy as np
+
+    import jamjax
+    from jamjax import inference, io
+    from jamjax.io import plots
+
+    _compilation_cache()
+    if args.replicas < 1:
+        return _error(f"--replicas = {args.replicas}: must be >= 1")
+    try:
+        scene = jamjax.load_scene(args.scene, jamjax.parse_overrides(args.overrides))
+        observed = inference.load_observed(args.observed)
+        say = (lambda m: None) if args.quiet else (lambda m: print(m, file=sys.stderr))
+        with io.atomic_directory(args.out, force=args.force) as tmp:
+            fit = inference.fit_alpha(observed, scene, observation=args.observe,
+                                      replicas=args.replicas, log=say)
+            data = fit.to_json()
+            scan = None
+            if args.scan:
+                lo, hi = max(0.3, fit.alpha - 0.4), fit.alpha + 0.4
+                alphas = np.linspace(lo, hi, args.scan)
+                say(f"loss scan over alpha in [{lo:.2f}, {hi:.2f}]")
+                scan = {"alpha": alphas.tolist(),
+                        "loss": inference.loss_scan(fit.packings, observed, scene, alphas)}
+                data["scan"] = scan
+            data.update(scene=scene.to_dict(), observed=[str(p) for p in args.observed],
+                        replicas=args.replicas, n_observed=int(observed.values(
+                            args.observe, scene.material.interfacial_tension_N_per_m).size))
+            with io.atomic_write(tmp / "fit.json", "w") as fh:
+                json.dump(io.to_json(data), fh, indent=2)
+            plots.plot_fit(fit, observed.values(args.observe, scene.material.interfacial_tension_N_per_m),
+                           inference.simulated_values(fit.packings, args.observe), scan,
+                           path_prefix=str(tmp) + "/")
+    except jamjax.SceneError as err:
+        return _error(str(err))
+    except (io.ResultsExist, PermissionError, NotADirectoryError) as err:
+        return _error(str(err))
+    except OSError as err:
+        return _error(f"{args.out}: {err.strerror or err}")
+    print(f"{args.out}: {inference.summary_line(fit)}")
+    return 0 if fit.converged else 1
+
+
+def _sweep(args) -> int:
+    if args.workers < 1:
+        return _error(f"--workers = {args.workers}: must be >= 1")
+    import jamjax
+    from jamjax import io
+    from jamjax.apps import sweep
+
+    _compilation_cache()
+    try:
+        spec = sweep.load_sweep(args.sweep)
+    except jamjax.SceneError as err:
+        return _error(str(err))
+    client = cluster = None
+    try:
+        if args.scheduler or args.dask:
+            try:
+                from distributed import Client, LocalCluster
+            except ImportError:
+                return _error("--scheduler/--dask need dask.distributed "
+                              "(pip install 'jamjax[dask]')")
+            if args.scheduler:
+                client = Client(args.scheduler)
+            else:
+                cluster = LocalCluster(n_workers=args.workers, threads_per_worker=1,
+                                       processes=True, dashboard_address=None)
+                client = Client(cluster)
+        rows = sweep.run_sweep(spec, args.out, force=args.force, workers=args.workers,
+                               client=client, progress=not args.quiet,
+                               on_error=lambda m: print(f"jamjax: warning: {m}", file=sys.stderr))
+    except (io.ResultsExist, PermissionError, NotADirectoryError) as err:
+        return _error(str(err))
+    except OSError as err:
+        return _error(f"{args.out}: {err.strerror or err}")
+    finally:
+        if client is not None:
+            client.close()
+        if cluster is not None:
+            cluster.close()
+    ok = sum(1 for r in rows if r.get("converged"))
+    print(f"{args.out}: {ok}/{len(rows)} packings converged; table in {args.out / 'results.csv'}")
+    return 0 if ok == len(rows) else 1
+
+
+def run(argv: list[str] | None = None) -> None:
+    """The ``jamjax`` command: ``main``, then exit with its status."""
+    sys.exit(main(sys.argv[1:] if argv is None else argv))
+
+
+if __name__ == "__main__":
+    run()

@@ -1,0 +1,439 @@
+"""The numba engine's compiled kernels: contact forces, FIRE's inner loop, inner-list pruning.
+
+Plain ``numba.njit`` functions on NumPy arrays (float64 positions, int32 pair lists), called by
+``jamjax.backends.numba`` from the Python stage loop; numba's on-disk cache keeps their machine
+code between processes (``NUMBA_CACHE_DIR`` moves it). The contact law, the walls, the body
+force and the box term are ``jamjax.physics.law``'s functions, compiled in; FIRE, its step
+limits and its convergence test are those of ``jamjax.minimize`` and the JAX backend, written
+as loops over the droplets (tests/test_backends.py holds the two to the same trajectory).
+
+numba's cache is keyed by this file: after editing ``physics/law.py``, ``minimize/problem.py``
+or ``neighbors/lists.py`` in a development checkout, touch this file (or clear its
+``__pycache__``) so that the kernels are compiled anew.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from ..minimize import problem as _problem
+from ..neighbors import lists as _lists
+from ..physics import law
+
+__all__ = ["pair_forces", "column_terms", "fire_run", "refresh", "prune", "max_displacement"]
+
+_jit = numba.njit(inline="always", cache=True, error_model="numpy")
+_overlap_force = _jit(law.overlap_force)
+_princen_force = _jit(law.princen_force)
+_overlap_energy = _jit(law.overlap_energy)
+_wall_overlaps = _jit(law.wall_overlaps)
+_wall_energy = _jit(law.wall_energy)
+_buoyant_weight = _jit(law.buoyant_weight)
+_sphere_volume = _jit(law.sphere_volume)
+_box_force = _jit(law.box_force)
+_virial_pressure = _jit(law.virial_pressure)
+_box_mass = _jit(_problem.box_mass)
+_list_margin = _jit(_lists.list_margin)
+
+
+# indices of the float parameters (``prm``) and of the integer ones (``iprm``)
+(P_PRESSURE, P_ALPHA, P_TOL, P_DT_MAX, P_FORCE_TOL, P_PRESSURE_TOL, P_SKIN, P_CONTACT_MAX,
+ P_BOX_MASS, P_MAX_STEP, P_MAX_BOX_STEP, P_F_INC, P_F_DEC, P_A_START, P_F_A, P_DT_MIN_FRACTION,
+ P_UNJAMMED, P_HEIGHT, P_BOND, N_FLOAT) = range(20)
+I_MAX_STEPS, I_BUDGET, I_UNIT, I_DENSE, I_N_DELAY, I_N_BOX, I_COLUMN, N_INT = range(8)
+# fs (float state): dt, a, then the Aux of the last force evaluation
+F_DT, F_A, F_PRESSURE, F_MEAN, F_MAX, F_ENERGY, F_NC = range(7)
+# st (int state): n_pos, step, status, steps taken in the last call, list complete
+S_NPOS, S_STEP, S_STATUS, S_TAKEN, S_COMPLETE = range(5)
+RUNNING, CONVERGED, DIVERGED, STEP_CAP = (int(_problem.Status.RUNNING), int(_problem.Status.CONVERGED),
+                                          int(_problem.Status.DIVERGED), int(_problem.Status.STEP_CAP))
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def pair_forces(s, box, radii, alpha, unit, pairs, force, stats):
+    """Contact forces of the listed pairs (``physics.pairs.forces_and_virial``): ``force``
+    (N, d) is overwritten; ``stats`` = (W_00 … W_dd, U, Σ f, contacts). ``radii`` has one entry
+    (equal droplets) or N; ``unit``: α = 1, Princen's law without the power. Empty slots
+    (an index ≥ N), self pairs and non-touching pairs are skipped; two droplets at the same
+    point are pushed apart along +x."""
+    n, dim = s.shape
+    equal = radii.size == 1
+    force[:, :] = 0.0
+    u = 0.0
+    fsum = 0.0
+    nc = 0
+    v0 = 0.0
+    v1 = 0.0
+    v2 = 0.0
+    for k in range(pairs.shape[1]):
+        i = pairs[0, k]
+        j = pairs[1, k]
+        if i >= n or j >= n or i == j or i < 0 or j < 0:
+            continue
+        x0 = s[i, 0] - s[j, 0]
+        x0 = (x0 - np.rint(x0)) * box[0]
+        x1 = s[i, 1] - s[j, 1]
+        x1 = (x1 - np.rint(x1)) * box[1]
+        r2 = x0 * x0 + x1 * x1
+        x2 = 0.0
+        if dim == 3:
+            x2 = s[i, 2] - s[j, 2]
+            x2 = (x2 - np.rint(x2)) * box[2]
+            r2 += x2 * x2
+        if equal:
+            rt = radii[0]
+            contact = 2.0 * rt
+        else:
+            contact = radii[i] + radii[j]
+            rt = 2.0 * radii[i] * radii[j] / contact
+        if not r2 < contact * contact:
+            continue
+        r = math.sqrt(r2)
+        delta = contact - r
+        f = _princen_force(delta) if unit else _overlap_force(delta, rt, alpha)
+        if not f > 0.0:
+            continue
+        nc += 1
+        fsum += f
+        u += _overlap_energy(f, delta, alpha)
+        if r > 0.0:
+            g = f / r
+            f0 = g * x0
+            f1 = g * x1
+            force[i, 0] += f0
+            force[j, 0] -= f0
+            force[i, 1] += f1
+            force[j, 1] -= f1
+            v0 += f0 * x0
+            v1 += f1 * x1
+            if dim == 3:
+                f2 = g * x2
+                force[i, 2] += f2
+                force[j, 2] -= f2
+                v2 += f2 * x2
+        else:   # coincident centres: pushed apart along +x
+            force[i, 0] += f
+            force[j, 0] -= f
+    stats[0] = v0
+    stats[1] = v1
+    if dim == 3:
+        stats[2] = v2
+    stats[dim] = u
+    stats[dim + 1] = fsum
+    stats[dim + 2] = nc
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def column_terms(s, box, radii, alpha, unit, height, bond, force, stats):
+    """A column's walls (at z = 0 and ``height``) and buoyant weights
+    (``physics.walls.column_forces``), added to ``force`` and ``stats``."""
+    n, dim = s.shape
+    equal = radii.size == 1
+    u = 0.0
+    fsum = 0.0
+    nc = 0
+    for i in range(n):
+        r = radii[0] if equal else radii[i]
+        z = s[i, dim - 1] * box[dim - 1]
+        w = _buoyant_weight(bond, _sphere_volume(r, dim))
+        d_bot, d_top = _wall_overlaps(z, r, height)
+        fz = -w
+        u += w * z
+        if d_bot > 0.0:
+            f = _princen_force(d_bot) if unit else _overlap_force(d_bot, r, alpha)
+            fz += f
+            u += _wall_energy(f, d_bot, alpha)
+            fsum += f
+            nc += 1
+        if d_top > 0.0:
+            f = _princen_force(d_top) if unit else _overlap_force(d_top, r, alpha)
+            fz -= f
+            u += _wall_energy(f, d_top, alpha)
+            fsum += f
+            nc += 1
+        force[i, dim - 1] += fz
+    stats[dim] += u
+    stats[dim + 1] += fsum
+    stats[dim + 2] += nc
+
+
+@numba.njit(inline="always", cache=True, error_model="numpy")
+def _box_of(bdof, box_ref, mass, n_box, box):
+    """The box from its coordinate M ln(L / L_ref) (``Problem``'s generalised coordinates)."""
+    for a in range(box_ref.shape[0]):
+        if n_box == 0:
+            box[a] = box_ref[a]
+        elif n_box == 1:
+            box[a] = box_ref[a] * math.exp(bdof[0, 0] / mass)
+        else:
+            box[a] = box_ref[a] * math.exp(bdof[0, a] / mass)
+
+
+@numba.njit(inline="always", cache=True, error_model="numpy")
+def _force_pass(v, fpos, bdof, fs, s, raw, stats, box, box_ref, radii, prm, iprm, pairs, mass):
+    """Forces at (s, box): the generalised forces (droplets: F L/L_ref; box: −∂H/∂ coordinate),
+    the Aux (P, ⟨f⟩, max |F|, U, contacts) into ``fs``; returns FIRE's F·v, v·v, F·F."""
+    n, dim = s.shape
+    n_box = iprm[I_N_BOX]
+    pair_forces(s, box, radii, prm[P_ALPHA], iprm[I_UNIT] != 0, pairs, raw, stats)
+    if iprm[I_COLUMN] != 0:
+        column_terms(s, box, radii, prm[P_ALPHA], iprm[I_UNIT] != 0, prm[P_HEIGHT], prm[P_BOND],
+                     raw, stats)
+    volume = 1.0
+    wsum = 0.0
+    for a in range(dim):
+        volume *= box[a]
+        wsum += stats[a]
+    if n_box == 1:
+        bdof[2, 0] = _box_force(wsum, dim, prm[P_PRESSURE], volume) / mass
+    elif n_box == dim:
+        for a in range(dim):
+            bdof[2, a] = _box_force(stats[a], 1, prm[P_PRESSURE], volume) / mass
+    fv = 0.0
+    vv = 0.0
+    ff = 0.0
+    for c in range(n_box):      # the box leaf first, as in jax's tree order
+        fv += bdof[2, c] * bdof[1, c]
+        vv += bdof[1, c] * bdof[1, c]
+        ff += bdof[2, c] * bdof[2, c]
+    max2 = 0.0
+    for i in range(n):
+        f2 = 0.0
+        for a in range(dim):
+            f = raw[i, a]
+            f2 += f * f
+            g = f * (box[a] / box_ref[a])
+            fpos[i, a] = g
+            u = v[i, a]
+            fv += g * u
+            vv += u * u
+            ff += g * g
+        if f2 > max2 or f2 != f2:
+            max2 = f2
+    nc = stats[dim + 2]
+    fs[F_PRESSURE] = _virial_pressure(wsum, dim, volume)
+    fs[F_MEAN] = stats[dim + 1] / max(nc, 1.0)
+    fs[F_MAX] = math.sqrt(max2)
+    fs[F_ENERGY] = stats[dim]
+    fs[F_NC] = nc
+    return fv, vv, ff
+
+
+@numba.njit(inline="always", cache=True, error_model="numpy")
+def _status(fs, step, status, prm, iprm):
+    """``Problem``'s convergence test: the new status of a running replica."""
+    if status != RUNNING:
+        return status
+    max_f = fs[F_MAX]
+    mean_f = fs[F_MEAN]
+    pressure = fs[F_PRESSURE]
+    if fs[F_NC] > 0.0:
+        res_f = max_f / max(mean_f, 1e-300)
+    elif max_f > 0.0:
+        res_f = np.inf
+    else:
+        res_f = 0.0
+    n_box = iprm[I_N_BOX]
+    res_p = abs(pressure / prm[P_PRESSURE] - 1.0) if n_box > 0 else 0.0
+    finite = np.isfinite(fs[F_ENERGY]) and np.isfinite(max_f) and np.isfinite(pressure)
+    converged = (res_f < prm[P_TOL] or max_f < prm[P_FORCE_TOL]) and res_p < prm[P_PRESSURE_TOL]
+    if n_box == 0 and mean_f < prm[P_UNJAMMED]:
+        converged = True
+    if not finite:
+        return DIVERGED
+    if converged:
+        return CONVERGED
+    if step >= iprm[I_MAX_STEPS]:
+        return STEP_CAP
+    return RUNNING
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def refresh(x, v, fpos, bdof, fs, st, s, raw, stats, box, box_ref, radii, prm, iprm, pairs):
+    """Forces, Aux and status at the current coordinates (a fresh replica, a new list)."""
+    n, dim = x.shape
+    vref = 1.0
+    for a in range(dim):
+        vref *= box_ref[a]
+    mass = _box_mass(prm[P_BOX_MASS], vref)
+    _box_of(bdof, box_ref, mass, iprm[I_N_BOX], box)
+    for i in range(n):
+        for a in range(dim):
+            s[i, a] = x[i, a] / box_ref[a]
+    _force_pass(v, fpos, bdof, fs, s, raw, stats, box, box_ref, radii, prm, iprm, pairs, mass)
+    st[S_STATUS] = _status(fs, st[S_STEP], st[S_STATUS], prm, iprm)
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def fire_run(x, v, fpos, bdof, fs, st, s, raw, stats, box, box_ref, ref_s, ref_box, radii, prm,
+             iprm, pairs):
+    """Up to ``iprm[I_BUDGET]`` FIRE 2.0 steps of one replica in place (``minimize.fire``'s
+    ``fire_step`` with ``Problem``'s generalised forces, step limits and status), stopping when
+    the replica stops or its inner list may no longer hold every touching pair
+    (``neighbors.lists.list_margin``, against the list's reference ``ref_s``, ``ref_box``).
+
+    Degrees of freedom: x = s·L_ref (N, d), and the box coordinates M ln(L/L_ref) in
+    ``bdof`` = (x, v, F) × max(n_box, 1). Two passes over the droplets per step besides the
+    pair kernel: the update (mixed Euler step and clip, fractional positions, the largest
+    displacement since the list was built) and the force pass (``_force_pass``)."""
+    n, dim = x.shape
+    dt = fs[F_DT]
+    a_mix = fs[F_A]
+    n_pos = st[S_NPOS]
+    step = st[S_STEP]
+    status = st[S_STATUS]
+    taken = 0
+    complete = 1
+    n_box = iprm[I_N_BOX]
+    vref = 1.0
+    for a in range(dim):
+        vref *= box_ref[a]
+    mass = _box_mass(prm[P_BOX_MASS], vref)
+    dt_max = prm[P_DT_MAX]
+    n_delay = iprm[I_N_DELAY]
+    max_step = prm[P_MAX_STEP]
+    free2 = (0.99 * max_step) ** 2      # a droplet moving less is not clipped (scale exactly 1)
+    # the scalar products at entry (then: accumulated in each step's force pass)
+    fv = 0.0
+    vv = 0.0
+    ff = 0.0
+    for c in range(n_box):
+        fv += bdof[2, c] * bdof[1, c]
+        vv += bdof[1, c] * bdof[1, c]
+        ff += bdof[2, c] * bdof[2, c]
+    for i in range(n):
+        for a in range(dim):
+            f = fpos[i, a]
+            u = v[i, a]
+            fv += f * u
+            vv += u * u
+            ff += f * f
+    while taken < iprm[I_BUDGET] and status == RUNNING:
+        # (1) power: time step and mixing
+        uphill = fv <= 0.0
+        past_delay = step >= n_delay
+        if uphill:
+            n_pos = 0
+        else:
+            n_pos += 1
+        grow = (not uphill) and n_pos > n_delay
+        shrink = uphill and past_delay
+        if grow:
+            dt = min(dt * prm[P_F_INC], dt_max)
+            a_mix = a_mix * prm[P_F_A]
+        elif shrink:
+            dt = max(dt * prm[P_F_DEC], dt_max * prm[P_DT_MIN_FRACTION])
+            a_mix = prm[P_A_START]
+        keep = 0.0 if uphill else 1.0
+        v1 = math.sqrt(max(keep * vv + 2.0 * dt * keep * fv + dt * dt * ff, 0.0))
+        mix = a_mix * v1 / math.sqrt(ff) if ff > 0.0 else 0.0
+        c_v = (1.0 - a_mix) * keep
+        c_f = (1.0 - a_mix) * dt + mix
+        back = -0.5 * dt if uphill else 0.0
+        # (2) the box coordinates, the new box
+        for c in range(n_box):
+            vo = bdof[1, c]
+            vn = c_v * vo + c_f * bdof[2, c]
+            d_box = abs(dt * vn) / mass
+            scale = min(1.0, prm[P_MAX_BOX_STEP] / max(d_box, 1e-300))
+            bdof[0, c] = bdof[0, c] + back * vo + scale * dt * vn
+            bdof[1, c] = scale * vn
+        _box_of(bdof, box_ref, mass, n_box, box)
+        # (3) the droplets: mixed Euler step, each droplet's displacement clipped; fractional
+        # positions; the largest displacement since the list was built
+        m2 = 0.0
+        for i in range(n):
+            d2 = 0.0
+            for a in range(dim):
+                vn = c_v * v[i, a] + c_f * fpos[i, a]
+                d2 += (dt * vn) * (dt * vn)
+            if d2 < free2:
+                scale = 1.0
+            else:
+                scale = min(1.0, max_step / max(math.sqrt(d2), 1e-300))
+            dm2 = 0.0
+            for a in range(dim):
+                vo = v[i, a]
+                vn = c_v * vo + c_f * fpos[i, a]
+                xi = x[i, a] + back * vo + scale * dt * vn
+                x[i, a] = xi
+                v[i, a] = scale * vn
+                si = xi / box_ref[a]
+                s[i, a] = si
+                ds = si - ref_s[i, a]
+                ds = (ds - np.rint(ds)) * box[a]
+                dm2 += ds * ds
+            if dm2 > m2 or dm2 != dm2:
+                m2 = dm2
+        # (4) forces
+        fv, vv, ff = _force_pass(v, fpos, bdof, fs, s, raw, stats, box, box_ref, radii, prm,
+                                 iprm, pairs, mass)
+        step += 1
+        taken += 1
+        # (5) the list must still hold every pair that can touch
+        if iprm[I_DENSE] == 0:
+            rho = box[0] / ref_box[0]
+            for a in range(1, dim):
+                rho = min(rho, box[a] / ref_box[a])
+            if not _list_margin(math.sqrt(m2), rho, prm[P_SKIN], prm[P_CONTACT_MAX]) > 0.0:
+                complete = 0
+                break
+        # (6) status
+        status = _status(fs, step, status, prm, iprm)
+    fs[F_DT] = dt
+    fs[F_A] = a_mix
+    st[S_NPOS] = n_pos
+    st[S_STEP] = step
+    st[S_STATUS] = status
+    st[S_TAKEN] = taken
+    st[S_COMPLETE] = complete
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def prune(s, box, radii, outer, skin, idx):
+    """The pairs of ``outer`` (2, P) closer than R_i + R_j + ``skin``, in order, into the first
+    slots of ``idx`` (2, cap), the rest N. Returns their number (> cap: the list overflowed)."""
+    n, dim = s.shape
+    equal = radii.size == 1
+    cap = idx.shape[1]
+    count = 0
+    for k in range(outer.shape[1]):
+        i = outer[0, k]
+        j = outer[1, k]
+        if i >= n or j >= n or i == j or i < 0 or j < 0:
+            continue
+        r2 = 0.0
+        for a in range(dim):
+            x = s[i, a] - s[j, a]
+            x = (x - np.rint(x)) * box[a]
+            r2 += x * x
+        r = math.sqrt(r2) if r2 > 0.0 else 0.0
+        contact = 2.0 * radii[0] if equal else radii[i] + radii[j]
+        if contact - r > -skin:
+            if count < cap:
+                idx[0, count] = i
+                idx[1, count] = j
+            count += 1
+    for k in range(min(count, cap), cap):
+        idx[0, k] = n
+        idx[1, k] = n
+    return count
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def max_displacement(s, box, ref_s):
+    """The largest minimum-image displacement of fractional positions ``s`` since ``ref_s``."""
+    n, dim = s.shape
+    m2 = 0.0
+    for i in range(n):
+        d2 = 0.0
+        for a in range(dim):
+            ds = s[i, a] - ref_s[i, a]
+            ds = (ds - np.rint(ds)) * box[a]
+            d2 += ds * ds
+        if d2 > m2 or d2 != d2:
+            m2 = d2
+    return math.sqrt(m2)

@@ -1,0 +1,257 @@
+"""The numba engine: the fast CPU engine, for the terms it supports.
+
+Each replica lives in NumPy arrays on the host; the compiled kernels (``kernels``) step FIRE
+until the replica stops or its inner pair list must be re-pruned, and this module's Python loop
+re-prunes it (or rebuilds the outer list with the host cell list) and goes on. No JAX is
+involved: the forward minimisation is outside differentiation, and its only product is the
+final configuration.
+
+Supports: contacts (α any, Princen's α = 1 without the power), the box at fixed pressure
+(isotropic or orthorhombic) or fixed volume, and a column's walls and body force, in float64.
+Damped dynamics (``run.protocol = "damped_md"``) and float32 are the JAX backend's. Replicas of
+a batch are stepped one after another (each with its own lists); from ``SORT_MIN_N`` droplets
+each is relabelled in Morton order while it is minimised (results come back in its own order).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from ..minimize.problem import UNJAMMED_FORCE, Params, Problem, Status, residuals
+from ..neighbors.cells import morton_order, periodic_pairs
+from ..neighbors.lists import bucket, list_margin
+from ..physics.pairs import ForceResult
+from . import kernels as K
+from .base import Report
+
+__all__ = ["NumbaEngine", "forces_and_virial", "SORT_MIN_N"]
+
+SORT_MIN_N = 8000   # one replica this large is minimised with its droplets in Morton order
+
+
+@dataclasses.dataclass(eq=False)
+class _Replica:
+    """One replica's arrays (mutated in place by the kernels). Per-droplet arrays are in the
+    engine's order (``order``: the caller's index of each row, or None)."""
+
+    x: np.ndarray          # (N, d) s · L_ref
+    v: np.ndarray
+    fpos: np.ndarray       # generalised forces on x
+    bdof: np.ndarray       # (3, max(n_box, 1)) box coordinate, velocity, force
+    fs: np.ndarray         # (7,) dt, a, pressure, ⟨f⟩, max|F|, U, contacts
+    st: np.ndarray         # (5,) n_pos, step, status, steps taken, list complete
+    box_ref: np.ndarray    # (d,) L_ref
+    radii: np.ndarray      # (1,) or (N,)
+    prm: np.ndarray        # (N_FLOAT,)
+    iprm: np.ndarray       # (N_INT,)
+    inner: np.ndarray      # (2, cap) int32
+    ref_s: np.ndarray      # (N, d) positions at the last inner build
+    ref_box: np.ndarray
+    outer: np.ndarray      # (2, P) int32
+    outer_s: np.ndarray
+    outer_box: np.ndarray
+    order: np.ndarray | None
+    scratch: tuple         # s (N, d), raw forces (N, d), stats (d + 3,), box (d,)
+
+
+def _as_radii(r: np.ndarray, n: int) -> np.ndarray:
+    r = np.asarray(r, np.float64).reshape(-1)
+    return r[:1].copy() if r.size == 1 or np.all(r == r[0]) else r.copy()
+
+
+class NumbaEngine:
+    """``jamjax.backends.base.Engine`` by numba kernels on the host (float64)."""
+
+    name = "numba"
+
+    def __init__(self, problem: Problem, *, sort_min_n: int = SORT_MIN_N):
+        if problem.integrator != "fire":
+            raise ValueError(f"the numba backend runs FIRE only, not {problem.integrator!r}")
+        self.problem = problem
+        self.sort_min_n = sort_min_n
+
+    # ------------------------------------------------------------------ set-up
+    def _prm(self, params: Params, b: int) -> tuple[np.ndarray, np.ndarray]:
+        pb, cfg = self.problem, self.problem.fire
+        spec = pb.pairs
+        col = pb.column
+        prm = np.zeros(K.N_FLOAT)
+        for k, value in ((K.P_PRESSURE, params.pressure[b]), (K.P_ALPHA, params.alpha[b]),
+                         (K.P_TOL, params.tol[b]), (K.P_DT_MAX, params.dt_max[b]),
+                         (K.P_FORCE_TOL, params.force_tol[b]),
+                         (K.P_PRESSURE_TOL, params.pressure_tol[b]), (K.P_SKIN, spec.skin),
+                         (K.P_CONTACT_MAX, spec.contact_max), (K.P_BOX_MASS, pb.box_mass),
+                         (K.P_MAX_STEP, cfg.max_step), (K.P_MAX_BOX_STEP, cfg.max_box_step),
+                         (K.P_F_INC, cfg.f_inc), (K.P_F_DEC, cfg.f_dec),
+                         (K.P_A_START, cfg.a_start), (K.P_F_A, cfg.f_a),
+                         (K.P_DT_MIN_FRACTION, cfg.dt_min_fraction),
+                         (K.P_UNJAMMED, UNJAMMED_FORCE),
+                         (K.P_HEIGHT, col.height if col else 0.0),
+                         (K.P_BOND, col.bond if col else 0.0)):
+            prm[k] = value
+        iprm = np.zeros(K.N_INT, np.int64)
+        iprm[K.I_MAX_STEPS] = params.max_steps[b]
+        iprm[K.I_UNIT] = params.alpha[b] == 1.0
+        iprm[K.I_DENSE] = spec.method == "dense"
+        iprm[K.I_N_DELAY] = cfg.n_delay
+        iprm[K.I_N_BOX] = pb.n_box
+        iprm[K.I_COLUMN] = col is not None
+        return prm, iprm
+
+    def _at_rest(self, rep: _Replica, params: Params, b: int) -> None:
+        """A new stage at rest where the replica is: L_ref = the current box."""
+        rep.prm, rep.iprm = self._prm(params, b)
+        box = rep.scratch[3]
+        s = rep.x / rep.box_ref
+        rep.box_ref = box.copy()
+        rep.x = s * rep.box_ref
+        rep.v = np.zeros_like(rep.x)
+        rep.bdof = np.zeros_like(rep.bdof)
+        rep.fs = np.zeros(7)
+        rep.fs[K.F_DT] = rep.prm[K.P_DT_MAX] * self.problem.fire.dt_start_fraction
+        rep.fs[K.F_A] = self.problem.fire.a_start
+        rep.st = np.array([0, 0, int(Status.RUNNING), 0, 1], np.int64)
+        self._ensure_lists(rep)
+        self._refresh(rep)
+
+    def start(self, s, box, radii, params: Params) -> list[_Replica]:
+        pb = self.problem
+        s = np.asarray(s, np.float64)
+        box = np.asarray(box, np.float64)
+        radii = np.asarray(radii, np.float64)
+        reps = []
+        for b in range(s.shape[0]):
+            sb = np.mod(s[b], 1.0)
+            rb = _as_radii(radii[b] if radii.ndim == 2 else radii, pb.n)
+            order = None
+            if pb.n >= self.sort_min_n and pb.pairs.method != "dense":
+                order = morton_order(sb)
+                sb = sb[order]
+                rb = rb[order] if rb.size > 1 else rb
+            n, d = sb.shape
+            scratch = (np.zeros((n, d)), np.zeros((n, d)), np.zeros(d + 3), box[b].copy())
+            rep = _Replica(x=sb * box[b], v=np.zeros((n, d)), fpos=np.zeros((n, d)),
+                           bdof=np.zeros((3, max(pb.n_box, 1))), fs=np.zeros(7),
+                           st=np.zeros(5, np.int64), box_ref=box[b].copy(), radii=rb,
+                           prm=np.zeros(K.N_FLOAT), iprm=np.zeros(K.N_INT, np.int64),
+                           inner=np.zeros((2, 0), np.int32), ref_s=sb.copy(),
+                           ref_box=box[b].copy(), outer=np.zeros((2, 0), np.int32),
+                           outer_s=sb.copy(), outer_box=box[b].copy(), order=order,
+                           scratch=scratch)
+            self._build_outer(rep, sb, box[b])
+            self._prune(rep, sb, box[b])
+            self._at_rest(rep, params, b)
+            reps.append(rep)
+        return reps
+
+    def restage(self, state: list[_Replica], params: Params) -> list[_Replica]:
+        for b, rep in enumerate(state):
+            self._at_rest(rep, params, b)
+        return state
+
+    # ------------------------------------------------------------------ lists
+    def _build_outer(self, rep: _Replica, s, box) -> None:
+        spec = self.problem.pairs
+        if spec.method == "dense":
+            i, j = np.triu_indices(self.problem.n, 1)
+            rep.outer = np.ascontiguousarray(np.stack([i, j]).astype(np.int32))
+        else:
+            rep.outer = np.ascontiguousarray(periodic_pairs(s * box, box, spec.outer_cutoff).T)
+        rep.outer_s, rep.outer_box = s.copy(), box.copy()
+
+    def _prune(self, rep: _Replica, s, box) -> None:
+        spec = self.problem.pairs
+        if spec.method == "dense":
+            rep.inner = rep.outer
+        else:
+            count = K.prune(s, box, rep.radii, rep.outer, spec.skin, rep.inner)
+            if count > rep.inner.shape[1]:
+                rep.inner = np.zeros((2, bucket(spec.capacity_factor * count + 16)), np.int32)
+                K.prune(s, box, rep.radii, rep.outer, spec.skin, rep.inner)
+        rep.ref_s, rep.ref_box = s.copy(), box.copy()
+
+    def _margin(self, rep: _Replica, s, box, ref_s, ref_box, skin) -> float:
+        rho = float(np.min(box / ref_box))
+        return float(list_margin(K.max_displacement(s, box, ref_s), rho, skin,
+                                 self.problem.pairs.contact_max))
+
+    def _ensure_lists(self, rep: _Replica) -> None:
+        """Re-prune the inner list (from the outer one while it holds, else from a new outer
+        list) unless it still holds every pair that can touch."""
+        spec = self.problem.pairs
+        if spec.method == "dense":
+            return
+        s, box = rep.x / rep.box_ref, rep.scratch[3]
+        if self._margin(rep, s, box, rep.ref_s, rep.ref_box, spec.skin) > 0:
+            return
+        if self._margin(rep, s, box, rep.outer_s, rep.outer_box, spec.outer_skin) < spec.skin:
+            self._build_outer(rep, s, box)
+        self._prune(rep, s, box)
+
+    def _refresh(self, rep: _Replica) -> None:
+        s, raw, stats, box = rep.scratch
+        K.refresh(rep.x, rep.v, rep.fpos, rep.bdof, rep.fs, rep.st, s, raw, stats, box,
+                  rep.box_ref, rep.radii, rep.prm, rep.iprm, rep.inner)
+
+    # ------------------------------------------------------------------ stepping
+    def run(self, state: list[_Replica], n_steps: int) -> list[_Replica]:
+        for rep in state:
+            left = int(n_steps)
+            while left > 0 and rep.st[K.S_STATUS] == Status.RUNNING:
+                rep.iprm[K.I_BUDGET] = left
+                s, raw, stats, box = rep.scratch
+                K.fire_run(rep.x, rep.v, rep.fpos, rep.bdof, rep.fs, rep.st, s, raw, stats, box,
+                           rep.box_ref, rep.ref_s, rep.ref_box, rep.radii, rep.prm, rep.iprm,
+                           rep.inner)
+                left -= int(rep.st[K.S_TAKEN])
+                if not rep.st[K.S_COMPLETE]:
+                    # the last forces may miss a pair: new lists, then forces and status again
+                    self._ensure_lists(rep)
+                    self._refresh(rep)
+        return state
+
+    def report(self, state: list[_Replica]) -> Report:
+        fs = np.stack([r.fs for r in state])
+        st = np.stack([r.st for r in state])
+        target = np.array([r.prm[K.P_PRESSURE] for r in state])
+        res_f, res_p = residuals(fs[:, K.F_MAX], fs[:, K.F_MEAN], fs[:, K.F_NC],
+                                 fs[:, K.F_PRESSURE], target, self.problem.n_box, np)
+        return Report(st[:, K.S_STEP].copy(), st[:, K.S_STATUS].copy(), res_f, res_p,
+                      fs[:, K.F_MEAN].copy(), fs[:, K.F_MAX].copy(), fs[:, K.F_ENERGY].copy(),
+                      np.stack([r.scratch[3].copy() for r in state]))
+
+    def stop(self, state: list[_Replica], mask, status) -> list[_Replica]:
+        for rep, m, code in zip(state, mask, status):
+            if m:
+                rep.st[K.S_STATUS] = int(code)
+        return state
+
+    def positions(self, state: list[_Replica]) -> tuple[np.ndarray, np.ndarray]:
+        out = []
+        for rep in state:
+            s = rep.x / rep.box_ref
+            if rep.order is not None:
+                back = np.empty_like(s)
+                back[rep.order] = s
+                s = back
+            out.append(s)
+        return np.stack(out), np.stack([r.scratch[3].copy() for r in state])
+
+
+def forces_and_virial(s, box, radii, alpha, pairs, column=None) -> ForceResult:
+    """``jamjax.physics.forces_and_virial`` (plus ``column_forces`` for a column) by the
+    numba kernels, on NumPy arrays: what the engine's force pass computes."""
+    s = np.ascontiguousarray(s, np.float64)
+    n, d = s.shape
+    box = np.asarray(box, np.float64)
+    radii = np.asarray(radii, np.float64).reshape(-1)
+    force, stats = np.zeros((n, d)), np.zeros(d + 3)
+    unit = float(alpha) == 1.0
+    K.pair_forces(s, box, radii, float(alpha), unit, np.ascontiguousarray(pairs, np.int32),
+                  force, stats)
+    if column is not None:
+        K.column_terms(s, box, radii, float(alpha), unit, float(column.height),
+                       float(column.bond), force, stats)
+    return ForceResult(force, stats[:d].copy(), stats[d], stats[d + 1], stats[d + 2])

@@ -1,0 +1,83 @@
+"""Contacts of droplets from their positions: pairs, walls, and the forces they carry.
+
+Functions of positions, radii and box alone (reduced units), with the contact law of
+``jamjax.physics.law`` evaluated in NumPy; they make a :class:`jamjax.Packing` from any
+configuration, a jammed one of jamjax or one measured elsewhere.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .neighbors.cells import periodic_pairs
+from .physics import law
+from .physics.units import Units
+from .results import Contacts, Packing, WallContacts
+
+__all__ = ["find_contacts", "packing_from_positions", "wall_contacts", "external_forces"]
+
+
+def find_contacts(positions, radii, box, alpha) -> Contacts:
+    """Touching pairs of droplets in a periodic orthorhombic box (reduced units)."""
+    positions = np.asarray(positions, np.float64)
+    radii = np.broadcast_to(np.asarray(radii, np.float64), positions.shape[:1])
+    box = np.asarray(box, np.float64)
+    wrapped = np.mod(positions, box)
+    wrapped = np.where(wrapped >= box, wrapped - box, wrapped)  # mod can round up to L
+    pairs = periodic_pairs(wrapped, box, 2.0 * float(radii.max())).astype(np.int64)
+    i, j = pairs[:, 0], pairs[:, 1]
+    branch = wrapped[j] - wrapped[i]
+    branch -= box * np.round(branch / box)
+    distance = np.linalg.norm(branch, axis=-1)
+    overlap = radii[i] + radii[j] - distance
+    keep = overlap > 0
+    i, j, branch, distance, overlap = i[keep], j[keep], branch[keep], distance[keep], overlap[keep]
+    order = np.lexsort((j, i))
+    i, j, branch, distance, overlap = i[order], j[order], branch[order], distance[order], overlap[order]
+    rt = law.reduced_radius(radii[i], radii[j])
+    force = law.overlap_force(overlap, rt, float(alpha))
+    return Contacts(i, j, branch, distance, overlap, rt, force, law.contact_area(overlap, rt))
+
+
+def packing_from_positions(positions, radii, box, *, alpha: float = 1.0,
+                           units: Units | None = None, **meta) -> Packing:
+    """A Packing from reduced-unit positions (N, d), radii (N,) or (), and box (d,) or ()
+    (any consistent length unit; ``units`` converts it to SI, default ⟨R⟩ = 1 µm and
+    σ = 9.8e-3 N/m), with its contacts and energy under the force-law exponent ``alpha``."""
+    positions = np.asarray(positions, np.float64)
+    n, d = positions.shape
+    radii = np.broadcast_to(np.asarray(radii, np.float64), (n,)).copy()
+    box = np.broadcast_to(np.asarray(box, np.float64), (d,)).copy()
+    contacts = find_contacts(positions, radii, box, alpha)
+    wrapped = np.mod(positions, box)
+    units = units or Units(1.0, 9.8e-3)
+    energy = float(np.sum(law.overlap_energy(contacts.force, contacts.overlap, alpha)))
+    return Packing(wrapped, radii, box, float(alpha), units, contacts, energy=energy, **meta)
+
+
+def wall_contacts(p: Packing) -> WallContacts:
+    """The wall contacts of a column packing (empty for a periodic box)."""
+    if p.column is None:
+        e = np.zeros(0)
+        return WallContacts(np.zeros(0, np.int64), np.zeros(0, np.int64), e, e, e)
+    z = p.positions[:, -1]
+    d_bot, d_top = law.wall_overlaps(z, p.radii, p.column.height)
+    side = np.concatenate([np.zeros(p.n, np.int64), np.ones(p.n, np.int64)])
+    i = np.concatenate([np.arange(p.n)] * 2)
+    delta = np.concatenate([d_bot, d_top])
+    keep = delta > 0
+    i, side, delta = i[keep], side[keep], delta[keep]
+    r = p.radii[i]
+    return WallContacts(i, side, delta, law.overlap_force(delta, r, p.alpha),
+                        law.contact_area(delta, r))
+
+
+def external_forces(p: Packing) -> np.ndarray:
+    """Body force and wall forces on each droplet of a column, (N, d) (zero for a periodic box)."""
+    out = np.zeros_like(p.positions)
+    if p.column is None:
+        return out
+    out[:, -1] -= law.buoyant_weight(p.column.bond, law.sphere_volume(p.radii, p.dim))
+    w = wall_contacts(p)
+    np.add.at(out[:, -1], w.i, np.where(w.side == 0, w.force, -w.force))
+    return out

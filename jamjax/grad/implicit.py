@@ -1,0 +1,185 @@
+"""Gradients through a jammed state by implicit differentiation at the enthalpy minimum.
+
+At a minimum y*(α) of H(y; α) = U(y; α) + Π V(y) the generalised force vanishes,
+g(y*, α) = ∇_y H = 0, so dy*/dα = −H_yy⁻¹ ∂_α g and, for an observable O(y, α),
+
+    dO/dα = ∂_α O − vᵀ ∂_α g,      H_yy v = ∇_y O          (one linear solve per observable).
+
+The unknowns y are the droplet positions *and* the box (at fixed pressure the box responds to
+α: the packing swells or shrinks to keep P = Π), in the minimiser's mass-weighted coordinates.
+The solve uses only Hessian–vector products (forward-over-reverse autodiff of the enthalpy over
+the packing's contacts) with conjugate gradients. H_yy is singular: d global translations, and
+rattlers (droplets with fewer than d + 1 contacts, which the force network does not hold). Both
+are projected out — translations by removing the mean displacement, rattlers by freezing their
+coordinates — and a tiny Tikhonov shift (1e-10 of the mean contact stiffness) guards against
+the remaining soft modes, so the solve never returns NaN. The forward minimisation is not
+differentiated (it is a stop-gradient black box): only its fixed point is.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from typing import Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .. import observables as obs
+from .._x64 import x64
+from ..physics.pairs import energy, pair_force, pair_geometry
+from ..results import Packing
+
+__all__ = ["Stationary", "stationary_point", "implicit_grad", "adjoint_term", "dy_dalpha"]
+
+RIDGE = 1e-10           # Tikhonov shift, relative to the mean contact stiffness
+
+
+@functools.partial(jax.tree_util.register_dataclass,
+                   data_fields=["y", "alpha", "pressure", "box0", "mass", "radii", "pairs", "mask"],
+                   meta_fields=["n", "dim", "n_box"])
+@dataclasses.dataclass(frozen=True)
+class Stationary:
+    """A packing's minimum as a differentiable function of α (reduced units).
+
+    ``y`` = (positions s·L0 (N·d), M ln(L/L0) (1, fixed pressure only)), flattened; ``mask`` is
+    1 for the degrees of freedom kept in the solve (non-rattlers, box) and 0 for rattlers."""
+
+    y: jax.Array
+    alpha: jax.Array
+    pressure: jax.Array        # p̂ (0 at fixed volume)
+    box0: jax.Array            # (d,) reference box L0
+    mass: jax.Array            # M of the box coordinate
+    radii: jax.Array
+    pairs: jax.Array           # (2, C) contact pairs
+    mask: jax.Array            # (N·d + n_box,)
+    n: int
+    dim: int
+    n_box: int
+
+    def replace(self, **kw) -> "Stationary":
+        return dataclasses.replace(self, **kw)
+
+    def unpack(self, y):
+        """(fractional positions s (N, d), box (d,)) from y."""
+        pos = y[: self.n * self.dim].reshape(self.n, self.dim)
+        box = self.box0 * jnp.exp(y[-1] / self.mass) if self.n_box else self.box0
+        return pos / self.box0, box
+
+    def enthalpy(self, y, alpha):
+        s, box = self.unpack(y)
+        H = energy(s, box, self.radii, alpha, self.pairs)
+        if self.n_box:
+            H = H + self.pressure * jnp.prod(box)
+        return H
+
+
+@x64
+def stationary_point(p: Packing, *, box_mass: float = 0.05) -> Stationary:
+    """Describe packing ``p``'s minimum for implicit differentiation."""
+    n, d = p.n, p.dim
+    box0 = jnp.asarray(p.box)
+    y = jnp.asarray((p.positions / p.box * p.box).reshape(-1))
+    fixed_pressure = p.pressure_target is not None
+    if fixed_pressure:
+        y = jnp.concatenate([y, jnp.zeros(1)])
+    c = p.contacts
+    pairs = jnp.asarray(np.stack([c.i, c.j]) if c.n else np.zeros((2, 0), int))
+    rattler = obs.rattlers(p)
+    mask = np.repeat(~rattler, d).astype(np.float64)
+    if fixed_pressure:
+        mask = np.concatenate([mask, [1.0]])
+    mass = float(np.sqrt(box_mass * n) * np.mean(p.box))
+    return Stationary(y, jnp.asarray(float(p.alpha)),
+                      jnp.asarray(p.pressure_target if fixed_pressure else 0.0), box0,
+                      jnp.asarray(mass), jnp.asarray(p.radii), pairs, jnp.asarray(mask), n, d,
+                      1 if fixed_pressure else 0)
+
+
+def _project(st: Stationary, v):
+    """Remove the translation components of the (non-rattler) positions, zero rattlers."""
+    v = v * st.mask
+    pos = v[: st.n * st.dim].reshape(st.n, st.dim)
+    alive = st.mask[: st.n * st.dim].reshape(st.n, st.dim)
+    mean = jnp.sum(pos, axis=0) / jnp.maximum(jnp.sum(alive, axis=0), 1.0)
+    pos = (pos - mean) * alive
+    return jnp.concatenate([pos.reshape(-1), v[st.n * st.dim:]])
+
+
+def _padded(st: Stationary) -> Stationary:
+    """Pad the contact list to a multiple of 256 (index N: an empty slot) so that the compiled
+    solve is reused while contacts open and close."""
+    c = st.pairs.shape[1]
+    size = max(256, -(-c // 256) * 256)
+    pad = jnp.full((2, size - c), st.n, st.pairs.dtype)
+    return st.replace(pairs=jnp.concatenate([st.pairs, pad], axis=1))
+
+
+@jax.jit
+def _solve(st: Stationary, rhs, tol=1e-10):
+    """v with (P H P + ε) v = P rhs, by conjugate gradients on Hessian–vector products."""
+    alpha = jnp.asarray(st.alpha)
+    y = st.y
+    grad_y = jax.grad(st.enthalpy, argnums=0)
+
+    def hvp(v):
+        return jax.jvp(lambda q: grad_y(q, alpha), (y,), (v,))[1]
+
+    # scale of the Hessian: the mean contact stiffness k = α f / δ
+    s, box = st.unpack(y)
+    g = pair_geometry(s, box, st.radii, st.pairs)
+    touching = g.delta > 0
+    f = pair_force(g.delta, g.rt, alpha)
+    k = jnp.where(touching, alpha * f / jnp.where(touching, g.delta, 1.0), 0.0)
+    ridge = RIDGE * jnp.maximum(jnp.sum(k) / jnp.maximum(jnp.sum(touching), 1), 1e-300)
+
+    def matvec(v):
+        v = _project(st, v)
+        return _project(st, hvp(v)) + ridge * v
+
+    rhs = _project(st, rhs)
+    v, _ = jax.scipy.sparse.linalg.cg(matvec, rhs, tol=tol, maxiter=20 * y.size)
+    residual = jnp.linalg.norm(matvec(v) - rhs) / jnp.maximum(jnp.linalg.norm(rhs), 1e-300)
+    return _project(st, v), residual
+
+
+def _dg_dalpha(st: Stationary):
+    grad_y = jax.grad(st.enthalpy, argnums=0)
+    return jax.jvp(lambda a: grad_y(st.y, a), (st.alpha,), (jnp.ones_like(st.alpha),))[1]
+
+
+@jax.jit
+def _adjoint(st: Stationary, rhs, tol):
+    v, residual = _solve(st, rhs, tol)
+    return -jnp.vdot(v, _dg_dalpha(st)), residual
+
+
+@x64
+def dy_dalpha(st: Stationary, *, tol: float = 1e-10):
+    """dy*/dα = −H⁻¹ ∂_α g (projected): how the minimum moves with α."""
+    stp = _padded(st)
+    v, _ = _solve(stp, _dg_dalpha(stp), tol)
+    return -v
+
+
+@x64
+def adjoint_term(st: Stationary, dO_dy, *, tol: float = 1e-10):
+    """−vᵀ ∂_α g with H_yy v = ∂O/∂y: the part of dO/dα that flows through the minimum.
+    Returns (term, relative CG residual)."""
+    term, residual = _adjoint(_padded(st), jnp.asarray(dO_dy), tol)
+    return term, float(residual)
+
+
+@x64
+def implicit_grad(st: Stationary, observable: Callable, *, tol: float = 1e-10):
+    """d observable(y*(α), α) / dα at the packing's minimum.
+
+    ``observable(st, y, alpha) -> scalar`` must be differentiable in y and α. Returns
+    ``(value, gradient, info)`` with info = dict(residual) of the linear solve.
+    """
+    alpha = jnp.asarray(st.alpha)
+    value, (dO_dy, dO_da) = jax.value_and_grad(lambda q, a: observable(st, q, a),
+                                               argnums=(0, 1))(st.y, alpha)
+    term, residual = adjoint_term(st, dO_dy, tol=tol)
+    return value, dO_da + term, {"residual": residual}

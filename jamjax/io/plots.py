@@ -1,0 +1,248 @@
+"""Plots of a packing: P(f) with the paper's fit, and the force network (the paper's Fig. 3).
+
+Figures are sized for slides (readable at half a page width) and written atomically; with no
+path they are returned (and show in a notebook).
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from .. import observables as obs
+from ..results import Packing
+from .files import atomic_write
+
+__all__ = ["plot_force_distribution", "plot_pooled_force_distribution", "plot_forces",
+           "plot_force_network"]
+
+PAPER_N = 0.9  # the experiment's fit P(f) ∝ f^0.9 e^{−1.9 f/f̄} (Brujić et al. 2003)
+
+
+def _pyplot():
+    # The backend is left to the user (inline in notebooks); matplotlib falls back to Agg
+    # without a display, and the CLI chooses Agg itself.
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _gamma_pdf(x, n):
+    k = n + 1.0   # a scalar: math.lgamma, not scipy.special (~0.15 s to import)
+    return np.exp(k * np.log(k) + (k - 1) * np.log(np.maximum(x, 1e-300)) - k * x - math.lgamma(k))
+
+
+def _title(p: Packing) -> str:
+    u = p.units
+    name = p.scene.name if p.scene is not None else "packing"
+    if p.column is not None:
+        from ..column import weight_above
+
+        P = float(weight_above(p, np.array([-1.0]))[0]) * u.pressure_Pa
+        g = f"{p.scene.state.body_force_g:g} g, " if p.scene is not None else ""
+        return (f"{name}: column of N = {p.n}, {g}Π = 0–{P:.3g} Pa, φ = "
+                f"{obs.volume_fraction(p):.3f}, Z = {obs.coordination(p):.2f}")
+    P = obs.pressure(p) * u.pressure_Pa
+    return (f"{name}: N = {p.n}, Π = {P:.3g} Pa, φ = {obs.volume_fraction(p):.3f}, "
+            f"Z = {obs.coordination(p):.2f}")
+
+
+def plot_force_distribution(p: Packing, path: str | Path | None = None, bins: int = 30):
+    """P(f/⟨f⟩) on linear and log-linear axes, with the Gamma fit and the experiment's law."""
+    return plot_forces(obs.normalized_forces(p), path, title=_title(p), bins=bins)
+
+
+def plot_pooled_force_distribution(ensemble, path: str | Path | None = None, *, title: str = "",
+                                   bins: int = 30):
+    """P(f/⟨f⟩) pooled over the replicas of an ensemble (each normalised by its own mean)."""
+    p = ensemble[0]
+    head = f"{len(ensemble)} packings pooled; " + _title(p).split(": ", 1)[-1].split(", φ")[0]
+    return plot_forces(ensemble.pooled_forces(), path, title=f"{title}\n{head}" if title else head,
+                       bins=bins)
+
+
+def plot_forces(f, path: str | Path | None = None, *, title: str = "", bins: int = 30):
+    """P(f/⟨f⟩) of normalised forces ``f``: histogram, maximum-likelihood Gamma fit, and the
+    experiment's f^0.9 e^{−1.9 f} (Brujić et al. 2003), on linear and log-linear axes."""
+    plt = _pyplot()
+    f = np.asarray(f)
+    fit = obs.fit_gamma(f)
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4.2), constrained_layout=True)
+    x = np.linspace(1e-3, max(4.0, float(f.max()) if f.size else 4.0), 400)
+    for ax, log in zip(axes, (False, True)):
+        centres, density, edges = obs.force_histogram(f, bins=bins)
+        ax.bar(centres, density, width=np.diff(edges), color="#9ecae1", edgecolor="#3182bd",
+               label=f"jamjax ({f.size} forces)")
+        ax.plot(x, _gamma_pdf(x, fit.n), color="#d62728", lw=2,
+                label=f"fit n = {fit.n:.2f} ± {fit.n_err:.2f}")
+        ax.plot(x, _gamma_pdf(x, PAPER_N), color="k", lw=1.5, ls="--",
+                label="experiment: f$^{0.9}$e$^{-1.9f}$")
+        ax.set_xlabel(r"$f/\langle f\rangle$")
+        ax.set_ylabel(r"$P(f)$")
+        if log:
+            ax.set_yscale("log")
+            positive = density[density > 0]
+            ax.set_ylim(max(positive.min() / 3, 1e-4) if positive.size else 1e-4, 2)
+        ax.legend(frameon=False, fontsize=9)
+    fig.suptitle(title, fontsize=11)
+    return _save(fig, path, plt)
+
+
+def plot_force_network(p: Packing, path: str | Path | None = None, threshold: float = 1.0):
+    """Rods between the centres of droplets in contact with f > threshold·⟨f⟩, width and colour
+    ∝ f (Brujić et al. 2003, Fig. 3). 3D packings are drawn in perspective, 2D ones flat."""
+    plt = _pyplot()
+    from matplotlib import cm, colors
+
+    c = p.contacts
+    f = c.force / np.mean(c.force) if c.n else c.force
+    if p.column is not None and c.n:
+        # relative to the mean force expected at each contact's depth (⟨f⟩ ∝ Π(z))
+        from ..column import hydrostatic_pressure
+
+        local = hydrostatic_pressure(p, p.positions[c.i, -1] + 0.5 * c.branch[:, -1])
+        f = c.force * np.sum(local) / (np.sum(c.force) * np.maximum(local, 1e-300))
+    keep = f > threshold
+    ell = p.units.length_um
+    start = p.positions[c.i[keep]] * ell
+    end = start + c.branch[keep] * ell
+    fk = f[keep]
+    norm = colors.Normalize(vmin=threshold, vmax=max(float(fk.max()) if fk.size else 2.0, threshold + 1))
+    cmap = plt.get_cmap("inferno_r")
+    widths = 0.4 + 1.6 * (fk - threshold)
+    segments = np.stack([start, end], axis=1)
+    if p.dim == 3:
+        from mpl_toolkits.mplot3d.art3d import Line3DCollection
+
+        fig = plt.figure(figsize=(7, 6.2), constrained_layout=True)
+        ax = fig.add_subplot(projection="3d")
+        ax.add_collection3d(Line3DCollection(segments, colors=cmap(norm(fk)), linewidths=widths))
+        L = p.box * ell
+        if p.column is not None:   # up to the top wall, not the gap above it
+            L = L.copy()
+            L[-1] = p.column.height * ell
+        ax.set_xlim(0, L[0]), ax.set_ylim(0, L[1]), ax.set_zlim(0, L[2])
+        ax.set_box_aspect(L)
+        ax.set_zlabel("z (µm)")
+    else:
+        from matplotlib.collections import LineCollection
+
+        fig, ax = plt.subplots(figsize=(7, 6.2), constrained_layout=True)
+        ax.add_collection(LineCollection(segments, colors=cmap(norm(fk)), linewidths=widths))
+        L = p.box * ell
+        ax.set_xlim(0, L[0]), ax.set_ylim(0, L[1])
+        ax.set_aspect("equal")
+    ax.set_xlabel("x (µm)")
+    ax.set_ylabel("y (µm)")
+    fig.colorbar(cm.ScalarMappable(norm=norm, cmap=cmap), ax=ax, shrink=0.7,
+                 label=r"$f/\langle f\rangle$")
+    ax.set_title(f"force network, f > {threshold:g}⟨f⟩ ({int(keep.sum())} of {c.n} contacts)\n"
+                 + _title(p), fontsize=10)
+    return _save(fig, path, plt)
+
+
+def _save(fig, path, plt):
+    if path is None:
+        return fig
+    path = Path(path)
+    with atomic_write(path) as fh:
+        fig.savefig(fh, format=path.suffix.lstrip(".") or "png", dpi=150)
+    plt.close(fig)
+    return path
+
+
+def plot_fit(fit, observed_values, simulated_values, scan=None, path_prefix=None):
+    """Figures of an α fit: the loss and α per iteration, the loss against α for each
+    observation model (identifiability), and the observed against the fitted distribution.
+    Returns the three figures (or writes ``<prefix>loss_history.png``, ``loss_vs_alpha.png``,
+    ``pf_fit.png``)."""
+    plt = _pyplot()
+    hist = fit.history
+    fig1, ax = plt.subplots(figsize=(6, 4), constrained_layout=True)
+    it = [h["iteration"] for h in hist]
+    ax.semilogy(it, [h["loss"] for h in hist], "o-", color="#d62728", label="loss")
+    ax.set_xlabel("iteration")
+    ax.set_ylabel(f"loss (W$_2^2$, {fit.observation})")
+    ax2 = ax.twinx()
+    ax2.plot(it, [h["alpha"] for h in hist], "s--", color="#1f77b4", label="α")
+    ax2.set_ylabel("α", color="#1f77b4")
+    ax.set_title(f"fit: α = {fit.alpha:.3f} ± {fit.alpha_err:.3f}")
+    fig2 = None
+    if scan:
+        fig2, ax = plt.subplots(figsize=(6, 4), constrained_layout=True)
+        for model, losses in scan["loss"].items():
+            ls = np.asarray(losses)
+            ax.plot(scan["alpha"], ls / ls.max(), "o-", label=f"{model} (max {ls.max():.2g})")
+        ax.axvline(fit.alpha, color="k", ls=":", label=f"fit ({fit.observation})")
+        ax.set_xlabel("α")
+        ax.set_ylabel("loss / its maximum over the scan")
+        ax.legend(frameon=False)
+        ax.set_title("identifiability: loss against α")
+    fig3, ax = plt.subplots(figsize=(6, 4), constrained_layout=True)
+    scale = float(np.mean(observed_values))
+    hi = float(np.quantile(np.concatenate([observed_values, simulated_values]) / scale, 0.995))
+    bins = np.linspace(0, hi, 31)
+    ax.hist(observed_values / scale, bins=bins, density=True, alpha=0.5, label="observed")
+    ax.hist(simulated_values / scale, bins=bins, density=True, histtype="step", lw=2,
+            label=f"simulated at α = {fit.alpha:.3f}")
+    what = "σA/R̃" if fit.observation == "areas" else "f"
+    ax.set_xlabel(f"{what} / ⟨{what}⟩$_{{obs}}$")
+    ax.set_ylabel("P")
+    ax.legend(frameon=False)
+    figs = (fig1, fig2, fig3)
+    if path_prefix is None:
+        return figs
+    names = ("loss_history.png", "loss_vs_alpha.png", "pf_fit.png")
+    return [_save(f, f"{path_prefix}{n}", plt) for f, n in zip(figs, names) if f is not None]
+
+
+def plot_column_profile(p: Packing, path: str | Path | None = None, slab_pressure_Pa: float = 125.0):
+    """A column's depth profiles: φ, Z, and the normal stress σ_zz (method of planes) with the
+    hydrostatic Δρ g ∫ φ dz and the local isotropic pressure, against depth below the free
+    surface; the slab whose P(f) is reported is shaded."""
+    from .. import column
+
+    plt = _pyplot()
+    u = p.units
+    prof = column.profile(p)
+    d = prof.depth * u.length_um
+    fig, axes = plt.subplots(1, 3, figsize=(12, 4.4), sharey=True, constrained_layout=True)
+    axes[0].plot(prof.phi, d, "o-", color="#3182bd")
+    axes[0].set_xlabel("volume fraction φ")
+    axes[1].plot(prof.Z, d, "o-", color="#31a354")
+    axes[1].set_xlabel("Z (non-rattlers, walls included)")
+    ax = axes[2]
+    z = np.linspace(0.0, prof.surface, 400)
+    ax.plot(column.hydrostatic_pressure(p, z) * u.pressure_Pa, (prof.surface - z) * u.length_um,
+            color="k", lw=1.5, label=r"$\Delta\rho\, g \int \varphi\, dz$")
+    ax.plot(prof.sigma_zz * u.pressure_Pa, d, "o", color="#d62728", label=r"$\sigma_{zz}$ (planes)")
+    ax.plot(prof.pressure * u.pressure_Pa, d, "s", mfc="none", color="#756bb1",
+            label=r"local $\mathrm{tr}\,\sigma/3$")
+    ax.set_xlabel("osmotic pressure (Pa)")
+    ax.legend(frameon=False, fontsize=9)
+    try:
+        s = column.slab_forces(p, u.reduced_pressure(slab_pressure_Pa))
+        for a in axes:
+            a.axhspan((prof.surface - s.z_high) * u.length_um, (prof.surface - s.z_low) * u.length_um,
+                      color="0.9", zorder=0)
+    except ValueError:
+        pass
+    axes[0].set_ylabel("depth below the free surface (µm)")
+    axes[0].invert_yaxis()
+    fig.suptitle(_title(p), fontsize=11)
+    return _save(fig, path, plt)
+
+
+def plot_slab_force_distribution(p: Packing, path: str | Path | None = None,
+                                 slab_pressure_Pa: float = 125.0, bins: int = 30):
+    """P(f/⟨f⟩) in the column slab where Π = ``slab_pressure_Pa`` (forces relative to the mean
+    expected at their depth)."""
+    from .. import column
+
+    u = p.units
+    s = column.slab_forces(p, u.reduced_pressure(slab_pressure_Pa))
+    title = (f"{_title(p)}\nslab at {s.depth * u.length_um:.0f} µm depth (Π = {slab_pressure_Pa:g} Pa): "
+             f"φ = {s.phi:.3f}, Z = {s.Z:.2f}")
+    return plot_forces(s.corrected, path, title=title, bins=bins)

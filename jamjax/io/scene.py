@@ -1,0 +1,576 @@
+"""Scenes: the declarative description of what to simulate.
+
+A scene is a TOML file (or the same thing built in Python) with the sections ``[particles]``,
+``[material]``, ``[state]``, ``[run]`` and ``[output]``. Every value is checked when the scene is
+built; a bad value raises :class:`SceneError` with one line naming the field, the value and what
+is allowed. Physical units throughout: radii in µm, σ in N/m, Π in Pa.
+
+Example::
+
+    >>> import jamjax
+    >>> scene = jamjax.Scene.preset("bidisperse").updated({"particles.n": 500})
+    >>> scene.particles.n
+    500
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from collections.abc import Mapping, Sequence
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+__all__ = [
+    "SceneError",
+    "Particles",
+    "Material",
+    "State",
+    "Run",
+    "Output",
+    "Scene",
+    "load_scene",
+    "parse_overrides",
+    "PRESETS",
+]
+
+DISTRIBUTIONS = ("monodisperse", "bidisperse", "gaussian", "file")
+# Which [particles] keys each distribution uses; the others must be absent.
+_DISTRIBUTION_KEYS = {
+    "monodisperse": ("radii_um",),
+    "bidisperse": ("radii_um", "fractions"),
+    "gaussian": ("mean_um", "sd_um", "min_um", "max_um"),
+    "file": ("file",),
+}
+_ALL_DISTRIBUTION_KEYS = ("radii_um", "fractions", "mean_um", "sd_um", "min_um", "max_um", "file")
+PRECISIONS = ("float64", "float32")
+# Smallest relative force residual each precision reaches reliably: float32 stalls at
+# max|F|/<f> ~ 1e-6..1e-5, float64 at ~1e-14 (docs/performance.md §1).
+PRECISION_FLOOR = {"float64": 1e-13, "float32": 1e-5}
+BACKENDS = ("auto", "jax", "numba")
+PROTOCOLS = ("fire", "damped_md")
+PAIR_METHODS = ("auto", "cell_list", "dense")
+BOXES = ("isotropic", "orthorhombic")
+GSD_MODES = ("final", "none")
+PRESETS = ("bidisperse", "polydisperse", "experiment", "monodisperse", "centrifuge")
+
+
+class SceneError(ValueError):
+    """A scene value that is not allowed. The message is one line naming the field."""
+
+
+# --------------------------------------------------------------------------- value checks
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _number(field: str, v: Any, *, lo: float | None = None, hi: float | None = None,
+            lo_open: bool = True, hi_open: bool = True, what: str = "") -> float:
+    """A finite real in (lo, hi) (open or closed ends); returns it as float."""
+    if not _is_number(v):
+        raise SceneError(f"{field} = {v!r}: expected a number{what}, got {type(v).__name__}")
+    try:
+        x = float(v)
+    except OverflowError:  # an int beyond float range
+        x = math.inf
+    if not math.isfinite(x):
+        raise SceneError(f"{field} = {v!r}: must be a finite number{what}")
+    lo_bad = lo is not None and (x <= lo if lo_open else x < lo)
+    hi_bad = hi is not None and (x >= hi if hi_open else x > hi)
+    if lo_bad or hi_bad:
+        left = "(" if lo_open or lo is None else "["
+        right = ")" if hi_open or hi is None else "]"
+        lo_text = "-inf" if lo is None else f"{lo:g}"
+        hi_text = "inf" if hi is None else f"{hi:g}"
+        rng = f"{left}{lo_text}, {hi_text}{right}"
+        raise SceneError(f"{field} = {v!r}: must be in {rng}{what}")
+    return x
+
+
+def _integer(field: str, v: Any, *, lo: int, hi: int | None = None, what: str = "") -> int:
+    given = v
+    if isinstance(v, bool) or not isinstance(v, int):
+        if isinstance(v, float) and v.is_integer():
+            v = int(v)
+        else:
+            raise SceneError(f"{field} = {v!r}: expected an integer{what}, got {type(v).__name__}")
+    if v < lo or (hi is not None and v > hi):
+        rng = f">= {lo}" if hi is None else f"in [{lo}, {hi}]"
+        raise SceneError(f"{field} = {given!r}: must be an integer {rng}{what}")
+    return int(v)
+
+
+def _choice(field: str, v: Any, choices: Sequence[Any]) -> Any:
+    if isinstance(v, bool) and not all(isinstance(c, bool) for c in choices):
+        raise SceneError(f"{field} = {v!r}: must be one of {', '.join(map(repr, choices))}")
+    if v not in choices:
+        raise SceneError(f"{field} = {v!r}: must be one of {', '.join(map(repr, choices))}")
+    return v
+
+
+def _boolean(field: str, v: Any) -> bool:
+    if not isinstance(v, bool):
+        raise SceneError(f"{field} = {v!r}: expected true or false, got {type(v).__name__}")
+    return v
+
+
+def _number_list(field: str, v: Any, *, length: int | None, lo: float | None,
+                 lo_open: bool = True, hi: float | None = None, what: str = "") -> tuple[float, ...]:
+    if _is_number(v):
+        v = [v]
+    if not isinstance(v, (list, tuple)):
+        raise SceneError(f"{field} = {v!r}: expected a list of numbers{what}, got {type(v).__name__}")
+    if length is not None and len(v) != length:
+        raise SceneError(f"{field} = {list(v)!r}: expected {length} value(s){what}, got {len(v)}")
+    if len(v) == 0:
+        raise SceneError(f"{field} = []: expected at least one value{what}")
+    return tuple(_number(f"{field}[{k}]", x, lo=lo, hi=hi, lo_open=lo_open, hi_open=False, what=what)
+                 for k, x in enumerate(v))
+
+
+# --------------------------------------------------------------------------- sections
+
+
+@dataclasses.dataclass(frozen=True)
+class Particles:
+    """Droplet count and size distribution (radii in µm).
+
+    ``distribution`` is one of ``monodisperse`` (``radii_um = [R]``), ``bidisperse``
+    (``radii_um = [R1, R2]``, ``fractions = [x1, x2]``), ``gaussian`` (``mean_um``, ``sd_um``,
+    truncated to ``[min_um, max_um]``) or ``file`` (``file``: a text or .npy file of radii in µm;
+    used as is when it holds exactly ``n`` radii, otherwise resampled with replacement).
+    """
+
+    n: int = 2000
+    distribution: str = "bidisperse"
+    radii_um: tuple[float, ...] | None = None
+    fractions: tuple[float, ...] | None = None
+    mean_um: float | None = None
+    sd_um: float | None = None
+    min_um: float | None = None
+    max_um: float | None = None
+    file: str | None = None
+
+    def __post_init__(self):
+        s = "particles"
+        set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731  (frozen dataclass)
+        set_("n", _integer(f"{s}.n", self.n, lo=2, hi=10_000_000, what=" (number of droplets)"))
+        d = _choice(f"{s}.distribution", self.distribution, DISTRIBUTIONS)
+        for key in _ALL_DISTRIBUTION_KEYS:
+            if key not in _DISTRIBUTION_KEYS[d] and getattr(self, key) is not None:
+                users = [k for k, keys in _DISTRIBUTION_KEYS.items() if key in keys]
+                raise SceneError(f"{s}.{key} = {getattr(self, key)!r}: not used by distribution "
+                                 f"{d!r} (only by "
+                                 f"{', '.join(map(repr, users))}); remove it")
+        pos = " (radius in µm, > 0)"
+        if d == "monodisperse":
+            self._require("radii_um")
+            set_("radii_um", _number_list(f"{s}.radii_um", self.radii_um, length=1, lo=0, what=pos))
+        elif d == "bidisperse":
+            self._require("radii_um")
+            self._require("fractions")
+            set_("radii_um", _number_list(f"{s}.radii_um", self.radii_um, length=2, lo=0, what=pos))
+            fr = _number_list(f"{s}.fractions", self.fractions, length=2, lo=0, lo_open=False, hi=1,
+                              what=" (number fractions in [0, 1])")
+            if abs(sum(fr) - 1.0) > 1e-9:
+                raise SceneError(f"{s}.fractions = {list(fr)!r}: must sum to 1 (sum is {sum(fr):g})")
+            set_("fractions", fr)
+        elif d == "gaussian":
+            self._require("mean_um")
+            self._require("sd_um")
+            mean = _number(f"{s}.mean_um", self.mean_um, lo=0, what=pos)
+            sd = _number(f"{s}.sd_um", self.sd_um, lo=0, lo_open=False, what=" (µm, >= 0)")
+            lo = self.min_um if self.min_um is not None else max(mean - 3 * sd, 0.1 * mean)
+            hi = self.max_um if self.max_um is not None else mean + 3 * sd
+            lo = _number(f"{s}.min_um", lo, lo=0, what=pos)
+            hi = _number(f"{s}.max_um", hi, lo=0, what=pos)
+            if not lo < mean < hi and not (sd == 0 and lo <= mean <= hi):
+                raise SceneError(f"{s}.min_um/max_um = [{lo:g}, {hi:g}]: must bracket "
+                                 f"mean_um = {mean:g} with min_um < mean_um < max_um")
+            for k, v in (("mean_um", mean), ("sd_um", sd), ("min_um", lo), ("max_um", hi)):
+                set_(k, v)
+        else:  # file
+            self._require("file")
+            if not isinstance(self.file, str) or not self.file:
+                raise SceneError(f"{s}.file = {self.file!r}: expected a path to a file of radii in µm")
+
+    def _require(self, key: str) -> None:
+        if getattr(self, key) is None:
+            raise SceneError(f"particles.{key}: required for distribution {self.distribution!r}")
+
+    @property
+    def size_ratio(self) -> float:
+        """Largest over smallest possible radius (1 for monodisperse; file: from the file)."""
+        if self.distribution == "monodisperse":
+            return 1.0
+        if self.distribution == "bidisperse":
+            active = [r for r, x in zip(self.radii_um, self.fractions) if x > 0]
+            return max(active) / min(active)
+        if self.distribution == "gaussian":
+            return self.max_um / self.min_um if self.sd_um > 0 else 1.0
+        return float("nan")
+
+
+@dataclasses.dataclass(frozen=True)
+class Material:
+    """Interfacial tension σ (N/m) and force-law exponent α (f = σ R̃ (A/R̃²)^α; Princen α = 1).
+    The continuous phase's viscosity η (Pa s) and the droplets' density ρ (kg/m³) enter only the
+    ``damped_md`` protocol (Stokes drag 6πηR, mass ρ 4/3 π R³); the density difference Δρ
+    between the two phases (kg/m³) only a column (``state.body_force_g``: buoyant weight
+    Δρ V g). Its default, 160 kg/m³, is silicone oil (0.97 g/cm³) in a refractive-index-matched
+    water–glycerol phase (~1.13 g/cm³), an assumption for the paper's emulsion."""
+
+    interfacial_tension_N_per_m: float = 9.8e-3
+    alpha: float = 1.0
+    viscosity_Pa_s: float = 1.0e-3
+    density_kg_per_m3: float = 1.0e3
+    density_difference_kg_per_m3: float = 160.0
+
+    def __post_init__(self):
+        object.__setattr__(self, "interfacial_tension_N_per_m", _number(
+            "material.interfacial_tension_N_per_m", self.interfacial_tension_N_per_m, lo=0,
+            what=" (N/m, > 0)"))
+        object.__setattr__(self, "alpha", _number("material.alpha", self.alpha, lo=0, hi=10,
+                                                  what=" (force-law exponent; Princen = 1)"))
+        object.__setattr__(self, "viscosity_Pa_s", _number(
+            "material.viscosity_Pa_s", self.viscosity_Pa_s, lo=0, what=" (continuous phase, Pa s, > 0)"))
+        object.__setattr__(self, "density_kg_per_m3", _number(
+            "material.density_kg_per_m3", self.density_kg_per_m3, lo=0, what=" (droplets, kg/m³, > 0)"))
+        object.__setattr__(self, "density_difference_kg_per_m3", _number(
+            "material.density_difference_kg_per_m3", self.density_difference_kg_per_m3, lo=0,
+            what=" (|ρ_continuous − ρ_droplet|, kg/m³, > 0)"))
+
+
+@dataclasses.dataclass(frozen=True)
+class State:
+    """The state: fixed osmotic pressure ``pressure_Pa`` (Pa), fixed ``volume_fraction``, or a
+    column under a body force ``body_force_g`` (in g = 9.80665 m/s²: 1 for creaming, 6000 for a
+    centrifuge) — exactly one of the three. ``box`` = ``isotropic`` or ``orthorhombic`` (fixed
+    pressure only).
+
+    A column is periodic in x (and y) with side ``column_width_um`` (default: a cube's side at
+    φ = 0.64 for the droplets' volume) and has flat walls at the bottom and top of z; the body
+    force pushes the droplets onto the bottom wall, so the osmotic pressure grows with depth
+    below the free surface (``jamjax.column``)."""
+
+    pressure_Pa: float | None = None
+    volume_fraction: float | None = None
+    box: str = "isotropic"
+    body_force_g: float | None = None
+    column_width_um: float | None = None
+
+    def __post_init__(self):
+        given = [k for k in ("pressure_Pa", "volume_fraction", "body_force_g")
+                 if getattr(self, k) is not None]
+        if len(given) != 1:
+            values = " and ".join(f"{k} = {getattr(self, k)!r}" for k in given)
+            both = ("none is set" if not given else
+                    f"both are set ({values})" if len(given) == 2 else f"all three are set ({values})")
+            raise SceneError(f"state: set exactly one of pressure_Pa (fixed pressure), "
+                             f"volume_fraction (fixed volume) or body_force_g (a column); {both}")
+        if self.pressure_Pa is not None:
+            object.__setattr__(self, "pressure_Pa", _number(
+                "state.pressure_Pa", self.pressure_Pa, lo=0, what=" (osmotic pressure in Pa, > 0)"))
+        elif self.volume_fraction is not None:
+            object.__setattr__(self, "volume_fraction", _number(
+                "state.volume_fraction", self.volume_fraction, lo=0, hi=2.0,
+                what=" (sum of droplet volumes over box volume)"))
+            if self.box != "isotropic":
+                raise SceneError(f"state.box = {self.box!r}: a fixed-volume box is cubic; "
+                                 "'orthorhombic' needs pressure_Pa")
+        else:
+            object.__setattr__(self, "body_force_g", _number(
+                "state.body_force_g", self.body_force_g, lo=0, hi=1e7,
+                what=" (acceleration in units of g = 9.80665 m/s², > 0)"))
+            if self.box != "isotropic":
+                raise SceneError(f"state.box = {self.box!r}: a column has a fixed box (square "
+                                 "cross-section, walls along z); remove state.box")
+        if self.column_width_um is not None:
+            if self.body_force_g is None:
+                raise SceneError(f"state.column_width_um = {self.column_width_um!r}: only used by a "
+                                 "column (state.body_force_g); remove it")
+            object.__setattr__(self, "column_width_um", _number(
+                "state.column_width_um", self.column_width_um, lo=0,
+                what=" (periodic side of the column's cross-section, µm, > 0)"))
+        _choice("state.box", self.box, BOXES)
+
+    @property
+    def fixed_pressure(self) -> bool:
+        return self.pressure_Pa is not None
+
+    @property
+    def column(self) -> bool:
+        return self.body_force_g is not None
+
+
+@dataclasses.dataclass(frozen=True)
+class Run:
+    """How to run: dimension, precision, convergence tolerance, seed, step cap, protocol, pair
+    search, the random start's volume fraction and the engine (``backend``: ``jax``, the
+    reference, any device; ``numba``, the fast CPU engine, float64, FIRE; ``auto``, numba on
+    CPU where the scene allows it, else jax)."""
+
+    dimension: int = 3
+    precision: str = "float64"
+    tolerance: float = 1e-8
+    seed: int = 0
+    max_steps: int = 2_000_000
+    protocol: str = "fire"
+    pairs: str = "auto"
+    initial_volume_fraction: float = 0.45
+    backend: str = "auto"
+
+    def __post_init__(self):
+        r = "run"
+        set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731
+        set_("dimension", _integer(f"{r}.dimension", self.dimension, lo=2, hi=3, what=" (2 or 3)"))
+        _choice(f"{r}.precision", self.precision, PRECISIONS)
+        tol = _number(f"{r}.tolerance", self.tolerance, lo=0, hi=1,
+                      what=" (relative force and pressure residual)")
+        floor = PRECISION_FLOOR[self.precision]
+        if tol < floor:
+            raise SceneError(f"{r}.tolerance = {tol:g}: below what {self.precision} can reach "
+                             f"(about {floor:g}); use a tolerance >= {floor:g}"
+                             + (" or precision = 'float64'" if self.precision == "float32" else ""))
+        set_("tolerance", tol)
+        set_("seed", _integer(f"{r}.seed", self.seed, lo=0, hi=2**63 - 1))
+        set_("max_steps", _integer(f"{r}.max_steps", self.max_steps, lo=1, hi=10**9))
+        _choice(f"{r}.protocol", self.protocol, PROTOCOLS)
+        _choice(f"{r}.pairs", self.pairs, PAIR_METHODS)
+        set_("initial_volume_fraction", _number(
+            f"{r}.initial_volume_fraction", self.initial_volume_fraction, lo=0, hi=2.0,
+            what=" (volume fraction of the random start)"))
+        _choice(f"{r}.backend", self.backend, BACKENDS)
+
+
+@dataclasses.dataclass(frozen=True)
+class Output:
+    """Which outputs ``jamjax jam`` writes besides summary.json and contacts.npz."""
+
+    plots: bool = True
+    gsd: str = "final"
+    slab_pressure_Pa: float | None = None   # a column: P(f) of the slab at this Π (default 125)
+
+    def __post_init__(self):
+        _boolean("output.plots", self.plots)
+        _choice("output.gsd", self.gsd, GSD_MODES)
+        if self.slab_pressure_Pa is not None:
+            object.__setattr__(self, "slab_pressure_Pa", _number(
+                "output.slab_pressure_Pa", self.slab_pressure_Pa, lo=0,
+                what=" (osmotic pressure of the column slab whose P(f) is reported, Pa)"))
+
+
+_SECTIONS: dict[str, type] = {
+    "particles": Particles, "material": Material, "state": State, "run": Run, "output": Output,
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class Scene:
+    """A validated scene. Build it from sections, :meth:`from_dict`, :meth:`from_toml` or
+    :meth:`preset`; derive variants with :meth:`updated`."""
+
+    particles: Particles = dataclasses.field(default_factory=Particles)
+    material: Material = dataclasses.field(default_factory=Material)
+    state: State = dataclasses.field(default_factory=lambda: State(pressure_Pa=10.0))
+    run: Run = dataclasses.field(default_factory=Run)
+    output: Output = dataclasses.field(default_factory=Output)
+    name: str = "scene"
+
+    def __post_init__(self):
+        for key, cls in _SECTIONS.items():
+            if not isinstance(getattr(self, key), cls):
+                raise SceneError(f"{key}: expected a jamjax.{cls.__name__}, "
+                                 f"got {type(getattr(self, key)).__name__}")
+        if self.state.column and self.run.protocol != "fire":
+            raise SceneError(f"run.protocol = {self.run.protocol!r}: a column "
+                             "(state.body_force_g) is settled with 'fire' only")
+        if self.output.slab_pressure_Pa is not None and not self.state.column:
+            raise SceneError(f"output.slab_pressure_Pa = {self.output.slab_pressure_Pa!r}: only used "
+                             "by a column (state.body_force_g); remove it")
+
+    # ---- construction
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any], *, name: str = "scene") -> Scene:
+        """Build from a nested mapping ``{section: {key: value}}``, refusing unknown keys."""
+        if not isinstance(data, Mapping):
+            raise SceneError(f"scene: expected a table of sections, got {type(data).__name__}")
+        kwargs = {}
+        for section, values in data.items():
+            if section not in _SECTIONS:
+                raise SceneError(f"{_name(section)}: unknown section; allowed: "
+                                 f"{', '.join(_SECTIONS)}")
+            if not isinstance(values, Mapping):
+                raise SceneError(f"{section} = {values!r}: expected a table [{section}]")
+            fields = {f.name for f in dataclasses.fields(_SECTIONS[section])}
+            for key in values:
+                if key not in fields:
+                    raise SceneError(f"{section}.{_name(key)}: unknown key; allowed: "
+                                     f"{', '.join(sorted(fields))}")
+            kwargs[section] = _SECTIONS[section](**values)
+        if "state" not in kwargs:
+            raise SceneError("state: missing; set [state] pressure_Pa or volume_fraction")
+        return cls(**kwargs, name=name)
+
+    @classmethod
+    def from_toml(cls, path: str | Path) -> Scene:
+        """Read a scene file. Errors name the file and the field."""
+        path = Path(path)
+        try:
+            text = path.read_bytes().decode("utf-8")
+        except FileNotFoundError:
+            raise SceneError(f"{path}: no such scene file (presets: {', '.join(PRESETS)})") from None
+        except IsADirectoryError:
+            raise SceneError(f"{path}: is a directory, not a scene file") from None
+        except UnicodeDecodeError:
+            raise SceneError(f"{path}: not a scene file (not UTF-8 text)") from None
+        except OSError as err:
+            raise SceneError(f"{path}: cannot read ({err.strerror})") from None
+        try:
+            data = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as err:
+            raise SceneError(f"{path}: not a TOML scene file ({err})") from None
+        except (ValueError, RecursionError) as err:  # int beyond 4300 digits, nesting too deep
+            raise SceneError(f"{path}: not a usable TOML scene file "
+                             f"({type(err).__name__})") from None
+        return cls.from_dict(data, name=path.stem)
+
+    @classmethod
+    def preset(cls, name: str) -> Scene:
+        """One of the shipped scenes: ``bidisperse``, ``polydisperse``, ``experiment``,
+        ``monodisperse``, ``centrifuge`` (the experiment's droplets in a column at 6000 g)."""
+        if name not in PRESETS:
+            raise SceneError(f"{name!r}: unknown preset; presets: {', '.join(PRESETS)}")
+        text = resources.files("jamjax").joinpath("presets", f"{name}.toml").read_text()
+        return cls.from_dict(tomllib.loads(text), name=name)
+
+    def updated(self, overrides: Mapping[str, Any]) -> Scene:
+        """A copy with ``{"section.key": value}`` overrides applied (as ``--set`` does).
+
+        Setting one of ``state.pressure_Pa``/``state.volume_fraction``/``state.body_force_g``
+        drops the others, and
+        changing ``particles.distribution`` drops the keys only the old distribution used.
+        """
+        return Scene.from_dict(apply_overrides(self.to_dict(), overrides), name=self.name)
+
+    # ---- export
+    def to_dict(self) -> dict[str, dict[str, Any]]:
+        out = {}
+        for key in _SECTIONS:
+            sec = dataclasses.asdict(getattr(self, key))
+            out[key] = {k: list(v) if isinstance(v, tuple) else v
+                        for k, v in sec.items() if v is not None}
+        return out
+
+    def to_toml(self) -> str:
+        lines = [f"# jamjax scene {self.name!r}"]
+        for section, values in self.to_dict().items():
+            lines.append(f"\n[{section}]")
+            lines += [f"{k} = {_toml_value(v)}" for k, v in values.items()]
+        return "\n".join(lines) + "\n"
+
+    # ---- derived
+    @property
+    def fixed_pressure(self) -> bool:
+        return self.state.fixed_pressure
+
+    @property
+    def column(self) -> bool:
+        """A column under a body force (state.body_force_g), with walls along z."""
+        return self.state.column
+
+
+# TOML basic strings: escape the quote, the backslash and every control character
+_TOML_ESCAPES = {"\\": "\\\\", '"': '\\"',
+                 **{chr(c): f"\\u{c:04x}" for c in (*range(0x20), 0x7F)}}
+
+
+def _name(key: Any) -> str:
+    """A section or key name for a one-line message (quoted when it holds odd characters)."""
+    plain = isinstance(key, str) and key.isprintable() and key and key == key.strip()
+    return key if plain else repr(key)
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return '"' + "".join(_TOML_ESCAPES.get(c, c) for c in v) + '"'
+    if isinstance(v, float):
+        return repr(v)
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    return str(v)
+
+
+# --------------------------------------------------------------------------- overrides
+
+_STATE_KINDS = (("state", "pressure_Pa"), ("state", "volume_fraction"), ("state", "body_force_g"))
+_COLUMN_ONLY = (("state", "column_width_um"), ("output", "slab_pressure_Pa"))
+
+
+def parse_overrides(items: Sequence[str]) -> dict[str, Any]:
+    """Parse ``["section.key=value", ...]``; values are TOML literals, bare words are strings."""
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, raw = item.partition("=")
+        key = key.strip()
+        if not sep or key.count(".") != 1 or not all(key.split(".")):
+            raise SceneError(f"--set {item!r}: expected section.key=value, e.g. particles.n=500")
+        raw = raw.strip()
+        try:
+            value = tomllib.loads(f"v = {raw}")["v"]
+        except (ValueError, RecursionError):  # TOMLDecodeError is a ValueError
+            value = raw  # a bare word such as gaussian
+        out[key] = value
+    return out
+
+
+def apply_overrides(data: Mapping[str, Mapping[str, Any]], overrides: Mapping[str, Any]) -> dict:
+    """Return ``data`` with dotted-key overrides applied (see :meth:`Scene.updated`)."""
+    out = {sec: dict(vals) for sec, vals in data.items()}
+    pairs = []
+    for dotted, value in overrides.items():
+        if not isinstance(dotted, str):
+            raise SceneError(f"{dotted!r}: expected a 'section.key' string")
+        section, _, key = dotted.partition(".")
+        if not key or "." in key:
+            raise SceneError(f"{_name(dotted)}: expected section.key")
+        if section not in _SECTIONS:
+            raise SceneError(f"{_name(section)}: unknown section; allowed: {', '.join(_SECTIONS)}")
+        pairs.append((section, key))
+    for (section, key), value in zip(pairs, overrides.values()):
+        if (section, key) in _STATE_KINDS:
+            # one kind of state replaces another (and a column's own keys go with it)
+            drop = [o for o in _STATE_KINDS if o != (section, key)]
+            if (section, key) != ("state", "body_force_g"):
+                drop += list(_COLUMN_ONLY)
+            for other in drop:
+                if other not in pairs:
+                    out.get(other[0], {}).pop(other[1], None)
+        if (section, key) == ("particles", "distribution") and isinstance(value, str) \
+                and value in _DISTRIBUTION_KEYS:
+            for k in _ALL_DISTRIBUTION_KEYS:
+                if k not in _DISTRIBUTION_KEYS[value] and ("particles", k) not in pairs:
+                    out.get("particles", {}).pop(k, None)
+        out.setdefault(section, {})[key] = value
+    return out
+
+
+def load_scene(spec: str | Path | Mapping | Scene, overrides: Mapping[str, Any] | None = None) -> Scene:
+    """A scene from a preset name, a TOML path, a mapping or a Scene, with overrides applied."""
+    if isinstance(spec, Scene):
+        scene = spec
+    elif isinstance(spec, Mapping):
+        scene = Scene.from_dict(spec)
+    elif isinstance(spec, str) and spec in PRESETS:
+        scene = Scene.preset(spec)
+    elif isinstance(spec, (str, Path)):
+        scene = Scene.from_toml(spec)
+    else:
+        raise SceneError(f"scene: expected a preset name, a path or a mapping, got {type(spec).__name__}")
+    return scene.updated(overrides) if overrides else scene

@@ -1,0 +1,103 @@
+"""The contact law and the other terms of the enthalpy, written once.
+
+Plain arithmetic on scalars or arrays, so that one definition serves every engine: NumPy (the
+analysis of a :class:`jamjax.Packing`), JAX (the reference backend: traced, vmapped,
+differentiated; ``jamjax.physics.pairs`` adds the guards for δ ≤ 0) and numba (compiled into
+the CPU engine's kernels, ``jamjax.backends.kernels``). Reduced units (``jamjax.Units``):
+lengths in ⟨R⟩, forces in σ⟨R⟩, energies in σ⟨R⟩², pressures in σ/⟨R⟩.
+
+Two droplets of radii R_i, R_j at distance r overlap by δ = R_i + R_j − r. With the reduced
+radius R̃ = 2 R_i R_j / (R_i + R_j) the small-deformation contact disk has area A = π R̃ δ, and
+the generalised Princen law (Princen at α = 1; Morse–Witten, Lacasse et al. for α > 1) is
+
+    f = σ R̃ (A / R̃²)^α = σ R̃ (π δ / R̃)^α,      U = f δ / (α + 1),
+
+so that at α = 1, f = π σ δ and U = π σ δ² / 2: a harmonic spring of stiffness πσ.
+
+A flat wall touches a droplet as its mirror image would (R̃ = R, overlap δ = 2 (R − h) for a
+centre at distance h), with half the mirror pair's energy. A column's droplets carry a
+buoyant weight w = Bo · v (Bo = Δρ g ⟨R⟩²/σ, v the droplet's volume), potential energy w z.
+At fixed pressure Π the enthalpy H = U + Π V adds the box term.
+
+Each function is a leaf (it calls no other), so that numba can compile it on its own.
+"""
+
+from __future__ import annotations
+
+import math
+
+__all__ = [
+    "PI",
+    "reduced_radius",
+    "contact_area",
+    "overlap_force",
+    "princen_force",
+    "overlap_energy",
+    "sphere_volume",
+    "wall_overlaps",
+    "wall_energy",
+    "buoyant_weight",
+    "box_force",
+    "virial_pressure",
+]
+
+PI = math.pi
+
+
+def reduced_radius(Ri, Rj):
+    """R̃ = 2 R_i R_j / (R_i + R_j) (equal radii: R̃ = R)."""
+    return 2.0 * Ri * Rj / (Ri + Rj)
+
+
+def contact_area(delta, rt):
+    """Contact (facet) area A = π R̃ δ of an overlap δ ≥ 0 (⟨R⟩²)."""
+    return PI * rt * delta
+
+
+def overlap_force(delta, rt, alpha):
+    """Contact force f = R̃ (π δ / R̃)^α of an overlap δ > 0 (σ⟨R⟩)."""
+    return rt * (PI * delta / rt) ** alpha
+
+
+def princen_force(delta):
+    """Princen's law, α = 1: f = π δ (σ⟨R⟩); equal to ``overlap_force(δ, R̃, 1)``."""
+    return PI * delta
+
+
+def overlap_energy(force, delta, alpha):
+    """Contact energy U = f δ / (α + 1) of an overlap δ ≥ 0 carrying the force f (σ⟨R⟩²):
+    U = R̃² π^α (δ/R̃)^(α+1) / (α + 1)."""
+    return force * delta / (alpha + 1.0)
+
+
+def sphere_volume(radius, dim):
+    """Volume 4/3 π R³ of a droplet (3D), or its area π R² (2D); ``dim`` is a Python int."""
+    return PI * radius**2 if dim == 2 else 4.0 / 3.0 * PI * radius**3
+
+
+def wall_overlaps(z, radius, height):
+    """(bottom, top) mirror-image overlaps δ = 2 (R − h) of a droplet at height z between flat
+    walls at 0 and ``height`` (negative when it does not touch)."""
+    return 2.0 * (radius - z), 2.0 * (radius - (height - z))
+
+
+def wall_energy(force, delta, alpha):
+    """Energy of a wall contact: half the mirror pair's (``overlap_energy``), f δ / (2 (α + 1))."""
+    return force * delta / (2.0 * (alpha + 1.0))
+
+
+def buoyant_weight(bond, volume):
+    """Buoyant weight w = Bo · v of a droplet of volume v (``sphere_volume``; σ⟨R⟩),
+    Bo = Δρ g ⟨R⟩² / σ."""
+    return bond * volume
+
+
+def box_force(virial, n_axes, pressure, volume):
+    """−∂H/∂ln L of a box coordinate that scales ``n_axes`` axes together, H = U + Π V:
+    W − n_axes Π V with W the virial of those axes (Σ_a W_aa; −∂U/∂ln L_a = W_aa)."""
+    return virial - n_axes * pressure * volume
+
+
+def virial_pressure(virial_trace, dim, volume):
+    """P = Σ_a W_aa / (d V) = −∂U/∂V (σ/⟨R⟩)."""
+    return virial_trace / (dim * volume)

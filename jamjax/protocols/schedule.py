@@ -1,0 +1,81 @@
+"""The stages a replica goes through, and the time steps of its integrators.
+
+Protocol ``fire`` (the default) at fixed pressure below p̂ = ``CONTINUATION_START`` is a
+pressure continuation: jam at p̂ = 1e-2, then lower the target by at most ``STAGE_FACTOR`` per
+stage, each stage warm-started from the last and converged to ``STAGE_TOLERANCE``, the last
+one to ``run.tolerance``. (Preparation shifts φ_J by up to ~0.01 — Chaudhuri, Berthier &
+Sastry, PRL 104, 165701 (2010) — so results say which protocol made them.)
+
+Protocol ``damped_md`` (the paper's own): Newtonian dynamics of the droplets (mass ρ 4/3 π R³)
+with Stokes drag 6πηR from the continuous phase; from the same random start, strain-controlled
+compress/expand cycles at fixed volume below jamming (φ legs ``MD_CYCLE``, each in
+``MD_LEG_INCREMENTS`` affine increments of ``MD_LEG_STEPS`` steps), then the box is released as
+a damped piston at the target Π (the same continuation) until the static criteria hold.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..io.scene import Scene
+from .driver import Schedule
+
+__all__ = ["schedule_of", "dt_max", "md_drag", "md_dt", "CONTINUATION_START", "STAGE_FACTOR",
+           "STAGE_TOLERANCE", "MD_CYCLE", "MD_LEG_INCREMENTS", "MD_LEG_STEPS"]
+
+CONTINUATION_START = 1e-2     # p̂ of the first stage of a pressure continuation
+STAGE_FACTOR = 10.0           # largest pressure ratio between stages
+STAGE_TOLERANCE = 1e-3        # tolerance of the intermediate stages
+MD_CYCLE = (0.55, 0.50, 0.60, 0.55, 0.62)  # damped_md: φ of the fixed-volume strain legs
+MD_LEG_INCREMENTS = 5         # affine box increments per leg
+MD_LEG_STEPS = 400            # damped steps after each increment
+
+
+def typical_stiffness(alpha: float, pressure: float) -> float:
+    """The contact stiffness k = df/dδ = α f/δ at the typical force ⟨f⟩ ≈ 3.3 p̂ of a packing at
+    p̂ (Z ≈ 6, φ ≈ 0.64): with f = (π δ)^α, k = α π ⟨f⟩^((α−1)/α)."""
+    f = max(3.3 * pressure, 1e-12)
+    return alpha * math.pi * f ** ((alpha - 1.0) / alpha)
+
+
+def dt_max(alpha: float, pressure: float) -> float:
+    """FIRE's largest time step: 0.45/√k (``typical_stiffness``), capped at 1."""
+    return min(1.0, 0.45 / math.sqrt(typical_stiffness(alpha, pressure)))
+
+
+def schedule_of(scene: Scene, p_hat: float | None, *, continuation: bool = True) -> Schedule:
+    """The stages of one replica at reduced pressure ``p_hat`` (module docstring); at fixed
+    volume, or without ``continuation``, one stage at the scene's tolerance; a column, one
+    fixed-volume stage with the time step of the stiffness half-way down."""
+    tol = scene.run.tolerance
+    alpha = scene.material.alpha
+    if scene.column:
+        return Schedule(((0.0, tol),), alpha, scene.run.max_steps, (dt_max(alpha, p_hat),))
+    if not scene.fixed_pressure:
+        stages = [(0.0, tol)]
+    elif not continuation or p_hat >= CONTINUATION_START:
+        stages = [(p_hat, tol)]
+    else:
+        k = math.ceil(math.log(CONTINUATION_START / p_hat) / math.log(STAGE_FACTOR) - 1e-9)
+        ps = np.geomspace(CONTINUATION_START, p_hat, k + 1)
+        stages = [(float(p), max(tol, STAGE_TOLERANCE)) for p in ps[:-1]] + [(p_hat, tol)]
+    dt = tuple(dt_max(alpha, p if scene.fixed_pressure else 1e-2) for p, _ in stages)
+    return Schedule(tuple(stages), alpha, scene.run.max_steps, dt)
+
+
+def md_drag(scene: Scene, mean_radius_um: float) -> float:
+    """Reduced Stokes drag of a droplet of radius ⟨R⟩: γ̂ = 6πη⟨R⟩ t₀/m₀ with m₀ = ρ 4/3 π ⟨R⟩³
+    and the time unit t₀ = √(m₀/σ) (mass m₀, force σ⟨R⟩, length ⟨R⟩). Water (1 mPa s) and
+    1 µm oil droplets give γ̂ ≈ 2.9, near critical damping of a contact (2√π ≈ 3.5)."""
+    m = scene.material
+    r = mean_radius_um * 1e-6
+    m0 = m.density_kg_per_m3 * 4.0 / 3.0 * math.pi * r**3
+    return 6.0 * math.pi * m.viscosity_Pa_s * r / math.sqrt(m0 * m.interfacial_tension_N_per_m)
+
+
+def md_dt(alpha: float, pressure: float, r_min: float) -> float:
+    """Time step of damped_md: 0.15 √(m_min/k) (the lightest droplet has m = r_min³): a droplet
+    with ~12 contacts has ω ≈ √(24 k/m), and symplectic Euler needs dt < 2/ω ≈ 0.4 √(m/k)."""
+    return 0.15 * math.sqrt(r_min**3 / typical_stiffness(alpha, pressure))

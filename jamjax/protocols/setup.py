@@ -1,0 +1,235 @@
+"""From a scene and a seed to what a minimisation starts from: radii, units, the random start,
+a column's walls, the static problem and its engine.
+
+Droplets are placed uniformly at random (overlaps and all) at volume fraction
+``run.initial_volume_fraction`` (fixed pressure, a column) or at the scene's
+``state.volume_fraction``; the radii and the start are drawn from JAX's PRNG, so a seed gives
+the same packing on every machine and backend.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..backends import make_engine, resolve_backend
+from ..io.scene import Particles, Scene, SceneError
+from ..minimize.problem import Problem
+from ..neighbors.lists import ListSpec
+from ..physics import law
+from ..physics.units import Units
+from ..physics.walls import ColumnTerms
+from .driver import resolution_floor
+
+__all__ = ["Setup", "setup", "sample_radii_um", "random_start", "problem_of", "engine_of",
+           "dtype_of", "bottom_pressure"]
+
+DENSE_MAX_N = 64              # run.pairs = "auto" uses all pairs up to this N
+G_STANDARD = 9.80665          # m/s², the unit of state.body_force_g
+COLUMN_PHI = 0.64             # φ used to size a column (default width)
+
+
+def dtype_of(scene: Scene):
+    return np.float64 if scene.run.precision == "float64" else np.float32
+
+
+# --------------------------------------------------------------------------- radii
+
+
+def sample_radii_um(particles: Particles, key) -> np.ndarray:
+    """Droplet radii in µm, (n,), drawn with ``key`` where the distribution is random."""
+    n = particles.n
+    d = particles.distribution
+    if d == "monodisperse":
+        return np.full(n, particles.radii_um[0])
+    if d == "bidisperse":
+        exact = np.asarray(particles.fractions) * n
+        counts = np.floor(exact).astype(int)
+        counts[np.argsort(counts - exact)[: n - counts.sum()]] += 1  # largest remainders
+        return np.repeat(np.asarray(particles.radii_um), counts)
+    if d == "gaussian":
+        if particles.sd_um == 0:
+            return np.full(n, particles.mean_um)
+        lo = (particles.min_um - particles.mean_um) / particles.sd_um
+        hi = (particles.max_um - particles.mean_um) / particles.sd_um
+        with jax.enable_x64(True):
+            z = jax.random.truncated_normal(key, lo, hi, (n,), dtype=jnp.float64)
+        return particles.mean_um + particles.sd_um * np.asarray(z, np.float64)
+    radii = _read_radii_file(particles.file)
+    if radii.size == n:
+        return radii
+    with jax.enable_x64(True):
+        pick = jax.random.randint(key, (n,), 0, radii.size)
+    return radii[np.asarray(pick)]
+
+
+def _read_radii_file(path: str) -> np.ndarray:
+    p = Path(path)
+    try:
+        radii = np.load(p) if p.suffix == ".npy" else np.loadtxt(p, comments="#", ndmin=1)
+    except (OSError, ValueError) as err:
+        raise SceneError(f"particles.file = {path!r}: cannot read radii ({err})") from None
+    radii = np.asarray(radii, np.float64).ravel()
+    if radii.size == 0 or not np.all(np.isfinite(radii)) or np.any(radii <= 0):
+        raise SceneError(f"particles.file = {path!r}: radii must be positive finite numbers (µm)")
+    return radii
+
+
+# --------------------------------------------------------------------------- the start
+
+
+class Setup(NamedTuple):
+    """One replica's starting point (reduced units)."""
+
+    units: Units
+    radii: np.ndarray          # (N,)
+    equal: bool                # all radii equal: a scalar radius is used
+    s0: np.ndarray             # (N, d) fractional start
+    box0: np.ndarray           # (d,)
+    seed: int | None
+    column: ColumnTerms | None = None
+
+
+# The radii's key and the random start in [0, 1)^d from a key or an integer seed, each one
+# compiled call (the same numbers as eager PRNGKey, split and uniform, which cost a trace, a
+# lowering and a cache load each in every process).
+def _split_and_draw(key, n: int, dim: int):
+    k_radii, k_pos = jax.random.split(key)
+    return k_radii, jax.random.uniform(k_pos, (n, dim), dtype=jnp.float64)
+
+
+def _seed_split_and_draw(seed, n: int, dim: int):
+    return _split_and_draw(jax.random.PRNGKey(seed), n, dim)
+
+
+_draws = jax.jit(_split_and_draw, static_argnums=(1, 2))
+_draws_from_seed = jax.jit(_seed_split_and_draw, static_argnums=(1, 2))
+
+
+def random_start(scene: Scene, key=None):
+    """(the radii's key, the random start (N, d) in [0, 1), the seed or None) for ``key``: None
+    (the scene's run.seed), an integer seed or a JAX PRNG key."""
+    n, dim = scene.particles.n, scene.run.dimension
+    seed = (scene.run.seed if key is None
+            else int(key) if isinstance(key, (int, np.integer)) else None)
+    with jax.enable_x64(True):
+        if seed is None:
+            k, s = _draws(key, n, dim)
+        elif 0 <= seed < 2**63:
+            k, s = _draws_from_seed(np.int64(seed), n, dim)
+        else:
+            k, s = _draws(jax.random.PRNGKey(seed), n, dim)
+        return k, np.asarray(s), seed
+
+
+def setup(scene: Scene, key=None) -> Setup:
+    """Radii, units and random start of one replica of ``scene``."""
+    k_radii, s_random, seed = random_start(scene, key)
+    radii_um = sample_radii_um(scene.particles, k_radii)
+    mean_um = float(np.mean(radii_um))
+    units = Units(mean_um, scene.material.interfacial_tension_N_per_m)
+    radii = radii_um / mean_um
+    dim = scene.run.dimension
+    if scene.column:
+        return _column_setup(scene, units, radii, s_random, seed)
+    volume = float(np.sum(law.sphere_volume(radii, dim)))
+    phi0 = scene.state.volume_fraction if not scene.fixed_pressure else scene.run.initial_volume_fraction
+    side = (volume / phi0) ** (1.0 / dim)
+    # periodic images must not touch each other even when the packing is dense (φ ≈ 1)
+    if volume ** (1.0 / dim) < 4.0 * radii.max():
+        raise SceneError(f"particles.n = {scene.particles.n}: too few droplets for a periodic box "
+                         f"(a droplet would touch its own image); use more droplets")
+    out = Setup(units, radii, bool(np.all(radii == radii[0])), s_random, np.full(dim, side), seed)
+    _check_resolution(scene, out)
+    return out
+
+
+def bond_number(scene: Scene, units: Units) -> float:
+    """Buoyant weight per unit reduced volume, Δρ g ⟨R⟩² / σ (σ⟨R⟩ per ⟨R⟩³)."""
+    g = scene.state.body_force_g * G_STANDARD
+    return scene.material.density_difference_kg_per_m3 * g * units.length_m**2 / units.sigma_N_per_m
+
+
+def _column_setup(scene: Scene, units: Units, radii, s_random, seed) -> Setup:
+    """A column: square cross-section of side W (periodic), walls at z = 0 and z = H, where
+    H holds the droplets at run.initial_volume_fraction; the periodic box along z is H plus a
+    gap wider than any pair cutoff, so no pair interacts through it. The random start fills
+    [R_max, H − R_max]."""
+    dim = scene.run.dimension
+    volume = float(np.sum(law.sphere_volume(radii, dim)))
+    r_max = float(radii.max())
+    if scene.state.column_width_um is not None:
+        width = scene.state.column_width_um / units.length_um
+    else:
+        width = (volume / COLUMN_PHI) ** (1.0 / dim)
+    if width < 4.0 * r_max:
+        raise SceneError(f"state.column_width_um = {width * units.length_um:.3g}: narrower than 4 of "
+                         f"the largest droplet's radii ({4 * r_max * units.length_um:.3g} µm), so a "
+                         "droplet would touch its own periodic image; widen the column")
+    phi0 = scene.run.initial_volume_fraction
+    height = max(volume / (phi0 * width ** (dim - 1)), 6.0 * r_max)
+    gap = 3.0 * (2.0 * r_max) + 4.0
+    box = np.array([width] * (dim - 1) + [height + gap])
+    s0 = np.array(s_random)
+    s0[:, -1] = (r_max + s0[:, -1] * (height - 2.0 * r_max)) / box[-1]
+    column = ColumnTerms(float(height), float(bond_number(scene, units)))
+    return Setup(units, radii, bool(np.all(radii == radii[0])), s0, box, seed, column)
+
+
+def bottom_pressure(st: Setup) -> float:
+    """Reduced pressure on a column's bottom wall: the droplets' buoyant weight over the area."""
+    volume = float(np.sum(law.sphere_volume(st.radii, len(st.box0))))
+    return st.column.bond * volume / float(np.prod(st.box0[:-1]))
+
+
+def _check_resolution(scene: Scene, st: Setup) -> None:
+    """Refuse a tolerance far below what the precision resolves at the target pressure
+    (``driver.resolution_floor``, with ⟨f⟩ ≈ 3.3 p̂ and the box of a jammed packing); a
+    tolerance just below it is attempted, and stops as 'stalled' if it cannot be reached."""
+    if not scene.fixed_pressure:
+        return
+    p_hat = st.units.reduced_pressure(scene.state.pressure_Pa)
+    dim = scene.run.dimension
+    side = (np.sum(law.sphere_volume(st.radii, dim)) / 0.64) ** (1.0 / dim)
+    floor = float(resolution_floor(dtype_of(scene), side, 3.3 * p_hat, scene.material.alpha))
+    if scene.run.tolerance < floor / 3:
+        raise SceneError(
+            f"run.tolerance = {scene.run.tolerance:g}: below what {scene.run.precision} resolves "
+            f"at p̂ = {p_hat:.2g} for {scene.particles.n} droplets (about {floor:.1g}: overlaps of "
+            f"~{(3.3 * p_hat) ** (1 / scene.material.alpha) / np.pi:.1g}⟨R⟩ in a box of "
+            f"{side:.0f}⟨R⟩); use run.tolerance >= {floor:.1g}")
+
+
+# --------------------------------------------------------------------------- the problem
+
+
+def problem_of(scene: Scene, *setups: Setup) -> Problem:
+    """The static structure shared by the replicas ``setups`` of one scene."""
+    n, dim = scene.particles.n, scene.run.dimension
+    method = scene.run.pairs
+    contact_max = 2.0 * max(float(s.radii.max()) for s in setups)
+    if method == "auto":
+        method = "dense" if n <= DENSE_MAX_N else "cell_list"
+    box_dof = "none" if not scene.fixed_pressure else scene.state.box
+    column = None
+    if scene.column:
+        if len(setups) != 1:
+            raise SceneError("state.body_force_g: a column is jammed one replica at a time "
+                             "(jamjax.jam); ensembles and sweeps of columns are not supported")
+        column = setups[0].column
+    return Problem(n, dim, box_dof, ListSpec(method, n, dim, contact_max), column=column)
+
+
+def engine_of(scene: Scene, problem: Problem, backend: str | None = None, **options):
+    """The engine that minimises ``problem``: ``backend`` (default: the scene's run.backend)
+    resolved against the problem's terms, the precision and JAX's default device."""
+    choice = scene.run.backend if backend is None else backend
+    try:
+        name = resolve_backend(choice, problem, dtype_of(scene))
+    except ValueError as err:
+        raise SceneError(f"run.backend = {choice!r}: {err}") from None
+    return make_engine(name, problem, dtype_of(scene), **options)

@@ -1,0 +1,258 @@
+"""The conformance suite: the jax and numba backends compute the same physics.
+
+Forces, energies and virials on stored configurations (tests/data/configurations.npz: 2D and 3D,
+equal and unequal radii, α = 1 and 1.5, walls) against the JAX reference (``jamjax.physics``) and
+the NumPy analysis of a Packing; the same inner lists; the same 600-step FIRE trajectory from a
+random start; the same converged statistics over seeds; which backend ``auto`` picks."""
+
+from pathlib import Path
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jamjax
+import jamjax.observables as obs
+from jamjax.backends import kernels, resolve_backend
+from jamjax.backends.jax import JaxEngine
+from jamjax.backends.numba import NumbaEngine, forces_and_virial as numba_forces
+from jamjax.contacts import packing_from_positions
+from jamjax.minimize import Params
+from jamjax.neighbors import device
+from jamjax.neighbors.cells import cell_pairs, periodic_pairs
+from jamjax.neighbors.lists import ListSpec
+from jamjax.physics import ColumnTerms, column_forces, forces_and_virial
+from jamjax.protocols.schedule import dt_max
+from jamjax.protocols.setup import problem_of, setup
+
+DATA = np.load(Path(__file__).parent / "data" / "configurations.npz")
+
+
+def _stored(dim, equal):
+    s, box, radii, pairs = (DATA[f"{k}{dim}"] for k in ("s", "box", "radii", "pairs"))
+    return s, box, (np.array(1.0) if equal else radii), pairs
+
+
+def _assert_same(got, ref, scale):
+    for name, a, b in zip(ref._fields, got, ref):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-12, atol=1e-12 * scale,
+                                   err_msg=name)
+
+
+# --------------------------------------------------------------------------- the kernels
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+@pytest.mark.parametrize("alpha", [1.0, 1.5])
+@pytest.mark.parametrize("equal", [False, True])
+def test_forces_energies_virials_agree_to_1e_12(dim, alpha, equal, x64):
+    """numba kernels = the JAX reference on a dense configuration (with padding, a self pair,
+    a pair through the boundary and coincident centres): forces, virial, energy, force sum and
+    contact count to 1e-12; and the NumPy analysis of the same state (``packing_from_positions``:
+    net forces, stress) agrees too."""
+    s, box, radii, pairs = _stored(dim, equal)
+    ref = forces_and_virial(jnp.asarray(s), jnp.asarray(box), jnp.asarray(radii), alpha,
+                            jnp.asarray(pairs))
+    got = numba_forces(s, box, radii, alpha, pairs)
+    assert float(ref.n_contacts) > 100                       # a dense state: the test bites
+    scale = float(jnp.max(jnp.abs(ref.force)))
+    _assert_same(got, ref, scale)
+    # the coincident pair is pushed apart along +x
+    only = np.array([[0], [1]], np.int32)
+    f01 = numba_forces(s, box, radii, alpha, only).force
+    assert f01[0, 0] > 0 and f01[1, 0] == -f01[0, 0]
+    # the analysis: the same forces and the virial pressure from the contacts alone (without
+    # the coincident pair, which has no direction)
+    s2 = s.copy()
+    s2[1] = np.mod(s2[1] + 0.5, 1.0)
+    p = packing_from_positions(s2 * box, np.broadcast_to(radii, (s.shape[0],)), box, alpha=alpha)
+    ref2 = forces_and_virial(jnp.asarray(s2), jnp.asarray(box), jnp.asarray(radii), alpha,
+                             jnp.asarray(pairs))
+    np.testing.assert_allclose(obs.net_forces(p), ref2.force, rtol=1e-11, atol=1e-11 * scale)
+    np.testing.assert_allclose(np.diag(obs.stress_tensor(p)) * np.prod(box), ref2.virial,
+                               rtol=1e-11)
+    assert p.energy == pytest.approx(float(ref2.energy), rel=1e-12)
+
+
+@pytest.mark.parametrize("alpha", [1.0, 1.5])
+def test_walls_and_body_force_agree_to_1e_12(alpha, x64):
+    """A column between walls (a droplet pressed on the bottom, one just touching it, one on
+    the top): the numba kernels' walls and weights = ``physics.column_forces`` + pairs."""
+    s, box, radii, pairs = (DATA[k] for k in ("s_col", "box_col", "radii_col", "pairs_col"))
+    terms = ColumnTerms(*map(float, DATA["column"]))
+    res = forces_and_virial(jnp.asarray(s), jnp.asarray(box), jnp.asarray(radii), alpha,
+                            jnp.asarray(pairs))
+    f_ext, u_ext, f_wall, n_wall = column_forces(jnp.asarray(s), jnp.asarray(box),
+                                                 jnp.asarray(radii), alpha, terms)
+    ref = res._replace(force=res.force + f_ext, energy=res.energy + u_ext,
+                       force_sum=res.force_sum + f_wall, n_contacts=res.n_contacts + n_wall)
+    assert int(n_wall) >= 3 and float(jnp.min(f_ext[:, 2])) < 0   # both walls touched
+    got = numba_forces(s, box, radii, alpha, pairs, column=terms)
+    _assert_same(got, ref, float(jnp.max(jnp.abs(ref.force))))
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+@pytest.mark.parametrize("equal", [False, True])
+def test_prune_selects_the_same_inner_list(dim, equal, x64):
+    """The numba prune and the JAX prune (``neighbors.device``) keep the same pairs, in the same
+    order, from an outer list with padding, a self pair and a pair across the boundary; both
+    flag an overflow when the capacity is too small."""
+    s, box, radii, pairs = _stored(dim, equal)
+    n = s.shape[0]
+    spec = ListSpec("cell_list", n, dim, 2.1, skin=0.3)
+    for capacity in (pairs.shape[1], 50):
+        idx = np.zeros((2, capacity), np.int32)
+        count = kernels.prune(s, box, np.asarray(radii, np.float64).reshape(-1), pairs, spec.skin,
+                              idx)
+
+        class Outer:      # the only field of a jax-md list that the prune reads
+            idx = jnp.asarray(pairs)
+
+        z = jnp.zeros((), jnp.int32)
+        pl = device.DeviceLists(jnp.zeros((2, capacity), jnp.int32), jnp.asarray(s),
+                                jnp.asarray(box), jnp.asarray(s), jnp.asarray(box), z, z, Outer())
+        ref = device.prune(spec, jnp.asarray(s), jnp.asarray(box), jnp.asarray(radii), pl)
+        assert int(ref.count) > 100 and count == int(ref.count)
+        assert int(ref.error) == (0 if capacity >= count else 2)
+        np.testing.assert_array_equal(idx, np.asarray(ref.inner))
+
+
+@pytest.mark.parametrize("dim, n, side", [(3, 700, 17.0), (2, 900, 60.0), (3, 300, 8.5)])
+def test_cell_list_pairs_equal_the_kd_tree_pairs(dim, n, side):
+    """The host cell list gives exactly the periodic k-d tree's pairs, in the same (i, j) order
+    — random positions in an orthorhombic box (3 cells on the shortest side in the last case),
+    including the retry when the first output array is too small."""
+    from scipy.spatial import cKDTree
+
+    rng = np.random.default_rng(dim * n)
+    box = side * np.linspace(1.0, 1.3, dim)
+    x = rng.random((n, dim)) * box
+    cutoff = 2.8
+    ncell = np.floor(box / cutoff).astype(np.int64)
+    assert ncell.min() >= 3
+    ref = cKDTree(x, boxsize=box).query_pairs(cutoff, output_type="ndarray")
+    ref = ref[np.lexsort((ref[:, 1], ref[:, 0]))]
+    assert len(ref) > n                                   # dense enough to mean something
+    got, count = cell_pairs(x, box, cutoff, ncell, 10)
+    assert count == len(ref) and got.shape[0] == 10       # too small: the count says so
+    got, count = cell_pairs(x, box, cutoff, ncell, count)
+    np.testing.assert_array_equal(got[:count], ref)
+    np.testing.assert_array_equal(periodic_pairs(x, box, cutoff), ref)
+
+
+# --------------------------------------------------------------------------- the engines
+
+
+def _start(scene, seeds):
+    sts = [setup(scene, seed) for seed in seeds]
+    problem = problem_of(scene, *sts)
+    B = len(sts)
+    params = Params(np.full(B, 1e-2), np.full(B, scene.material.alpha), np.full(B, 1e-30),
+                    np.full(B, dt_max(scene.material.alpha, 1e-2)), np.full(B, 10**8),
+                    sts[0].radii, np.zeros(B), np.ones(B))
+    return problem, np.stack([st.s0 for st in sts]), np.stack([st.box0 for st in sts]), params
+
+
+TRAJECTORIES = {     # overrides, seeds, tolerance on positions (reduced lengths)
+    "isotropic": ({}, [0], 1e-9),
+    "orthorhombic": ({"state.box": "orthorhombic"}, [0], 1e-9),
+    "batch of 2": ({}, [0, 1], 1e-9),
+    # α ≠ 1: XLA's pow and libm's round differently, and FIRE amplifies it (measured: 2e-9)
+    "alpha 1.5": ({"material.alpha": 1.5}, [1], 1e-8),
+}
+
+
+@pytest.mark.parametrize("case", list(TRAJECTORIES))
+def test_the_same_600_step_trajectory(case):
+    """600 FIRE steps compressing a bidisperse N = 128 packing at p̂ = 1e-2 from its dilute
+    random start (lists re-pruned and rebuilt on each engine's own schedule): positions and
+    box agree to 1e-9 between the jax and numba engines (sums round differently; FIRE is not
+    chaotic over this stretch), and they moved."""
+    over, seeds, tol = TRAJECTORIES[case]
+    scene = jamjax.Scene.preset("bidisperse").updated(
+        {"particles.n": 128, "state.pressure_Pa": 100.0, "run.pairs": "cell_list", **over})
+    problem, s0, box0, params = _start(scene, seeds)
+    out = []
+    for engine in (JaxEngine(problem), NumbaEngine(problem)):
+        state = engine.run(engine.start(s0, box0, params.radii, params), 600)
+        assert list(engine.report(state).steps) == [600] * len(seeds)
+        out.append(engine.positions(state))
+    (s_j, b_j), (s_n, b_n) = out
+    d = np.mod(s_n - s_j + 0.5, 1.0) - 0.5
+    np.testing.assert_allclose(d * b_j[:, None, :], 0.0, atol=tol)
+    np.testing.assert_allclose(b_n, b_j, rtol=tol / 10)
+    assert float(np.max(np.abs(b_n - box0))) > 1e-3
+    if over.get("state.box") == "orthorhombic":
+        assert float(np.ptp(b_n[0])) > 1e-6                      # and not isotropically
+
+
+def test_the_same_column_trajectory():
+    """A column (walls, body force, fixed box) of 200 droplets: 600 steps agree to 1e-9."""
+    scene = jamjax.Scene.preset("centrifuge").updated({"particles.n": 200})
+    st = setup(scene, 0)
+    problem = problem_of(scene, st)
+    params = Params(np.zeros(1), np.ones(1), np.full(1, 1e-30), np.full(1, dt_max(1.0, 1e-3)),
+                    np.full(1, 10**8), st.radii, np.zeros(1), np.ones(1))
+    out = []
+    for engine in (JaxEngine(problem), NumbaEngine(problem)):
+        state = engine.run(engine.start(st.s0[None], st.box0[None], st.radii, params), 600)
+        out.append(engine.positions(state)[0] * st.box0)
+    np.testing.assert_allclose(out[1], out[0], atol=1e-9)
+    assert float(np.max(np.abs(out[0] - st.s0[None] * st.box0))) > 0.1
+
+
+@pytest.fixture(scope="module")
+def ensembles():
+    """Bidisperse N = 96 at 30 Pa (p̂ ≈ 3e-3: a two-stage continuation), 4 seeds, each backend."""
+    scene = jamjax.Scene.preset("bidisperse").updated({"particles.n": 96, "state.pressure_Pa": 30.0})
+    return {b: jamjax.ensemble(scene, 4, backend=b, progress=False) for b in ("jax", "numba")}
+
+
+def test_converged_statistics_over_seeds_agree(ensembles):
+    """Both engines converge every seed to the criteria; the mean φ over the seeds agrees to
+    0.002 and the mean Z (no rattlers) to 0.03 (most seeds end in the very same packing; a
+    tight last stage can take a seed to a neighbouring minimum)."""
+    stats = {}
+    for b, ens in ensembles.items():
+        assert ens.converged.all() and {p.backend for p in ens} == {b}
+        assert all(abs(obs.pressure(p) / p.pressure_target - 1) < 1e-8 for p in ens)
+        assert all(np.max(obs.net_force_residual(p)) < 1e-8 for p in ens)
+        stats[b] = (np.mean([obs.volume_fraction(p) for p in ens]),
+                    np.mean([obs.coordination(p) for p in ens]))
+    assert abs(stats["jax"][0] - stats["numba"][0]) < 0.002
+    assert abs(stats["jax"][1] - stats["numba"][1]) < 0.03
+
+
+def test_an_ensemble_replica_is_its_jam(ensembles):
+    """A replica's trajectory does not depend on its batch: on the numba engine each replica of
+    an ensemble is exactly the packing ``jam`` gives for its seed."""
+    ens = ensembles["numba"]
+    alone = jamjax.jam(ens[2].scene, 2, backend="numba", progress=False)
+    assert alone.steps == ens[2].steps
+    np.testing.assert_array_equal(alone.positions, ens[2].positions)
+
+
+def test_auto_picks_numba_on_cpu_where_the_scene_allows(x64):
+    scene = jamjax.Scene.preset("bidisperse").updated({"particles.n": 64})
+    problem = problem_of(scene, setup(scene, 0))
+    assert resolve_backend("auto", problem, np.float64) == "numba"
+    assert resolve_backend("auto", problem, np.float32) == "jax"          # numba: float64 only
+    damped = problem.__class__(**{**problem.__dict__, "integrator": "damped_md"})
+    assert resolve_backend("auto", damped, np.float64) == "jax"
+    assert resolve_backend("jax", problem, np.float64) == "jax"
+    with pytest.raises(ValueError, match="float64 only"):
+        resolve_backend("numba", problem, np.float32)
+    with pytest.raises(ValueError, match="'auto', 'jax', 'numba'"):
+        resolve_backend("fortran", problem, np.float64)
+
+
+def test_an_unusable_backend_is_one_line_naming_the_field():
+    scene = jamjax.Scene.preset("bidisperse").updated({"particles.n": 64})
+    with pytest.raises(jamjax.SceneError, match=r"run.backend = 'gpu': must be one of"):
+        scene.updated({"run.backend": "gpu"})
+    f32 = scene.updated({"run.precision": "float32", "run.tolerance": 1e-3,
+                         "state.pressure_Pa": 500.0, "run.backend": "numba"})
+    with pytest.raises(jamjax.SceneError) as err:
+        jamjax.jam(f32, progress=False)
+    assert "run.backend = 'numba'" in str(err.value) and "float64 only" in str(err.value)
+    assert "\n" not in str(err.value)
