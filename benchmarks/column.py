@@ -150,8 +150,11 @@ def plot(data: dict) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from jamjax._plot import _gamma_pdf
     import jamjax.observables as obs
+    from jamjax.theory import gamma_law
+
+    def _gamma_pdf(x, n):
+        return np.asarray(gamma_law(x, n))
 
     cols = data["columns"]
     fig, axes = plt.subplots(1, 3, figsize=(12.5, 4.6), sharey=True, constrained_layout=True)

@@ -36,7 +36,7 @@ def run_case(preset, overrides, seed, n, out):
     sets = [f"{k}={v}" for k, v in overrides.items()] + [f"run.seed={seed}"]
     if n:
         sets.append(f"particles.n={n}")
-    cmd = [sys.executable, "-m", "jamjax.cli", "jam", preset, "--out", str(out), "--quiet", "--force"]
+    cmd = [sys.executable, "-m", "jamjax", "jam", preset, "--out", str(out), "--quiet", "--force"]
     for s in sets:
         cmd += ["--set", s]
     t0 = time.perf_counter()

@@ -1,8 +1,9 @@
-"""Ensembles: packings per second for an ensemble (``jamjax.ensemble``: one batch; on CPU its
-replicas are stepped one after another inside the compiled loop, ``Problem.batching = "map"``,
-and also forced to ``vmap``) against a Python loop over the same seeds, and two cores (two
-processes, one core each: half the seeds each, and a pool taking chunks of seeds as processes
-free up, as ``jamjax sweep --workers 2`` does) against one.
+"""Ensembles: packings per second for an ensemble (``jamjax.ensemble``: one batch; on CPU the
+numba backend, its replicas one after another; the jax backend stepping them one after another
+inside its compiled loop, ``batching = "map"``, or vmapped) against a Python loop over the same
+seeds, and two cores — two processes, one core each (half the seeds each, and a pool taking
+chunks of seeds as processes free up, as ``jamjax sweep --workers 2`` does), and one process
+with two numba threads (``ensemble(..., devices=2)``) — against one.
 
 Cases: bidisperse N = 256 × 64 replicas and N = 2000 × 8, at Π = 100 Pa (p̂ ≈ 0.01: one FIRE
 stage, so replicas differ only by their seeds). Compilation is excluded: every timed call is
@@ -41,16 +42,15 @@ def _scene(n):
     return jamjax.Scene.preset("bidisperse").updated({"particles.n": n, "state.pressure_Pa": PRESSURE})
 
 
-def _ensemble_seconds(n, seeds, core=0, queue=None, batching=None):
-    _pin(core)
-    if batching:
-        os.environ["JAMJAX_BATCHING"] = batching   # read when the runner is traced
+def _ensemble_seconds(n, seeds, core=0, queue=None, pin=True, **options):
+    if pin:
+        _pin(core)
     import jamjax
 
     scene = _scene(n)
-    jamjax.ensemble(scene, seeds, progress=False)
+    jamjax.ensemble(scene, seeds, progress=False, **options)
     t0 = time.perf_counter()
-    ens = jamjax.ensemble(scene, seeds, progress=False)
+    ens = jamjax.ensemble(scene, seeds, progress=False, **options)
     t = time.perf_counter() - t0
     if queue is not None:
         queue.put((t, int(ens.converged.sum())))
@@ -72,16 +72,16 @@ def _loop_seconds(n, seeds, core=0, queue=None):
 
 
 def _devices_seconds(n, seeds, devices):
-    """One process on all cores with ``devices`` XLA host devices, replica axis split over them
-    (jamjax.ensemble(..., devices=k)); a warm-up call first."""
+    """One process on all cores with ``devices`` XLA host devices, the jax backend's replica
+    axis split over them (jamjax.ensemble(..., devices=k)); a warm-up call first."""
     code = (f"import time, jamjax\n"
             f"sc = jamjax.Scene.preset('bidisperse').updated({{'particles.n': {n}, "
-            f"'state.pressure_Pa': {PRESSURE}}})\n"
+            f"'state.pressure_Pa': {PRESSURE}, 'run.backend': 'jax'}})\n"
             f"jamjax.ensemble(sc, {list(seeds)}, progress=False, devices={devices})\n"
             f"t = time.perf_counter(); e = jamjax.ensemble(sc, {list(seeds)}, progress=False, "
             f"devices={devices})\n"
             f"print(time.perf_counter() - t, int(e.converged.sum()))\n")
-    env = dict(os.environ, JAMJAX_CPU_DEVICES=str(devices))
+    env = dict(os.environ, XLA_FLAGS=f"--xla_force_host_platform_device_count={devices}")
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
                          check=True)
     t, ok = out.stdout.split()[-2:]
@@ -170,26 +170,31 @@ def main():
     for n, b in cases:
         seeds = list(range(b))
         t_ens, ok_e = _in_processes(_ensemble_seconds, n, seeds, 1)[:2]
-        t_vmap, ok_v = _in_processes(_ensemble_seconds, n, seeds, 1, batching="vmap")[:2]
+        t_map, ok_m = _in_processes(_ensemble_seconds, n, seeds, 1, backend="jax")[:2]
+        t_vmap, ok_v = _in_processes(_ensemble_seconds, n, seeds, 1, backend="jax",
+                                     batching="vmap")[:2]
         t_loop, ok_l = _in_processes(_loop_seconds, n, seeds, 1)[:2]
         t_two, ok_2, _, t_each = _in_processes(_ensemble_seconds, n, seeds, 2)
+        t_thr, ok_t = _in_processes(_ensemble_seconds, n, seeds, 1, pin=False, devices=2)[:2]
         chunk = max(1, b // 8)
         t_pool, ok_p = _pool_seconds(n, seeds, 2, chunk)
-        row = {"n": n, "replicas": b, "ensemble_s": t_ens, "ensemble_vmap_s": t_vmap,
-               "loop_s": t_loop, "two_cores_s": t_two, "two_cores_each_s": t_each,
-               "ensemble_over_loop": t_loop / t_ens, "vmap_over_loop": t_loop / t_vmap,
-               "two_over_one": t_ens / t_two, "two_pool_s": t_pool, "pool_chunk": chunk,
-               "two_pool_over_one": t_ens / t_pool, "converged": [ok_e, ok_v, ok_l, ok_2, ok_p]}
+        row = {"n": n, "replicas": b, "ensemble_s": t_ens, "jax_map_s": t_map,
+               "jax_vmap_s": t_vmap, "loop_s": t_loop, "two_cores_s": t_two,
+               "two_cores_each_s": t_each, "two_threads_s": t_thr,
+               "ensemble_over_loop": t_loop / t_ens, "two_over_one": t_ens / t_two,
+               "two_threads_over_one": t_ens / t_thr, "two_pool_s": t_pool, "pool_chunk": chunk,
+               "two_pool_over_one": t_ens / t_pool,
+               "converged": [ok_e, ok_m, ok_v, ok_l, ok_2, ok_t, ok_p]}
         rows.append(row)
-        print(f"N = {n:>5} x {b:>3}: ensemble {b / t_ens:.3f} packings/s (CPU default: map), "
-              f"forced vmap {b / t_vmap:.3f}/s, loop {b / t_loop:.3f}/s "
-              f"(ensemble/loop = {row['ensemble_over_loop']:.2f}, vmap/loop = "
-              f"{row['vmap_over_loop']:.2f}); two cores (two processes, half the "
-              f"replicas each) {b / t_two:.3f}/s ({row['two_over_one']:.2f} x one core; the "
-              f"processes took {t_each[0]:.2f} and {t_each[1]:.2f} s); two processes taking "
-              f"chunks of {chunk} seeds as they free up (jamjax sweep --workers 2) "
-              f"{b / t_pool:.3f}/s ({row['two_pool_over_one']:.2f} x one core); "
-              f"converged {ok_e}/{ok_v}/{ok_l}/{ok_2}/{ok_p} of {b}", flush=True)
+        print(f"N = {n:>5} x {b:>3}: ensemble {b / t_ens:.3f} packings/s (numba), jax backend "
+              f"map {b / t_map:.3f}/s, vmap {b / t_vmap:.3f}/s, loop of jams {b / t_loop:.3f}/s "
+              f"(ensemble/loop = {row['ensemble_over_loop']:.2f}); two cores: two processes, "
+              f"half the replicas each, {b / t_two:.3f}/s ({row['two_over_one']:.2f} x one core; "
+              f"the processes took {t_each[0]:.2f} and {t_each[1]:.2f} s), one process with two "
+              f"numba threads {b / t_thr:.3f}/s ({row['two_threads_over_one']:.2f} x), two "
+              f"processes taking chunks of {chunk} seeds as they free up (jamjax sweep "
+              f"--workers 2) {b / t_pool:.3f}/s ({row['two_pool_over_one']:.2f} x); "
+              f"converged {ok_e}/{ok_m}/{ok_v}/{ok_l}/{ok_2}/{ok_t}/{ok_p} of {b}", flush=True)
     path = ROOT / "benchmarks" / "results" / name
     if args.only is not None and path.exists():
         old = json.loads(path.read_text())

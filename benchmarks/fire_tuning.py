@@ -4,7 +4,7 @@ Runs are capped at 300,000 steps. (A light box, M² = 0.1 V, was measured separa
 p̂ = 1e-6 its median was 434k steps, one seed hit 2M; it is not in the default set.)
 
 Each configuration is a JSON object overriding FireConfig fields ("fire"), the box mass
-("box_mass"), the continuation constants of jamjax._jam (CONTINUATION_START, STAGE_FACTOR,
+("box_mass"), the continuation constants of jamjax.protocols.schedule (CONTINUATION_START, STAGE_FACTOR,
 STAGE_TOLERANCE), a dt_max scale ("dt_scale") or the pressure ("P", Pa). Step counts do not
 depend on the machine; they do depend on the seed a lot, so medians over seeds are compared.
 
@@ -24,7 +24,7 @@ import numpy as np
 
 import jamjax
 import jamjax.observables as obs
-from jamjax import _fire, _jam
+from jamjax.protocols import jam as _jam, schedule as _schedule
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT = [
@@ -36,8 +36,9 @@ DEFAULT = [
 
 
 def run(cfg: dict, seeds: list[int], n: int, pressure: float = 1.0) -> dict:
-    orig_problem, orig_dt = _jam._problem, _jam._dt_max
-    consts = {k: getattr(_jam, k) for k in ("CONTINUATION_START", "STAGE_FACTOR", "STAGE_TOLERANCE")}
+    orig_problem, orig_dt = _jam.problem_of, _schedule.dt_max
+    consts = {k: getattr(_schedule, k) for k in ("CONTINUATION_START", "STAGE_FACTOR",
+                                                 "STAGE_TOLERANCE")}
     try:
         def problem(scene, *setups):
             p = orig_problem(scene, *setups)
@@ -50,12 +51,12 @@ def run(cfg: dict, seeds: list[int], n: int, pressure: float = 1.0) -> dict:
             if "fire" in cfg:
                 p = dataclasses.replace(p, fire=p.fire._replace(**cfg["fire"]))
             return p
-        _jam._problem = problem
+        _jam.problem_of = problem
         if "dt_scale" in cfg:
-            _jam._dt_max = lambda a, p: min(1.0, orig_dt(a, p) * cfg["dt_scale"])  # noqa: E731
+            _schedule.dt_max = lambda a, p: min(1.0, orig_dt(a, p) * cfg["dt_scale"])  # noqa: E731
         for k in consts:
             if k in cfg:
-                setattr(_jam, k, cfg[k])
+                setattr(_schedule, k, cfg[k])
         scene = jamjax.Scene.preset("bidisperse").updated(
             {"particles.n": n, "state.pressure_Pa": cfg.get("P", pressure),
              "run.max_steps": 300_000})
@@ -67,9 +68,9 @@ def run(cfg: dict, seeds: list[int], n: int, pressure: float = 1.0) -> dict:
                          "converged": p.converged, "phi": obs.volume_fraction(p),
                          "Z": obs.coordination(p), "wall_s": time.perf_counter() - t})
     finally:
-        _jam._problem, _jam._dt_max = orig_problem, orig_dt
+        _jam.problem_of, _schedule.dt_max = orig_problem, orig_dt
         for k, v in consts.items():
-            setattr(_jam, k, v)
+            setattr(_schedule, k, v)
     return {"config": cfg, "median_steps": float(np.median([r["steps"] for r in rows])), "runs": rows}
 
 

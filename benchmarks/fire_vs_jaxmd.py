@@ -48,11 +48,11 @@ from pathlib import Path
 
 import numpy as np
 
-import jamjax  # noqa: I001  (first: sets XLA flags and x64 before JAX computes anything)
+import jamjax
 import jax
 import jax.numpy as jnp
 
-jax.config.update("jax_enable_x64", True)
+jax.config.update("jax_enable_x64", True)   # for jax-md (jamjax runs in x64 by itself)
 
 from jamjax import observables as obs  # noqa: E402
 

@@ -34,7 +34,7 @@ def main():
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
     import jamjax
-    from jamjax import _io, inference
+    from jamjax import inference, io
 
     machine = f"{platform.machine()}, {os.cpu_count()} CPUs, {platform.system()}, one core"
     print(f"# machine: {machine}; N = {args.n}, bidisperse, 100 Pa, 4 observed + 4 fitted replicas")
@@ -48,7 +48,7 @@ def main():
         paths = []
         for k, p in enumerate(truth):
             paths.append(tmp / f"c{k}.npz")
-            _io.write_contacts(p, paths[-1])
+            io.write_contacts(p, paths[-1])
         observed = inference.load_observed(paths)
         start = alpha_true - 0.25 if alpha_true > 1.4 else alpha_true + 0.25
         for model in ("areas", "forces"):

@@ -9,8 +9,8 @@ LAMMPS: ``units lj``, ``atom_style atomic``, masses 1, ``neighbor 0.3 bin``,
 ``neigh_modify every 1 delay 0 check yes``, ``min_modify norm max`` (max per-atom |F|),
 ``minimize 0.0 ftol maxiter maxeval``. jamjax: float64, ``run.pairs = "auto"`` (cell list).
 
-Same start: jamjax's own random start, ``jamjax._jam._setup(scene, seed)`` — fractional
-positions s0 (the same for every scene of the seed) times the box side at the scene's φ (fixed
+Same start: jamjax's own random start, ``jamjax.random_start(scene, seed)`` — fractional
+positions (the same for every scene of the seed) times the box side at the scene's φ (fixed
 volume) or at run.initial_volume_fraction = 0.45 (fixed pressure) — written as a LAMMPS data file
 (%.17g, so both codes start from bit-identical coordinates) and passed to ``jamjax.relax``.
 
@@ -39,7 +39,7 @@ Runs, per seed (interleaved, so machine load hits both codes alike):
   - LAMMPS ``fix box/relax iso P_t`` with ``min_style cg`` from the same start, capped
     (``--boxrelax-iters``, ``--boxrelax-time``): where it stops (criterion, P, max|F|);
     ``min_style fire`` with box/relax is tried to record LAMMPS' answer.
-* whole process: ``python -m jamjax.cli jam bidisperse --set ...`` (import, compile with a
+* whole process: ``python -m jamjax jam bidisperse --set ...`` (import, compile with a
   cold and then a warm compilation cache, the default protocol, output without plots/GSD)
   against a whole LAMMPS process (Python + LAMMPS start-up + reading the data file + the secant
   reference), both as subprocesses.
@@ -99,19 +99,21 @@ class Bench:
     """The jamjax side (in this process) and the bookkeeping."""
 
     def __init__(self, args, workdir: Path):
-        import jamjax  # noqa: I001  (sets XLA flags and x64 before JAX computes anything)
         import jax
-        from jax._src import dispatch
+
+        import jamjax
+        from jamjax import observables
+        from jamjax.protocols.schedule import dt_max
 
         self.jamjax, self.jax = jamjax, jax
-        from jamjax import observables
-        from jamjax._jam import _dt_max, _setup
-
-        self.obs, self._setup_fn, self._dt_max = observables, _setup, _dt_max
+        self.obs, self._dt_max = observables, dt_max
         self.args, self.workdir = args, workdir
         self.compile_s = 0.0
-        events = {dispatch.JAXPR_TRACE_EVENT, dispatch.JAXPR_TO_MLIR_MODULE_EVENT,
-                  dispatch.BACKEND_COMPILE_EVENT}
+        # JAX's compile events (jax.monitoring; the numba backend compiles nothing of JAX's
+        # but the random start, and its own kernels come from numba's cache)
+        events = {"/jax/core/compile/jaxpr_trace_duration",
+                  "/jax/core/compile/jaxpr_to_mlir_module_duration",
+                  "/jax/core/compile/backend_compile_duration"}
 
         def listener(event, duration_secs, **kwargs):
             if event in events:
@@ -129,9 +131,8 @@ class Bench:
                                   "run.tolerance": tol})
 
     def start(self, scene, seed: int):
-        s = self._setup_fn(scene, seed)
-        box = float(s.box0[0])
-        return s.s0 * box, box, np.asarray(s.radii, np.float64)
+        s = self.jamjax.random_start(scene, seed)    # mean radius 1 µm: reduced = µm
+        return s.positions_um, float(s.box_um[0]), np.asarray(s.radii_um, np.float64)
 
     # ---------------------------------------------------------------- timing
     def timed(self, fn):
@@ -248,7 +249,7 @@ class Bench:
     # ---------------------------------------------------------------- whole process
     def cli(self, p_star, seed, tol, cache_dir: str) -> dict:
         out_dir = self.workdir / f"cli_P{p_star:g}_s{seed}"
-        cmd = [sys.executable, "-m", "jamjax.cli", "jam", "bidisperse",
+        cmd = [sys.executable, "-m", "jamjax", "jam", "bidisperse",
                "--set", f"particles.n={self.args.n}",
                "--set", f"state.pressure_Pa={p_hat_of(p_star) * PA_PER_PHAT!r}",
                "--set", f"run.tolerance={tol!r}", "--set", f"run.seed={seed}",

@@ -34,7 +34,7 @@ def run_sweep(preset: str, n: int, seeds: int, pressures, out: Path, workers: in
     spec.write_text(f'scene = "{preset}"\nseeds = {seeds}\nbatch_size = {seeds}\n[grid]\n'
                     f'"state.pressure_Pa" = {list(pressures)}\n[set]\n"particles.n" = {n}\n')
     t0 = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "jamjax.cli", "sweep", str(spec), "--out", str(out),
+    subprocess.run([sys.executable, "-m", "jamjax", "sweep", str(spec), "--out", str(out),
                     "--workers", str(workers), "--quiet"], check=False)
     return time.perf_counter() - t0
 

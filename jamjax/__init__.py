@@ -10,10 +10,11 @@ inside ``jax.enable_x64(True)``, the caller's JAX code keeps its precision, and 
 environment variable is set or read. Layers, lowest first: ``physics`` (the contact law, once),
 ``neighbors``, ``minimize``, ``backends`` (the ``jax`` and ``numba`` engines), ``protocols``
 (jam, relax, ensemble), ``results`` and ``contacts``, the analysis (``observables``, ``column``,
-``theory``, ``grad``, ``inference``), ``io`` (scenes, files, plots) and ``apps`` (the CLI).
+``theory``, ``grad``, ``inference``: imported when asked for), ``io`` (scenes, files, plots) and
+``apps`` (the CLI).
 """
 
-from . import column, io, observables, physics, theory
+from . import column, io, observables, physics
 from .contacts import find_contacts, packing_from_positions
 from .io.scene import (PRESETS, Material, Output, Particles, Run, Scene, SceneError, State,
                        load_scene, parse_overrides)
@@ -50,7 +51,6 @@ __all__ = [
     "sample_radii_um",
     "observables",
     "column",
-    "theory",
     "physics",
     "io",
 ]

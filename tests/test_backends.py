@@ -19,7 +19,8 @@ from jamjax.backends.numba import NumbaEngine, forces_and_virial as numba_forces
 from jamjax.contacts import packing_from_positions
 from jamjax.minimize import Params
 from jamjax.neighbors import device
-from jamjax.neighbors.cells import cell_pairs, periodic_pairs
+from jamjax.neighbors.cell_kernel import cell_pairs
+from jamjax.neighbors.cells import periodic_pairs
 from jamjax.neighbors.lists import ListSpec
 from jamjax.physics import ColumnTerms, column_forces, forces_and_virial
 from jamjax.protocols.schedule import dt_max

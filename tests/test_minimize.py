@@ -146,19 +146,24 @@ def test_spatial_sort_returns_the_callers_order():
 
 @pytest.mark.parametrize("seed", [0, 2**40 + 3, "key"])
 def test_random_start_is_the_eager_draw(seed):
-    """The start is drawn in one compiled call (``jamjax.random_start``); its numbers are
+    """The start is drawn in one compiled call (``protocols.setup.draw``); its numbers are
     exactly those of eager PRNGKey, split and uniform (in x64), for an integer seed and a key."""
     import jax
     import jax.numpy as jnp
 
-    from jamjax.protocols.setup import random_start
+    from jamjax.protocols.setup import draw
 
     scene = jamjax.load_scene("bidisperse", jamjax.parse_overrides(["particles.n=40"]))
     with jax.enable_x64(True):
         key = jax.random.PRNGKey(7 if seed == "key" else seed)
         k_radii, k_pos = jax.random.split(key)
         expected = np.asarray(jax.random.uniform(k_pos, (40, 3), dtype=jnp.float64))
-    kr, s, got_seed = random_start(scene, key if seed == "key" else seed)
+    kr, s, got_seed = draw(scene, key if seed == "key" else seed)
     assert got_seed == (None if seed == "key" else seed)
     np.testing.assert_array_equal(np.asarray(s), expected)
     np.testing.assert_array_equal(np.asarray(kr), np.asarray(k_radii))
+    if seed != "key":   # the public form: the same start in µm
+        start = jamjax.random_start(scene, seed)
+        ell = float(np.mean(start.radii_um))
+        np.testing.assert_allclose(start.positions_um / start.box_um, expected, rtol=1e-15)
+        assert start.seed == seed and start.box_um.shape == (3,) and ell == pytest.approx(1.0)

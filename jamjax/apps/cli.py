@@ -91,6 +91,17 @@ def _error(msg: str, code: int = 2) -> int:
     return code
 
 
+def _refused(err: Exception, out) -> int:
+    """The one line for a bad input (a SceneError) or an output directory that cannot be
+    written (``out``); exit status 2."""
+    from jamjax.io import ResultsExist
+
+    if isinstance(err, OSError) and not isinstance(
+            err, (ResultsExist, PermissionError, NotADirectoryError)):
+        return _error(f"{out}: {err.strerror or err}")
+    return _error(str(err))
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     if args.command == "sweep":
@@ -118,12 +129,8 @@ def main(argv: list[str] | None = None) -> int:
             data = io.write_results(packing, tmp, extra=lambda: {
                 "process_wall_s": time.perf_counter() - t_start,
                 "warnings": [str(w.message) for w in caught]})
-    except jamjax.SceneError as err:
-        return _error(str(err))
-    except (io.ResultsExist, PermissionError, NotADirectoryError) as err:
-        return _error(str(err))
-    except OSError as err:
-        return _error(f"{out}: {err.strerror or err}")
+    except (jamjax.SceneError, OSError) as err:
+        return _refused(err, out)
     for w in caught:
         print(f"jamjax: warning: {w.message}", file=sys.stderr)
     if scene.column:
@@ -187,12 +194,8 @@ def _fit_alpha(args) -> int:
             plots.plot_fit(fit, observed.values(args.observe, scene.material.interfacial_tension_N_per_m),
                            inference.simulated_values(fit.packings, args.observe), scan,
                            path_prefix=str(tmp) + "/")
-    except jamjax.SceneError as err:
-        return _error(str(err))
-    except (io.ResultsExist, PermissionError, NotADirectoryError) as err:
-        return _error(str(err))
-    except OSError as err:
-        return _error(f"{args.out}: {err.strerror or err}")
+    except (jamjax.SceneError, OSError) as err:
+        return _refused(err, args.out)
     print(f"{args.out}: {inference.summary_line(fit)}")
     return 0 if fit.converged else 1
 
@@ -226,10 +229,8 @@ def _sweep(args) -> int:
         rows = sweep.run_sweep(spec, args.out, force=args.force, workers=args.workers,
                                client=client, progress=not args.quiet,
                                on_error=lambda m: print(f"jamjax: warning: {m}", file=sys.stderr))
-    except (io.ResultsExist, PermissionError, NotADirectoryError) as err:
-        return _error(str(err))
     except OSError as err:
-        return _error(f"{args.out}: {err.strerror or err}")
+        return _refused(err, args.out)
     finally:
         if client is not None:
             client.close()
@@ -241,8 +242,14 @@ def _sweep(args) -> int:
 
 
 def run(argv: list[str] | None = None) -> None:
-    """The ``jamjax`` command: ``main``, then exit with its status."""
-    sys.exit(main(sys.argv[1:] if argv is None else argv))
+    """The ``jamjax`` command: ``main``, then exit with its status. Before the exit, every
+    object is moved out of the garbage collector's reach (``gc.freeze``): the interpreter's
+    last collection then skips them, ~0.2 s of a run's teardown (JAX, XLA, numba)."""
+    code = main(sys.argv[1:] if argv is None else argv)
+    import gc
+
+    gc.freeze()
+    sys.exit(code)
 
 
 if __name__ == "__main__":

@@ -38,7 +38,9 @@ __all__ = ["JaxEngine", "BATCHING"]
 
 BATCHING = ("auto", "vmap", "map")
 EXPECTED_PHI = 0.68     # a packing compressed at fixed pressure is sized for this density
-START_SLACK = 1.3       # extra list capacity while a random start rearranges
+START_SLACK = 1.3       # extra outer-list capacity while a random start rearranges ...
+INNER_SLACK = 1.0       # ... but none for the inner list: each of its slots costs every step
+#                         (an overflow reallocates, with START_SLACK, and recompiles)
 _CPU_OPTIONS = {"xla_cpu_experimental_ynn_fusion_type": ""}
 
 
@@ -356,7 +358,8 @@ class JaxEngine:
             r = np.broadcast_to(np.asarray(radii, np.float64), (s.shape[0], pb.n))
             phi0 = np.sum(law.sphere_volume(r, pb.dim), axis=1) / np.prod(np.asarray(box), axis=1)
             shrink = min(1.0, float(np.max(phi0)) / EXPECTED_PHI) ** (1.0 / pb.dim)
-        pl = device.allocate(pb.pairs, s, box, radii, shrink=shrink, slack=START_SLACK)
+        pl = device.allocate(pb.pairs, s, box, radii, shrink=shrink, slack=START_SLACK,
+                             inner_slack=INNER_SLACK)
         reps = _init_fn(pb, jnp.ndim(radii) > 1)(s, box, p)
         return self._steps(JaxState(reps, pl, p, radii), 0)
 

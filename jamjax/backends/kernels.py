@@ -52,6 +52,12 @@ RUNNING, CONVERGED, DIVERGED, STEP_CAP = (int(_problem.Status.RUNNING), int(_pro
                                           int(_problem.Status.DIVERGED), int(_problem.Status.STEP_CAP))
 
 
+@numba.njit(inline="always", cache=True)
+def _empty_slot(i, j, n):
+    """A list slot that holds no pair: padding (an index ≥ N, or negative) or a self pair."""
+    return i >= n or j >= n or i == j or i < 0 or j < 0
+
+
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def pair_forces(s, box, radii, alpha, unit, pairs, force, stats):
     """Contact forces of the listed pairs (``physics.pairs.forces_and_virial``): ``force``
@@ -62,7 +68,7 @@ def pair_forces(s, box, radii, alpha, unit, pairs, force, stats):
     n, dim = s.shape
     equal = radii.size == 1
     force[:, :] = 0.0
-    u = 0.0
+    fdsum = 0.0     # Σ f δ: U = Σ f δ / (α + 1), one division for all pairs
     fsum = 0.0
     nc = 0
     v0 = 0.0
@@ -71,7 +77,7 @@ def pair_forces(s, box, radii, alpha, unit, pairs, force, stats):
     for k in range(pairs.shape[1]):
         i = pairs[0, k]
         j = pairs[1, k]
-        if i >= n or j >= n or i == j or i < 0 or j < 0:
+        if _empty_slot(i, j, n):
             continue
         x0 = s[i, 0] - s[j, 0]
         x0 = (x0 - np.rint(x0)) * box[0]
@@ -98,7 +104,7 @@ def pair_forces(s, box, radii, alpha, unit, pairs, force, stats):
             continue
         nc += 1
         fsum += f
-        u += _overlap_energy(f, delta, alpha)
+        fdsum += f * delta
         if r > 0.0:
             g = f / r
             f0 = g * x0
@@ -121,7 +127,7 @@ def pair_forces(s, box, radii, alpha, unit, pairs, force, stats):
     stats[1] = v1
     if dim == 3:
         stats[2] = v2
-    stats[dim] = u
+    stats[dim] = _overlap_energy(fdsum, 1.0, alpha)
     stats[dim + 1] = fsum
     stats[dim + 2] = nc
 
@@ -403,7 +409,7 @@ def prune(s, box, radii, outer, skin, idx):
     for k in range(outer.shape[1]):
         i = outer[0, k]
         j = outer[1, k]
-        if i >= n or j >= n or i == j or i < 0 or j < 0:
+        if _empty_slot(i, j, n):
             continue
         r2 = 0.0
         for a in range(dim):

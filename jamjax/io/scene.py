@@ -272,23 +272,20 @@ class State:
                     f"both are set ({values})" if len(given) == 2 else f"all three are set ({values})")
             raise SceneError(f"state: set exactly one of pressure_Pa (fixed pressure), "
                              f"volume_fraction (fixed volume) or body_force_g (a column); {both}")
-        if self.pressure_Pa is not None:
-            object.__setattr__(self, "pressure_Pa", _number(
-                "state.pressure_Pa", self.pressure_Pa, lo=0, what=" (osmotic pressure in Pa, > 0)"))
-        elif self.volume_fraction is not None:
-            object.__setattr__(self, "volume_fraction", _number(
-                "state.volume_fraction", self.volume_fraction, lo=0, hi=2.0,
-                what=" (sum of droplet volumes over box volume)"))
-            if self.box != "isotropic":
-                raise SceneError(f"state.box = {self.box!r}: a fixed-volume box is cubic; "
-                                 "'orthorhombic' needs pressure_Pa")
+        key = given[0]
+        if key == "pressure_Pa":
+            hi, what, box_text = None, " (osmotic pressure in Pa, > 0)", None
+        elif key == "volume_fraction":
+            hi, what = 2.0, " (sum of droplet volumes over box volume)"
+            box_text = "a fixed-volume box is cubic; 'orthorhombic' needs pressure_Pa"
         else:
-            object.__setattr__(self, "body_force_g", _number(
-                "state.body_force_g", self.body_force_g, lo=0, hi=1e7,
-                what=" (acceleration in units of g = 9.80665 m/s², > 0)"))
-            if self.box != "isotropic":
-                raise SceneError(f"state.box = {self.box!r}: a column has a fixed box (square "
-                                 "cross-section, walls along z); remove state.box")
+            hi, what = 1e7, " (acceleration in units of g = 9.80665 m/s², > 0)"
+            box_text = ("a column has a fixed box (square cross-section, walls along z); "
+                        "remove state.box")
+        object.__setattr__(self, key, _number(f"state.{key}", getattr(self, key), lo=0, hi=hi,
+                                              what=what))
+        if box_text is not None and self.box != "isotropic":
+            raise SceneError(f"state.box = {self.box!r}: {box_text}")
         if self.column_width_um is not None:
             if self.body_force_g is None:
                 raise SceneError(f"state.column_width_um = {self.column_width_um!r}: only used by a "

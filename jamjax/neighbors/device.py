@@ -150,13 +150,15 @@ def _count_all(spec, s, box, radii, outer, radii_axis):
 
 
 def allocate(spec: ListSpec, s, box, radii, *, shrink: float = 1.0, slack: float = 1.0,
-             capacity: int | None = None) -> DeviceLists:
+             inner_slack: float | None = None, capacity: int | None = None) -> DeviceLists:
     """Fresh batched lists for fractional positions ``s`` (B, N, d), boxes ``box`` (B, d) and
     radii ((), (N,) or (B, N), device arrays of the working dtype).
 
     Not jittable (it sets the static capacities). The lists are sized as if the box were
     already ``shrink`` times its size (a packing still being compressed), with ``slack`` times
-    the usual spare capacity; ``capacity`` forces the inner list's."""
+    the usual spare capacity (``inner_slack`` for the inner list, default ``slack``: its
+    unused slots cost every force evaluation, the outer list's only its rebuilds);
+    ``capacity`` forces the inner list's."""
     B, n, dim = s.shape
     s = jnp.mod(s, 1.0)
     radii_axis = 0 if jnp.ndim(radii) > 1 else None
@@ -184,10 +186,11 @@ def allocate(spec: ListSpec, s, box, radii, *, shrink: float = 1.0, slack: float
         extra = max(2 * extra, 2)
     if capacity is None:
         counts = _count_all(spec, s, sized, radii, pl.nbrs.idx, radii_axis)
-        capacity = bucket(spec.capacity_factor * slack * int(jnp.max(counts)) + 16)
+        inner = slack if inner_slack is None else inner_slack
+        capacity = bucket(spec.capacity_factor * inner * int(jnp.max(counts)) + 16)
     pl = pl._replace(inner=jnp.zeros((B, 2, capacity), jnp.int32))
     pl = _prune_all(spec, s, box, radii, _outer_all(spec, s, box, pl), radii_axis)
     if bool(jnp.any(pl.error)):
         return allocate(spec, s, box, radii, shrink=shrink, slack=slack,
-                        capacity=bucket(1.5 * capacity))
+                        inner_slack=inner_slack, capacity=bucket(1.5 * capacity))
     return pl

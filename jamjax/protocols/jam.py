@@ -4,6 +4,7 @@ configuration), and the protocols both run (``schedule``)."""
 from __future__ import annotations
 
 import dataclasses
+import sys
 import time
 import warnings
 
@@ -151,6 +152,14 @@ def relax(scene: Scene | str, positions_um, box_um, radii_um, *, backend: str | 
     return to_packing(scene, st, result, 0, time.perf_counter() - t0, p_hat)
 
 
+def _warn(message: str) -> None:
+    """A JamWarning attributed to the caller's line: the first frame outside jamjax."""
+    frame, level = sys._getframe(1), 2   # stacklevel 2: the caller of _warn
+    while frame is not None and frame.f_globals.get("__name__", "").startswith("jamjax"):
+        frame, level = frame.f_back, level + 1
+    warnings.warn(message, JamWarning, stacklevel=level)
+
+
 def _status_text(status: int, steps: int, res_f: float, res_p: float) -> str:
     if status == Status.CONVERGED:
         return "converged"
@@ -181,10 +190,10 @@ def to_packing(scene: Scene, st: Setup, r: BatchResult, b: int, wall: float,
         scene=scene, protocol=scene.run.protocol, history=tuple(r.history[b]),
         backend=r.backend)
     if status != Status.CONVERGED:
-        warnings.warn(f"{scene.name}: {text}", JamWarning, stacklevel=4)
+        _warn(f"{scene.name}: {text}")
     c = packing.contacts
     if c.n and float(np.mean(c.overlap / c.reduced_radius)) > PRINCEN_RANGE:
-        warnings.warn(f"{scene.name}: mean overlap δ/R̃ = {np.mean(c.overlap / c.reduced_radius):.2f} "
-                      f"> {PRINCEN_RANGE}: the small-deformation contact law A = π R̃ δ is used "
-                      "outside its range", JamWarning, stacklevel=4)
+        _warn(f"{scene.name}: mean overlap δ/R̃ = {np.mean(c.overlap / c.reduced_radius):.2f} > "
+              f"{PRINCEN_RANGE}: the small-deformation contact law A = π R̃ δ is used outside its "
+              "range")
     return packing

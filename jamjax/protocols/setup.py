@@ -25,7 +25,8 @@ from ..physics.units import Units
 from ..physics.walls import ColumnTerms
 from .driver import resolution_floor
 
-__all__ = ["Setup", "setup", "sample_radii_um", "random_start", "problem_of", "engine_of",
+__all__ = ["Setup", "setup", "draw", "Start", "random_start", "sample_radii_um", "problem_of",
+           "engine_of",
            "dtype_of", "bottom_pressure"]
 
 DENSE_MAX_N = 64              # run.pairs = "auto" uses all pairs up to this N
@@ -110,7 +111,7 @@ _draws = jax.jit(_split_and_draw, static_argnums=(1, 2))
 _draws_from_seed = jax.jit(_seed_split_and_draw, static_argnums=(1, 2))
 
 
-def random_start(scene: Scene, key=None):
+def draw(scene: Scene, key=None):
     """(the radii's key, the random start (N, d) in [0, 1), the seed or None) for ``key``: None
     (the scene's run.seed), an integer seed or a JAX PRNG key."""
     n, dim = scene.particles.n, scene.run.dimension
@@ -128,7 +129,7 @@ def random_start(scene: Scene, key=None):
 
 def setup(scene: Scene, key=None) -> Setup:
     """Radii, units and random start of one replica of ``scene``."""
-    k_radii, s_random, seed = random_start(scene, key)
+    k_radii, s_random, seed = draw(scene, key)
     radii_um = sample_radii_um(scene.particles, k_radii)
     mean_um = float(np.mean(radii_um))
     units = Units(mean_um, scene.material.interfacial_tension_N_per_m)
@@ -146,6 +147,28 @@ def setup(scene: Scene, key=None) -> Setup:
     out = Setup(units, radii, bool(np.all(radii == radii[0])), s_random, np.full(dim, side), seed)
     _check_resolution(scene, out)
     return out
+
+
+class Start(NamedTuple):
+    """A replica's starting configuration in physical units (µm)."""
+
+    positions_um: np.ndarray   # (N, d), in [0, L)
+    box_um: np.ndarray         # (d,)
+    radii_um: np.ndarray       # (N,)
+    seed: int | None
+
+
+def random_start(scene: Scene | str, key=None) -> Start:
+    """The configuration ``jamjax.jam(scene, key)`` starts from, in µm: the droplets' radii and
+    uniformly random positions at run.initial_volume_fraction (fixed pressure, a column) or
+    state.volume_fraction, from ``key`` (an int seed, a JAX PRNG key, or None: run.seed) — to
+    start another code from the same configuration."""
+    from ..io.scene import load_scene
+
+    scene = load_scene(scene)
+    st = setup(scene, key)
+    ell = st.units.length_um
+    return Start(st.s0 * st.box0 * ell, st.box0 * ell, st.radii * ell, st.seed)
 
 
 def bond_number(scene: Scene, units: Units) -> float:
