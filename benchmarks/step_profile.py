@@ -7,7 +7,8 @@ random start (numba engine); from that state each variant runs ``--steps`` more 
 (``Engine.run``: the whole compiled loop, lists re-pruned where the margin says so, which is
 rare this close to a minimum), ``--rounds`` times interleaved, compile excluded (every variant
 runs once before it is timed), median over rounds. Variants: each engine with α = 1 (Princen,
-the fast path without the power) and α = 1.5; batches of 4 copies of the replica (time per
+the fast path without the power) and α = 1.5; the jax engine with XLA's default compiler
+options (YNNPACK's fusions on: jamjax turns them off for its loop); batches of 4 copies of the replica (time per
 replica-step): numba (one after another), jax ``map`` (the CPU default) and ``vmap`` (what an
 accelerator runs). One process, pinned to one core (``--core``; both engines single-threaded
 then); JAX's default device. Prints a table (ms per step, and each over numba α = 1) and
@@ -83,6 +84,7 @@ def main():
         "numba α=1.5": (NumbaEngine(problem), 1, 1.5),
         "jax α=1": (JaxEngine(problem), 1, 1.0),
         "jax α=1.5": (JaxEngine(problem), 1, 1.5),
+        "jax α=1, XLA defaults": (JaxEngine(problem, compiler_options=()), 1, 1.0),
         "numba B=4": (NumbaEngine(problem), 4, 1.0),
         "jax B=4 map": (JaxEngine(problem, batching="map"), 4, 1.0),
         "jax B=4 vmap": (JaxEngine(problem, batching="vmap"), 4, 1.0),

@@ -306,11 +306,13 @@ class JaxEngine:
     64-bit mode (``dtype`` float32 arrays stay float32).
 
     ``batching``: ``"vmap"``, ``"map"`` (replica by replica inside the compiled loop) or
-    ``"auto"`` (map on CPU, vmap elsewhere)."""
+    ``"auto"`` (map on CPU, vmap elsewhere). ``compiler_options``: XLA options for the
+    compiled loop, as ``((name, value), ...)``; None: YNNPACK's fusions off on CPU."""
 
     problem: Problem
     dtype: type = jnp.float64
     batching: str = "auto"
+    compiler_options: tuple | None = None
     name = "jax"
 
     def __post_init__(self):
@@ -324,8 +326,10 @@ class JaxEngine:
         return "map" if jax.default_backend() == "cpu" else "vmap"
 
     def _run(self):
-        options = _cpu_compiler_options() if jax.default_backend() == "cpu" else ()
-        return _runner(self.problem, self.mode, options)
+        options = self.compiler_options
+        if options is None:
+            options = _cpu_compiler_options() if jax.default_backend() == "cpu" else ()
+        return _runner(self.problem, self.mode, tuple(options))
 
     def _device(self, x, dtype=None):
         return jax.device_put(np.asarray(x, dtype or self.dtype))

@@ -16,8 +16,7 @@ __all__ = ["periodic_pairs", "morton_order"]
 def periodic_pairs(x, box, cutoff) -> np.ndarray:
     """The (P, 2) pairs i < j of positions ``x`` (N, d) in the periodic box ``box`` (d,) closer
     than ``cutoff`` (distance ≤ cutoff), sorted by (i, j): the numba cell list where the box
-    holds 3 cells a side (2.9–3.4x faster than the k-d tree at N = 500 … 32 000), else a
-    periodic k-d tree."""
+    holds 3 cells a side, else a periodic k-d tree (tests/test_backends.py: the same pairs)."""
     box = np.asarray(box, np.float64)
     x = np.mod(np.asarray(x, np.float64), box)
     x = np.where(x >= box, 0.0, x)       # mod can round up to the box side
