@@ -46,7 +46,7 @@ def main():
     sigma = 9.8e-3
     row("Princen force f = (σ/R̃)·A; small deformations A = π R̃ δ", "f = π σ δ",
         f"f = π σ δ to 1e-12 (δ = 0.05 µm: f = {math.pi * sigma * 0.05e-6:.3e} N); force = −∇U and "
-        "P = −dU/dV by autodiff", "python -m pytest tests/test_energy.py")
+        "P = −dU/dV by autodiff", "python -m pytest tests/test_physics.py")
     # the experiment
     if core:
         exp = [r for r in core["rows"] if r["case"].startswith("experiment")]
@@ -166,8 +166,8 @@ def results_page():
         cases.setdefault(r["case"], []).append(r)
     out = ["# The presets jammed with the default protocol",
            "",
-           "`python benchmarks/core_figures.py` (each run a separate `jamjax jam` process, pinned to one "
-           f"core, import and compilation included in the wall time; regenerate this page with "
+           "`python benchmarks/core_figures.py` (each run a separate `jamjax jam` process, the default "
+           f"engine (numba, one core), import and compilation included in the wall time; regenerate this page with "
            f"`python benchmarks/paper_table.py`). Measured on: {core['machine']}. float64, "
            "run.tolerance = 1e-8 (force residual relative to ⟨f⟩ and |P/Π − 1|).",
            "",

@@ -103,8 +103,7 @@ def test_prune_selects_the_same_inner_list(dim, equal, x64):
     spec = ListSpec("cell_list", n, dim, 2.1, skin=0.3)
     for capacity in (pairs.shape[1], 50):
         idx = np.zeros((2, capacity), np.int32)
-        count = kernels.prune(s, box, np.asarray(radii, np.float64).reshape(-1), pairs, spec.skin,
-                              idx)
+        count = kernels.prune(s, box, np.asarray(radii, np.float64), pairs, spec.skin, idx)
 
         class Outer:      # the only field of a jax-md list that the prune reads
             idx = jnp.asarray(pairs)

@@ -59,14 +59,17 @@ def _empty_slot(i, j, n):
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
-def pair_forces(s, box, radii, alpha, unit, pairs, force, stats):
+def pair_forces(s, box, radii, alpha, unit, pairs, force, stats, dims):
     """Contact forces of the listed pairs (``physics.pairs.forces_and_virial``): ``force``
-    (N, d) is overwritten; ``stats`` = (W_00 … W_dd, U, Σ f, contacts). ``radii`` has one entry
-    (equal droplets) or N; ``unit``: α = 1, Princen's law without the power. Empty slots
+    (N, d) is overwritten; ``stats`` = (W_00 … W_dd, U, Σ f, contacts). ``radii`` is a 0-d
+    array (equal droplets) or (N,), and ``dims`` a tuple of d entries: their types make the
+    two cases and the dimension compile-time constants, which the pair loop needs to run at
+    full speed (12 % at N = 2000). ``unit``: α = 1, Princen's law without the power. Empty slots
     (an index ≥ N), self pairs and non-touching pairs are skipped; two droplets at the same
     point are pushed apart along +x."""
-    n, dim = s.shape
-    equal = radii.size == 1
+    n = s.shape[0]
+    dim = len(dims)
+    equal = radii.ndim == 0
     force[:, :] = 0.0
     fdsum = 0.0     # Σ f δ: U = Σ f δ / (α + 1), one division for all pairs
     fsum = 0.0
@@ -90,7 +93,7 @@ def pair_forces(s, box, radii, alpha, unit, pairs, force, stats):
             x2 = (x2 - np.rint(x2)) * box[2]
             r2 += x2 * x2
         if equal:
-            rt = radii[0]
+            rt = radii[()]
             contact = 2.0 * rt
         else:
             contact = radii[i] + radii[j]
@@ -133,16 +136,17 @@ def pair_forces(s, box, radii, alpha, unit, pairs, force, stats):
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
-def column_terms(s, box, radii, alpha, unit, height, bond, force, stats):
+def column_terms(s, box, radii, alpha, unit, height, bond, force, stats, dims):
     """A column's walls (at z = 0 and ``height``) and buoyant weights
     (``physics.walls.column_forces``), added to ``force`` and ``stats``."""
-    n, dim = s.shape
-    equal = radii.size == 1
+    n = s.shape[0]
+    dim = len(dims)
+    equal = radii.ndim == 0
     u = 0.0
     fsum = 0.0
     nc = 0
     for i in range(n):
-        r = radii[0] if equal else radii[i]
+        r = radii[()] if equal else radii[i]
         z = s[i, dim - 1] * box[dim - 1]
         w = _buoyant_weight(bond, _sphere_volume(r, dim))
         d_bot, d_top = _wall_overlaps(z, r, height)
@@ -167,9 +171,9 @@ def column_terms(s, box, radii, alpha, unit, height, bond, force, stats):
 
 
 @numba.njit(inline="always", cache=True, error_model="numpy")
-def _box_of(bdof, box_ref, mass, n_box, box):
+def _box_of(bdof, box_ref, mass, n_box, box, dims):
     """The box from its coordinate M ln(L / L_ref) (``Problem``'s generalised coordinates)."""
-    for a in range(box_ref.shape[0]):
+    for a in range(len(dims)):
         if n_box == 0:
             box[a] = box_ref[a]
         elif n_box == 1:
@@ -179,15 +183,17 @@ def _box_of(bdof, box_ref, mass, n_box, box):
 
 
 @numba.njit(inline="always", cache=True, error_model="numpy")
-def _force_pass(v, fpos, bdof, fs, s, raw, stats, box, box_ref, radii, prm, iprm, pairs, mass):
+def _force_pass(v, fpos, bdof, fs, s, raw, stats, box, box_ref, radii, prm, iprm, pairs, mass,
+                dims):
     """Forces at (s, box): the generalised forces (droplets: F L/L_ref; box: −∂H/∂ coordinate),
     the Aux (P, ⟨f⟩, max |F|, U, contacts) into ``fs``; returns FIRE's F·v, v·v, F·F."""
-    n, dim = s.shape
+    n = s.shape[0]
+    dim = len(dims)
     n_box = iprm[I_N_BOX]
-    pair_forces(s, box, radii, prm[P_ALPHA], iprm[I_UNIT] != 0, pairs, raw, stats)
+    pair_forces(s, box, radii, prm[P_ALPHA], iprm[I_UNIT] != 0, pairs, raw, stats, dims)
     if iprm[I_COLUMN] != 0:
         column_terms(s, box, radii, prm[P_ALPHA], iprm[I_UNIT] != 0, prm[P_HEIGHT], prm[P_BOND],
-                     raw, stats)
+                     raw, stats, dims)
     volume = 1.0
     wsum = 0.0
     for a in range(dim):
@@ -258,24 +264,105 @@ def _status(fs, step, status, prm, iprm):
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
-def refresh(x, v, fpos, bdof, fs, st, s, raw, stats, box, box_ref, radii, prm, iprm, pairs):
+def refresh(x, v, fpos, bdof, fs, st, s, raw, stats, box, box_ref, radii, prm, iprm, pairs,
+            dims):
     """Forces, Aux and status at the current coordinates (a fresh replica, a new list)."""
-    n, dim = x.shape
+    n = x.shape[0]
+    dim = len(dims)
     vref = 1.0
     for a in range(dim):
         vref *= box_ref[a]
     mass = _box_mass(prm[P_BOX_MASS], vref)
-    _box_of(bdof, box_ref, mass, iprm[I_N_BOX], box)
+    _box_of(bdof, box_ref, mass, iprm[I_N_BOX], box, dims)
     for i in range(n):
         for a in range(dim):
             s[i, a] = x[i, a] / box_ref[a]
-    _force_pass(v, fpos, bdof, fs, s, raw, stats, box, box_ref, radii, prm, iprm, pairs, mass)
+    _force_pass(v, fpos, bdof, fs, s, raw, stats, box, box_ref, radii, prm, iprm, pairs, mass,
+                dims)
     st[S_STATUS] = _status(fs, st[S_STEP], st[S_STATUS], prm, iprm)
+
+
+@numba.njit(inline="always", cache=True, error_model="numpy")
+def _products(v, fpos, bdof, n_box, dims):
+    """FIRE's F·v, v·v, F·F over every coordinate (the box's first, as in jax's tree order)."""
+    fv = 0.0
+    vv = 0.0
+    ff = 0.0
+    for c in range(n_box):
+        fv += bdof[2, c] * bdof[1, c]
+        vv += bdof[1, c] * bdof[1, c]
+        ff += bdof[2, c] * bdof[2, c]
+    for i in range(v.shape[0]):
+        for a in range(len(dims)):
+            f = fpos[i, a]
+            u = v[i, a]
+            fv += f * u
+            vv += u * u
+            ff += f * f
+    return fv, vv, ff
+
+
+@numba.njit(inline="always", cache=True, error_model="numpy")
+def _power(fv, vv, ff, dt, a_mix, n_pos, step, prm, iprm):
+    """FIRE 2.0's step (1): from the power F·v the new dt, mixing a and n_pos, and the update's
+    coefficients v_new = c_v v + c_f F, x_new = x + back v + dt v_new (``minimize.fire``)."""
+    dt_max = prm[P_DT_MAX]
+    uphill = fv <= 0.0
+    if uphill:
+        n_pos = 0
+    else:
+        n_pos += 1
+    if (not uphill) and n_pos > iprm[I_N_DELAY]:
+        dt = min(dt * prm[P_F_INC], dt_max)
+        a_mix = a_mix * prm[P_F_A]
+    elif uphill and step >= iprm[I_N_DELAY]:
+        dt = max(dt * prm[P_F_DEC], dt_max * prm[P_DT_MIN_FRACTION])
+        a_mix = prm[P_A_START]
+    keep = 0.0 if uphill else 1.0
+    v1 = math.sqrt(max(keep * vv + 2.0 * dt * keep * fv + dt * dt * ff, 0.0))
+    mix = a_mix * v1 / math.sqrt(ff) if ff > 0.0 else 0.0
+    c_v = (1.0 - a_mix) * keep
+    c_f = (1.0 - a_mix) * dt + mix
+    back = -0.5 * dt if uphill else 0.0
+    return dt, a_mix, n_pos, c_v, c_f, back
+
+
+@numba.njit(inline="always", cache=True, error_model="numpy")
+def _move(x, v, fpos, s, ref_s, box, box_ref, c_v, c_f, dt, back, max_step, dims):
+    """FIRE's update of the droplets: the mixed Euler step, each droplet's displacement clipped
+    to ``max_step``; their fractional positions; returns the largest displacement² since the
+    list was built (``ref_s``)."""
+    free2 = (0.99 * max_step) ** 2      # a droplet moving less is not clipped (scale exactly 1)
+    m2 = 0.0
+    for i in range(x.shape[0]):
+        d2 = 0.0
+        for a in range(len(dims)):
+            vn = c_v * v[i, a] + c_f * fpos[i, a]
+            d2 += (dt * vn) * (dt * vn)
+        if d2 < free2:
+            scale = 1.0
+        else:
+            scale = min(1.0, max_step / max(math.sqrt(d2), 1e-300))
+        dm2 = 0.0
+        for a in range(len(dims)):
+            vo = v[i, a]
+            vn = c_v * vo + c_f * fpos[i, a]
+            xi = x[i, a] + back * vo + scale * dt * vn
+            x[i, a] = xi
+            v[i, a] = scale * vn
+            si = xi / box_ref[a]
+            s[i, a] = si
+            ds = si - ref_s[i, a]
+            ds = (ds - np.rint(ds)) * box[a]
+            dm2 += ds * ds
+        if dm2 > m2 or dm2 != dm2:
+            m2 = dm2
+    return m2
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def fire_run(x, v, fpos, bdof, fs, st, s, raw, stats, box, box_ref, ref_s, ref_box, radii, prm,
-             iprm, pairs):
+             iprm, pairs, dims):
     """Up to ``iprm[I_BUDGET]`` FIRE 2.0 steps of one replica in place (``minimize.fire``'s
     ``fire_step`` with ``Problem``'s generalised forces, step limits and status), stopping when
     the replica stops or its inner list may no longer hold every touching pair
@@ -283,9 +370,8 @@ def fire_run(x, v, fpos, bdof, fs, st, s, raw, stats, box, box_ref, ref_s, ref_b
 
     Degrees of freedom: x = s·L_ref (N, d), and the box coordinates M ln(L/L_ref) in
     ``bdof`` = (x, v, F) × max(n_box, 1). Two passes over the droplets per step besides the
-    pair kernel: the update (mixed Euler step and clip, fractional positions, the largest
-    displacement since the list was built) and the force pass (``_force_pass``)."""
-    n, dim = x.shape
+    pair kernel: the update (``_move``) and the force pass (``_force_pass``). ``radii`` and
+    ``dims`` as in ``pair_forces``."""
     dt = fs[F_DT]
     a_mix = fs[F_A]
     n_pos = st[S_NPOS]
@@ -295,99 +381,31 @@ def fire_run(x, v, fpos, bdof, fs, st, s, raw, stats, box, box_ref, ref_s, ref_b
     complete = 1
     n_box = iprm[I_N_BOX]
     vref = 1.0
-    for a in range(dim):
+    for a in range(len(dims)):
         vref *= box_ref[a]
     mass = _box_mass(prm[P_BOX_MASS], vref)
-    dt_max = prm[P_DT_MAX]
-    n_delay = iprm[I_N_DELAY]
-    max_step = prm[P_MAX_STEP]
-    free2 = (0.99 * max_step) ** 2      # a droplet moving less is not clipped (scale exactly 1)
-    # the scalar products at entry (then: accumulated in each step's force pass)
-    fv = 0.0
-    vv = 0.0
-    ff = 0.0
-    for c in range(n_box):
-        fv += bdof[2, c] * bdof[1, c]
-        vv += bdof[1, c] * bdof[1, c]
-        ff += bdof[2, c] * bdof[2, c]
-    for i in range(n):
-        for a in range(dim):
-            f = fpos[i, a]
-            u = v[i, a]
-            fv += f * u
-            vv += u * u
-            ff += f * f
+    fv, vv, ff = _products(v, fpos, bdof, n_box, dims)  # then accumulated by each force pass
     while taken < iprm[I_BUDGET] and status == RUNNING:
-        # (1) power: time step and mixing
-        uphill = fv <= 0.0
-        past_delay = step >= n_delay
-        if uphill:
-            n_pos = 0
-        else:
-            n_pos += 1
-        grow = (not uphill) and n_pos > n_delay
-        shrink = uphill and past_delay
-        if grow:
-            dt = min(dt * prm[P_F_INC], dt_max)
-            a_mix = a_mix * prm[P_F_A]
-        elif shrink:
-            dt = max(dt * prm[P_F_DEC], dt_max * prm[P_DT_MIN_FRACTION])
-            a_mix = prm[P_A_START]
-        keep = 0.0 if uphill else 1.0
-        v1 = math.sqrt(max(keep * vv + 2.0 * dt * keep * fv + dt * dt * ff, 0.0))
-        mix = a_mix * v1 / math.sqrt(ff) if ff > 0.0 else 0.0
-        c_v = (1.0 - a_mix) * keep
-        c_f = (1.0 - a_mix) * dt + mix
-        back = -0.5 * dt if uphill else 0.0
-        # (2) the box coordinates, the new box
-        for c in range(n_box):
+        dt, a_mix, n_pos, c_v, c_f, back = _power(fv, vv, ff, dt, a_mix, n_pos, step, prm, iprm)
+        for c in range(n_box):       # the box coordinates (the step clipped), the new box
             vo = bdof[1, c]
             vn = c_v * vo + c_f * bdof[2, c]
-            d_box = abs(dt * vn) / mass
-            scale = min(1.0, prm[P_MAX_BOX_STEP] / max(d_box, 1e-300))
+            scale = min(1.0, prm[P_MAX_BOX_STEP] / max(abs(dt * vn) / mass, 1e-300))
             bdof[0, c] = bdof[0, c] + back * vo + scale * dt * vn
             bdof[1, c] = scale * vn
-        _box_of(bdof, box_ref, mass, n_box, box)
-        # (3) the droplets: mixed Euler step, each droplet's displacement clipped; fractional
-        # positions; the largest displacement since the list was built
-        m2 = 0.0
-        for i in range(n):
-            d2 = 0.0
-            for a in range(dim):
-                vn = c_v * v[i, a] + c_f * fpos[i, a]
-                d2 += (dt * vn) * (dt * vn)
-            if d2 < free2:
-                scale = 1.0
-            else:
-                scale = min(1.0, max_step / max(math.sqrt(d2), 1e-300))
-            dm2 = 0.0
-            for a in range(dim):
-                vo = v[i, a]
-                vn = c_v * vo + c_f * fpos[i, a]
-                xi = x[i, a] + back * vo + scale * dt * vn
-                x[i, a] = xi
-                v[i, a] = scale * vn
-                si = xi / box_ref[a]
-                s[i, a] = si
-                ds = si - ref_s[i, a]
-                ds = (ds - np.rint(ds)) * box[a]
-                dm2 += ds * ds
-            if dm2 > m2 or dm2 != dm2:
-                m2 = dm2
-        # (4) forces
+        _box_of(bdof, box_ref, mass, n_box, box, dims)
+        m2 = _move(x, v, fpos, s, ref_s, box, box_ref, c_v, c_f, dt, back, prm[P_MAX_STEP], dims)
         fv, vv, ff = _force_pass(v, fpos, bdof, fs, s, raw, stats, box, box_ref, radii, prm,
-                                 iprm, pairs, mass)
+                                 iprm, pairs, mass, dims)
         step += 1
         taken += 1
-        # (5) the list must still hold every pair that can touch
-        if iprm[I_DENSE] == 0:
+        if iprm[I_DENSE] == 0:       # the list must still hold every pair that can touch
             rho = box[0] / ref_box[0]
-            for a in range(1, dim):
+            for a in range(1, len(dims)):
                 rho = min(rho, box[a] / ref_box[a])
             if not _list_margin(math.sqrt(m2), rho, prm[P_SKIN], prm[P_CONTACT_MAX]) > 0.0:
                 complete = 0
                 break
-        # (6) status
         status = _status(fs, step, status, prm, iprm)
     fs[F_DT] = dt
     fs[F_A] = a_mix
@@ -403,7 +421,7 @@ def prune(s, box, radii, outer, skin, idx):
     """The pairs of ``outer`` (2, P) closer than R_i + R_j + ``skin``, in order, into the first
     slots of ``idx`` (2, cap), the rest N. Returns their number (> cap: the list overflowed)."""
     n, dim = s.shape
-    equal = radii.size == 1
+    equal = radii.ndim == 0
     cap = idx.shape[1]
     count = 0
     for k in range(outer.shape[1]):
@@ -417,7 +435,7 @@ def prune(s, box, radii, outer, skin, idx):
             x = (x - np.rint(x)) * box[a]
             r2 += x * x
         r = math.sqrt(r2) if r2 > 0.0 else 0.0
-        contact = 2.0 * radii[0] if equal else radii[i] + radii[j]
+        contact = 2.0 * radii[()] if equal else radii[i] + radii[j]
         if contact - r > -skin:
             if count < cap:
                 idx[0, count] = i

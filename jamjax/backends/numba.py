@@ -57,8 +57,9 @@ class _Replica:
 
 
 def _as_radii(r: np.ndarray, n: int) -> np.ndarray:
+    """Equal radii as a 0-d array (the kernels then fold the per-pair branch away), else (N,)."""
     r = np.asarray(r, np.float64).reshape(-1)
-    return r[:1].copy() if r.size == 1 or np.all(r == r[0]) else r.copy()
+    return np.array(r[0]) if r.size == 1 or np.all(r == r[0]) else r.copy()
 
 
 class NumbaEngine:
@@ -71,6 +72,7 @@ class NumbaEngine:
             raise ValueError(f"the numba backend runs FIRE only, not {problem.integrator!r}")
         self.problem = problem
         self.sort_min_n = sort_min_n
+        self.dims = (0,) * problem.dim    # the dimension as a type (kernels.fire_run)
 
     # ------------------------------------------------------------------ set-up
     def _prm(self, params: Params, b: int) -> tuple[np.ndarray, np.ndarray]:
@@ -129,7 +131,7 @@ class NumbaEngine:
             if pb.n >= self.sort_min_n and pb.pairs.method != "dense":
                 order = morton_order(sb)
                 sb = sb[order]
-                rb = rb[order] if rb.size > 1 else rb
+                rb = rb[order] if rb.ndim else rb
             n, d = sb.shape
             scratch = (np.zeros((n, d)), np.zeros((n, d)), np.zeros(d + 3), box[b].copy())
             rep = _Replica(x=sb * box[b], v=np.zeros((n, d)), fpos=np.zeros((n, d)),
@@ -193,7 +195,7 @@ class NumbaEngine:
     def _refresh(self, rep: _Replica) -> None:
         s, raw, stats, box = rep.scratch
         K.refresh(rep.x, rep.v, rep.fpos, rep.bdof, rep.fs, rep.st, s, raw, stats, box,
-                  rep.box_ref, rep.radii, rep.prm, rep.iprm, rep.inner)
+                  rep.box_ref, rep.radii, rep.prm, rep.iprm, rep.inner, self.dims)
 
     # ------------------------------------------------------------------ stepping
     def run(self, state: list[_Replica], n_steps: int) -> list[_Replica]:
@@ -204,7 +206,7 @@ class NumbaEngine:
                 s, raw, stats, box = rep.scratch
                 K.fire_run(rep.x, rep.v, rep.fpos, rep.bdof, rep.fs, rep.st, s, raw, stats, box,
                            rep.box_ref, rep.ref_s, rep.ref_box, rep.radii, rep.prm, rep.iprm,
-                           rep.inner)
+                           rep.inner, self.dims)
                 left -= int(rep.st[K.S_TAKEN])
                 if not rep.st[K.S_COMPLETE]:
                     # the last forces may miss a pair: new lists, then forces and status again
@@ -246,12 +248,13 @@ def forces_and_virial(s, box, radii, alpha, pairs, column=None) -> ForceResult:
     s = np.ascontiguousarray(s, np.float64)
     n, d = s.shape
     box = np.asarray(box, np.float64)
-    radii = np.asarray(radii, np.float64).reshape(-1)
+    radii = _as_radii(radii, n)
     force, stats = np.zeros((n, d)), np.zeros(d + 3)
     unit = float(alpha) == 1.0
+    dims = (0,) * d
     K.pair_forces(s, box, radii, float(alpha), unit, np.ascontiguousarray(pairs, np.int32),
-                  force, stats)
+                  force, stats, dims)
     if column is not None:
         K.column_terms(s, box, radii, float(alpha), unit, float(column.height),
-                       float(column.bond), force, stats)
+                       float(column.bond), force, stats, dims)
     return ForceResult(force, stats[:d].copy(), stats[d], stats[d + 1], stats[d + 2])
