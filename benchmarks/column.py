@@ -305,8 +305,9 @@ def write_doc(data: dict) -> None:
         f"{a['pooled_periodic_n'][1]:.3f} ({a['pooled_periodic_n'][2]} forces) |",
         "",
         f"Two-sample KS test of the pooled normalised forces: D = {a['ks_statistic']:.3f}, "
-        f"p = {a['ks_pvalue']:.2g}. The paper's experiment: n = 0.9 (both jamjax packings give",
-        "n ≈ 0.35 for α = 1; docs/paper.md).",
+        f"p = {a['ks_pvalue']:.2g}. The slab's n scatters between seeds by "
+        f"{np.std([r['slab_n'] for r in cs], ddof=1):.2f} (its ~1 300 forces are few, and "
+        "correlated); the paper's experiment: n = 0.9 (docs/paper.md).",
         "",
         "![column profiles](figures/column_profile.png)",
         "",

@@ -12,7 +12,7 @@ A batch steps as one ``vmap`` on accelerators, and on CPU (``batching = "auto"``
 replica inside the compiled loop (``lax.map``, a stopped replica skipped), where XLA's batched
 gathers and scatters make a vmapped step slower than B single ones. On CPU the loop is compiled
 with XLA's YNNPACK fusions off (``jax.jit``'s ``compiler_options``, this function only): with
-them a FIRE step at N = 2000 took 1.8x longer (benchmarks/step_profile.py).
+them a FIRE step at N = 2000 took 1.5x longer (benchmarks/step_profile.py).
 """
 
 from __future__ import annotations
@@ -347,7 +347,7 @@ class JaxEngine:
         while True:
             reps, pl, k = run(reps, pl, state.params, np.int32(left))
             left -= int(k)
-            if not bool(jnp.any(pl.error != 0)):
+            if not np.any(np.asarray(pl.error) != 0):
                 return state._replace(reps=reps, lists=pl)
             s, box = _state_fn(self.problem)(reps)     # an overflow: bigger lists, go on
             pl = device.allocate(spec, s, box, state.radii, slack=START_SLACK)

@@ -9,8 +9,9 @@ final configuration.
 Supports: contacts (α any, Princen's α = 1 without the power), the box at fixed pressure
 (isotropic or orthorhombic) or fixed volume, and a column's walls and body force, in float64.
 Damped dynamics (``run.protocol = "damped_md"``) and float32 are the JAX backend's. Replicas of
-a batch are stepped one after another (each with its own lists); from ``SORT_MIN_N`` droplets
-each is relabelled in Morton order while it is minimised (results come back in its own order).
+a batch are stepped one after another, each with its own lists (``ensemble(..., devices=k)``
+runs k shards in threads: the kernels release the GIL); from ``SORT_MIN_N`` droplets each is
+relabelled in Morton order while it is minimised (results come back in its own order).
 """
 
 from __future__ import annotations
@@ -43,7 +44,7 @@ class _Replica:
     fs: np.ndarray         # (7,) dt, a, pressure, ⟨f⟩, max|F|, U, contacts
     st: np.ndarray         # (5,) n_pos, step, status, steps taken, list complete
     box_ref: np.ndarray    # (d,) L_ref
-    radii: np.ndarray      # (1,) or (N,)
+    radii: np.ndarray      # () equal radii, or (N,)
     prm: np.ndarray        # (N_FLOAT,)
     iprm: np.ndarray       # (N_INT,)
     inner: np.ndarray      # (2, cap) int32
@@ -56,7 +57,7 @@ class _Replica:
     scratch: tuple         # s (N, d), raw forces (N, d), stats (d + 3,), box (d,)
 
 
-def _as_radii(r: np.ndarray, n: int) -> np.ndarray:
+def _as_radii(r) -> np.ndarray:
     """Equal radii as a 0-d array (the kernels then fold the per-pair branch away), else (N,)."""
     r = np.asarray(r, np.float64).reshape(-1)
     return np.array(r[0]) if r.size == 1 or np.all(r == r[0]) else r.copy()
@@ -126,7 +127,7 @@ class NumbaEngine:
         reps = []
         for b in range(s.shape[0]):
             sb = np.mod(s[b], 1.0)
-            rb = _as_radii(radii[b] if radii.ndim == 2 else radii, pb.n)
+            rb = _as_radii(radii[b] if radii.ndim == 2 else radii)
             order = None
             if pb.n >= self.sort_min_n and pb.pairs.method != "dense":
                 order = morton_order(sb)
@@ -248,7 +249,7 @@ def forces_and_virial(s, box, radii, alpha, pairs, column=None) -> ForceResult:
     s = np.ascontiguousarray(s, np.float64)
     n, d = s.shape
     box = np.asarray(box, np.float64)
-    radii = _as_radii(radii, n)
+    radii = _as_radii(radii)
     force, stats = np.zeros((n, d)), np.zeros(d + 3)
     unit = float(alpha) == 1.0
     dims = (0,) * d
