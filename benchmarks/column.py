@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import platform
 import time
 import warnings
 from pathlib import Path
@@ -82,17 +81,9 @@ def run(args) -> dict:
 
 
 def _machine() -> str:
-    model = platform.processor() or "cpu"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                model = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    import os
+    from machine import describe
 
-    return f"{platform.machine()}, {model}, {os.cpu_count()} CPUs (one process)"
+    return describe("(one process)").replace(", (", " (")
 
 
 def report(data: dict) -> None:

@@ -21,7 +21,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import statistics
 import subprocess
 import sys
@@ -60,15 +59,9 @@ def _worker(tree: Path, preset: str, overrides: dict) -> dict:
 
 
 def _machine() -> str:
-    model = platform.processor() or "cpu"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                model = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return f"{platform.machine()}, {model}, {os.cpu_count()} CPUs, one process at a time"
+    from machine import describe
+
+    return describe("one process at a time")
 
 
 def run(args) -> dict:

@@ -32,16 +32,10 @@ RESULTS = ROOT / "benchmarks" / "results" / "step_profile.json"
 FIGURE = ROOT / "docs" / "figures" / "step_profile.png"
 
 
-def machine() -> str:
-    model = platform.processor() or "cpu"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                model = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return f"{platform.machine()}, {model}, {os.cpu_count()} CPUs, {platform.system()}"
+def machine_text() -> str:
+    from machine import describe
+
+    return f"{describe()}, {platform.system()}"
 
 
 def main():
@@ -106,12 +100,12 @@ def main():
     ref = statistics.median(times["numba α=1"])
     rows = [{"variant": name, "ms_per_step": statistics.median(t), "all": t,
              "over_numba": statistics.median(t) / ref} for name, t in times.items()]
-    data = {"machine": machine(), "device": str(jax.devices()[0]), "n": args.n,
+    data = {"machine": machine_text(), "device": str(jax.devices()[0]), "n": args.n,
             "steps": args.steps, "rounds": args.rounds, "phi": 0.66, "rows": rows,
             "versions": {"jax": jax.__version__, "jamjax": jamjax.__version__}}
     print(f"# {data['machine']}, {data['device']}, one core; N = {args.n}, φ = 0.66, "
           f"{args.steps} steps x {args.rounds} rounds (median)")
-    print(f"| variant | ms per (replica-)step | / numba α=1 |\n|---|---|---|")
+    print("| variant | ms per (replica-)step | / numba α=1 |\n|---|---|---|")
     for r in rows:
         print(f"| {r['variant']} | {r['ms_per_step']:.4f} | {r['over_numba']:.2f} |")
     RESULTS.write_text(json.dumps(data, indent=1) + "\n")

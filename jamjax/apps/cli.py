@@ -204,7 +204,6 @@ def _sweep(args) -> int:
     if args.workers < 1:
         return _error(f"--workers = {args.workers}: must be >= 1")
     import jamjax
-    from jamjax import io
     from jamjax.apps import sweep
 
     _compilation_cache()

@@ -18,13 +18,14 @@ __all__ = ["write_results", "summary", "write_summary", "write_contacts", "write
 
 def write_results(p: Packing, directory: str | Path,
                   extra: Mapping | Callable[[], Mapping] | None = None) -> dict:
-    """Write the results of packing ``p`` into ``directory`` (it must exist), as ``jamjax jam``
+    """Write the results of packing ``p`` into ``directory`` (made if missing), as ``jamjax jam``
     does: contacts.npz, packing.gsd (unless the scene's output.gsd = "none"), the plots (unless
     output.plots = false: pf.png and network.png; a column's profile.png and its slab's pf.png),
     scene.toml and, last, summary.json with ``extra`` (a mapping, or a function returning one
     when the summary is written). Returns the summary. A column's slab that the column does
     not reach gives no pf.png and a warning."""
     directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
     scene = p.scene
     write_contacts(p, directory / "contacts.npz")
     if scene is None or scene.output.gsd != "none":
