@@ -30,10 +30,8 @@ def find_contacts(positions, radii, box, alpha) -> Contacts:
     branch -= box * np.round(branch / box)
     distance = np.linalg.norm(branch, axis=-1)
     overlap = radii[i] + radii[j] - distance
-    keep = overlap > 0
+    keep = overlap > 0      # periodic_pairs' (i, j) order is kept
     i, j, branch, distance, overlap = i[keep], j[keep], branch[keep], distance[keep], overlap[keep]
-    order = np.lexsort((j, i))
-    i, j, branch, distance, overlap = i[order], j[order], branch[order], distance[order], overlap[order]
     rt = law.reduced_radius(radii[i], radii[j])
     force = law.overlap_force(overlap, rt, float(alpha))
     return Contacts(i, j, branch, distance, overlap, rt, force, law.contact_area(overlap, rt))

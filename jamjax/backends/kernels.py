@@ -44,8 +44,8 @@ _list_margin = _jit(_lists.list_margin)
  P_BOX_MASS, P_MAX_STEP, P_MAX_BOX_STEP, P_F_INC, P_F_DEC, P_A_START, P_F_A, P_DT_MIN_FRACTION,
  P_UNJAMMED, P_HEIGHT, P_BOND, N_FLOAT) = range(20)
 I_MAX_STEPS, I_BUDGET, I_UNIT, I_DENSE, I_N_DELAY, I_N_BOX, I_COLUMN, N_INT = range(8)
-# fs (float state): dt, a, then the Aux of the last force evaluation
-F_DT, F_A, F_PRESSURE, F_MEAN, F_MAX, F_ENERGY, F_NC = range(7)
+# fs (float state): dt, a, then the Aux of the last force evaluation and FIRE's F·v, v·v, F·F
+F_DT, F_A, F_PRESSURE, F_MEAN, F_MAX, F_ENERGY, F_NC, F_FV, F_VV, F_FF, N_FS = range(11)
 # st (int state): n_pos, step, status, steps taken in the last call, list complete
 S_NPOS, S_STEP, S_STATUS, S_TAKEN, S_COMPLETE = range(5)
 RUNNING, CONVERGED, DIVERGED, STEP_CAP = (int(_problem.Status.RUNNING), int(_problem.Status.CONVERGED),
@@ -186,7 +186,8 @@ def _box_of(bdof, box_ref, mass, n_box, box, dims):
 def _force_pass(v, fpos, bdof, fs, s, raw, stats, box, box_ref, radii, prm, iprm, pairs, mass,
                 dims):
     """Forces at (s, box): the generalised forces (droplets: F L/L_ref; box: −∂H/∂ coordinate),
-    the Aux (P, ⟨f⟩, max |F|, U, contacts) into ``fs``; returns FIRE's F·v, v·v, F·F."""
+    the Aux (P, ⟨f⟩, max |F|, U, contacts) and FIRE's F·v, v·v, F·F (the box's first, as in
+    jax's tree order) into ``fs``; returns the three products."""
     n = s.shape[0]
     dim = len(dims)
     n_box = iprm[I_N_BOX]
@@ -231,6 +232,9 @@ def _force_pass(v, fpos, bdof, fs, s, raw, stats, box, box_ref, radii, prm, iprm
     fs[F_MAX] = math.sqrt(max2)
     fs[F_ENERGY] = stats[dim]
     fs[F_NC] = nc
+    fs[F_FV] = fv
+    fs[F_VV] = vv
+    fs[F_FF] = ff
     return fv, vv, ff
 
 
@@ -280,26 +284,6 @@ def refresh(x, v, fpos, bdof, fs, st, s, raw, stats, box, box_ref, radii, prm, i
     _force_pass(v, fpos, bdof, fs, s, raw, stats, box, box_ref, radii, prm, iprm, pairs, mass,
                 dims)
     st[S_STATUS] = _status(fs, st[S_STEP], st[S_STATUS], prm, iprm)
-
-
-@numba.njit(inline="always", cache=True, error_model="numpy")
-def _products(v, fpos, bdof, n_box, dims):
-    """FIRE's F·v, v·v, F·F over every coordinate (the box's first, as in jax's tree order)."""
-    fv = 0.0
-    vv = 0.0
-    ff = 0.0
-    for c in range(n_box):
-        fv += bdof[2, c] * bdof[1, c]
-        vv += bdof[1, c] * bdof[1, c]
-        ff += bdof[2, c] * bdof[2, c]
-    for i in range(v.shape[0]):
-        for a in range(len(dims)):
-            f = fpos[i, a]
-            u = v[i, a]
-            fv += f * u
-            vv += u * u
-            ff += f * f
-    return fv, vv, ff
 
 
 @numba.njit(inline="always", cache=True, error_model="numpy")
@@ -384,7 +368,7 @@ def fire_run(x, v, fpos, bdof, fs, st, s, raw, stats, box, box_ref, ref_s, ref_b
     for a in range(len(dims)):
         vref *= box_ref[a]
     mass = _box_mass(prm[P_BOX_MASS], vref)
-    fv, vv, ff = _products(v, fpos, bdof, n_box, dims)  # then accumulated by each force pass
+    fv, vv, ff = fs[F_FV], fs[F_VV], fs[F_FF]   # of the last force pass
     while taken < iprm[I_BUDGET] and status == RUNNING:
         dt, a_mix, n_pos, c_v, c_f, back = _power(fv, vv, ff, dt, a_mix, n_pos, step, prm, iprm)
         for c in range(n_box):       # the box coordinates (the step clipped), the new box

@@ -41,7 +41,7 @@ class _Replica:
     v: np.ndarray
     fpos: np.ndarray       # generalised forces on x
     bdof: np.ndarray       # (3, max(n_box, 1)) box coordinate, velocity, force
-    fs: np.ndarray         # (7,) dt, a, pressure, ⟨f⟩, max|F|, U, contacts
+    fs: np.ndarray         # (N_FS,) dt, a, pressure, ⟨f⟩, max|F|, U, contacts, F·v, v·v, F·F
     st: np.ndarray         # (5,) n_pos, step, status, steps taken, list complete
     box_ref: np.ndarray    # (d,) L_ref
     radii: np.ndarray      # () equal radii, or (N,)
@@ -112,7 +112,7 @@ class NumbaEngine:
         rep.x = s * rep.box_ref
         rep.v = np.zeros_like(rep.x)
         rep.bdof = np.zeros_like(rep.bdof)
-        rep.fs = np.zeros(7)
+        rep.fs = np.zeros(K.N_FS)
         rep.fs[K.F_DT] = rep.prm[K.P_DT_MAX] * self.problem.fire.dt_start_fraction
         rep.fs[K.F_A] = self.problem.fire.a_start
         rep.st = np.array([0, 0, int(Status.RUNNING), 0, 1], np.int64)
@@ -136,7 +136,7 @@ class NumbaEngine:
             n, d = sb.shape
             scratch = (np.zeros((n, d)), np.zeros((n, d)), np.zeros(d + 3), box[b].copy())
             rep = _Replica(x=sb * box[b], v=np.zeros((n, d)), fpos=np.zeros((n, d)),
-                           bdof=np.zeros((3, max(pb.n_box, 1))), fs=np.zeros(7),
+                           bdof=np.zeros((3, max(pb.n_box, 1))), fs=np.zeros(K.N_FS),
                            st=np.zeros(5, np.int64), box_ref=box[b].copy(), radii=rb,
                            prm=np.zeros(K.N_FLOAT), iprm=np.zeros(K.N_INT, np.int64),
                            inner=np.zeros((2, 0), np.int32), ref_s=sb.copy(),

@@ -78,6 +78,12 @@ def rebuild_outer(spec: ListSpec, s, box, pl: DeviceLists) -> DeviceLists:
                        error=(pl.error | err).astype(jnp.int32))
 
 
+def _kept(spec: ListSpec, s, box, radii, outer):
+    """Which pairs of ``outer`` the inner list keeps: closer than R_i + R_j + skin."""
+    g = pair_geometry(s, box, radii, outer)
+    return g.valid & (g.delta > -spec.skin)
+
+
 def prune(spec: ListSpec, s, box, radii, pl: DeviceLists) -> DeviceLists:
     """Re-prune one replica's inner list from its outer list at the current positions."""
     if spec.method == "dense":
@@ -85,8 +91,7 @@ def prune(spec: ListSpec, s, box, radii, pl: DeviceLists) -> DeviceLists:
     s = jnp.mod(s, 1.0)
     capacity = pl.inner.shape[-1]
     outer = pl.nbrs.idx
-    g = pair_geometry(s, box, radii, outer)
-    keep = g.valid & (g.delta > -spec.skin)
+    keep = _kept(spec, s, box, radii, outer)
     slot = jnp.where(keep, jnp.cumsum(keep) - 1, capacity)
     inner = jnp.full((2, capacity), spec.n, jnp.int32).at[:, slot].set(outer.astype(jnp.int32),
                                                                       mode="drop")
@@ -144,8 +149,7 @@ def _prune_all(spec, s, box, radii, pl, radii_axis):
 @functools.partial(jax.jit, static_argnums=(0, 5))
 def _count_all(spec, s, box, radii, outer, radii_axis):
     def one(s, box, radii, outer):
-        g = pair_geometry(s, box, radii, outer)
-        return jnp.sum(g.valid & (g.delta > -spec.skin))
+        return jnp.sum(_kept(spec, s, box, radii, outer))
     return jax.vmap(one, in_axes=(0, 0, radii_axis, 0))(s, box, radii, outer)
 
 

@@ -35,7 +35,7 @@ def batch_radii(setups) -> np.ndarray:
     """The radii argument of a batch: a scalar when every droplet of every replica is equal,
     (N,) when the replicas share radii, else (B, N)."""
     radii = np.stack([s.radii for s in setups])
-    if all(s.equal for s in setups) and np.all(radii == radii[0, 0]):
+    if np.all(radii == radii[0, 0]):
         return radii[0, 0]
     return radii[0] if np.all(radii == radii[0]) else radii
 
@@ -104,7 +104,7 @@ def jam(scene: Scene | str, key=None, *, backend: str | None = None,
     if scene.column:
         p_hat = 0.5 * bottom_pressure(st)
     result = run_protocol(scene, problem, [st], [sch.schedule_of(scene, p_hat)], st.s0[None],
-                          st.box0[None], st.radii[0] if st.equal else st.radii,
+                          st.box0[None], batch_radii([st]),
                           label=scene.name, progress=progress, backend=backend)
     return to_packing(scene, st, result, 0, time.perf_counter() - t0, p_hat)
 
@@ -139,15 +139,14 @@ def relax(scene: Scene | str, positions_um, box_um, radii_um, *, backend: str | 
     mean_um = float(np.mean(radii_um))
     units = Units(mean_um, scene.material.interfacial_tension_N_per_m)
     radii = radii_um / mean_um
-    st = Setup(units, radii, bool(np.all(radii == radii[0])), np.mod(positions / box_um, 1.0),
-               box_um / mean_um, None)
+    st = Setup(units, radii, np.mod(positions / box_um, 1.0), box_um / mean_um, None)
     problem = problem_of(scene, st)
     p_hat = units.reduced_pressure(scene.state.pressure_Pa) if scene.fixed_pressure else None
     schedule = sch.schedule_of(scene, p_hat, continuation=False)._replace(
         force_tol=force_tolerance, pressure_tol=pressure_tolerance)
     engine = engine_of(scene, problem, backend)
     result = minimise(engine, [schedule], st.s0[None], st.box0[None],
-                      radii[0] if st.equal else radii, dtype_of(scene), label=scene.name,
+                      batch_radii([st]), dtype_of(scene), label=scene.name,
                       progress=progress)
     return to_packing(scene, st, result, 0, time.perf_counter() - t0, p_hat)
 

@@ -88,7 +88,6 @@ class Setup(NamedTuple):
 
     units: Units
     radii: np.ndarray          # (N,)
-    equal: bool                # all radii equal: a scalar radius is used
     s0: np.ndarray             # (N, d) fractional start
     box0: np.ndarray           # (d,)
     seed: int | None
@@ -144,7 +143,7 @@ def setup(scene: Scene, key=None) -> Setup:
     if volume ** (1.0 / dim) < 4.0 * radii.max():
         raise SceneError(f"particles.n = {scene.particles.n}: too few droplets for a periodic box "
                          f"(a droplet would touch its own image); use more droplets")
-    out = Setup(units, radii, bool(np.all(radii == radii[0])), s_random, np.full(dim, side), seed)
+    out = Setup(units, radii, s_random, np.full(dim, side), seed)
     _check_resolution(scene, out)
     return out
 
@@ -200,7 +199,7 @@ def _column_setup(scene: Scene, units: Units, radii, s_random, seed) -> Setup:
     s0 = np.array(s_random)
     s0[:, -1] = (r_max + s0[:, -1] * (height - 2.0 * r_max)) / box[-1]
     column = ColumnTerms(float(height), float(bond_number(scene, units)))
-    return Setup(units, radii, bool(np.all(radii == radii[0])), s0, box, seed, column)
+    return Setup(units, radii, s0, box, seed, column)
 
 
 def bottom_pressure(st: Setup) -> float:
