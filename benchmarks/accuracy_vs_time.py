@@ -19,9 +19,10 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import time
 from pathlib import Path
+
+from machine import describe
 
 ROOT = Path(__file__).resolve().parents[1]
 TOLERANCES = [1e-2, 1e-4, 1e-6, 1e-8, 1e-10, 1e-12]
@@ -72,7 +73,7 @@ def main():
 
     n = 500 if args.quick else 2000
     pressures = [10.0] if args.quick else [1.0, 10.0, 1000.0]
-    machine = f"{platform.machine()}, {os.cpu_count()} CPUs, {platform.system()}, one core"
+    machine = describe("one core")
     print(f"# machine: {machine}; bidisperse N = {n}, seed 0")
     out = {"machine": machine, "n": n, "runs": []}
     configs = [("float64", "cell_list"), ("float32", "cell_list")]

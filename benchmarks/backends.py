@@ -16,11 +16,11 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import time
 from pathlib import Path
 
 import numpy as np
+from machine import describe
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results" / "backends.json"
@@ -71,7 +71,7 @@ def main():
               + " ".join(f"{x:.4f}" for x in phi) + f" (mean {np.mean(phi):.4f}); Z "
               + " ".join(f"{x:.3f}" for x in Z) + f" (mean {np.mean(Z):.3f})", flush=True)
     RESULTS.write_text(json.dumps({
-        "machine": f"{platform.machine()}, {os.cpu_count()} CPUs, {platform.system()}, one core",
+        "machine": describe("one core"),
         "device": str(jax.devices()[0]), "n2000": rows, "jax_over_numba": ratio,
         "n500": seeds}, indent=1) + "\n")
 

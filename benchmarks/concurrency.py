@@ -13,14 +13,14 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import statistics
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
+
+from machine import describe
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results" / "concurrency.json"
@@ -65,7 +65,7 @@ def main():
         steps = {s: json.loads((out / d / "summary.json").read_text())["steps"]
                  for s, d in ((a, "a"), (b, "b"))}
     med = statistics.median
-    data = {"machine": f"{platform.machine()}, {os.cpu_count()} CPUs, {platform.system()}",
+    data = {"machine": describe(),
             "preset": args.preset, "seeds": [a, b], "steps": steps, "solo_s": solo,
             "concurrent_s": {str(a): pair_a, str(b): pair_b},
             "ratio_solo_over_concurrent": med(solo) / med(pair_a)}

@@ -14,14 +14,14 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import shutil
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
+
+from machine import describe
 
 ROOT = Path(__file__).resolve().parents[1]
 CASES = [
@@ -56,7 +56,7 @@ def main():
     ap.add_argument("--seeds", type=int, default=3)
     args = ap.parse_args()
     n = 500 if args.quick else None
-    machine = f"{platform.machine()}, {os.cpu_count()} CPUs, {platform.system()} (one core per run)"
+    machine = describe("one core per run")
     print(f"# machine: {machine}")
     print(f"{'case':<28} {'seed':>4} {'conv':>5} {'steps':>7} {'wall s':>7} {'proc s':>7} "
           f"{'phi':>7} {'Z_nr':>6} {'rattl':>6} {'|P/Pi-1|':>9} {'maxres':>9} {'n':>12}")

@@ -15,11 +15,11 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import time
 from pathlib import Path
 
 import numpy as np
+from machine import describe
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -35,7 +35,7 @@ def main():
     import jamjax
     import jamjax.observables as obs
 
-    machine = f"{platform.machine()}, {os.cpu_count()} CPUs, {platform.system()}, one core"
+    machine = describe("one core")
     print(f"# machine: {machine}; bidisperse N = {args.n}, {args.pressure:g} Pa")
     base = jamjax.Scene.preset("bidisperse").updated({"particles.n": args.n,
                                                       "state.pressure_Pa": args.pressure})

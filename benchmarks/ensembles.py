@@ -21,11 +21,12 @@ import argparse
 import json
 import multiprocessing as mp
 import os
-import platform
 import subprocess
 import sys
 import time
 from pathlib import Path
+
+from machine import describe
 
 ROOT = Path(__file__).resolve().parents[1]
 PRESSURE = 100.0
@@ -151,7 +152,7 @@ def main():
     cases = [(256, 16), (2000, 2)] if args.quick else [(256, 64), (2000, 8)]
     if args.only is not None:
         cases = [c for c in cases if c[0] == args.only]
-    machine = f"{platform.machine()}, {os.cpu_count()} CPUs, {platform.system()}"
+    machine = describe()
     print(f"# machine: {machine}; bidisperse at {PRESSURE:g} Pa; compile excluded")
     name = "ensembles_quick.json" if args.quick else "ensembles.json"
     if args.devices_only:

@@ -17,12 +17,12 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
+from machine import describe
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -36,7 +36,7 @@ def main():
     import jamjax
     from jamjax import inference, io
 
-    machine = f"{platform.machine()}, {os.cpu_count()} CPUs, {platform.system()}, one core"
+    machine = describe("one core")
     print(f"# machine: {machine}; N = {args.n}, bidisperse, 100 Pa, 4 observed + 4 fitted replicas")
     scene = jamjax.Scene.preset("bidisperse").updated({"particles.n": args.n, "state.pressure_Pa": 100.0})
     rows = []

@@ -20,11 +20,11 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import time
 from pathlib import Path
 
 import numpy as np
+from machine import describe
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -71,7 +71,7 @@ def main():
 
     warnings.simplefilter("ignore", jamjax.JamWarning)   # the capped runs stop at the cap
     sizes = [500, 1000, 2000, 4000] if args.quick else [500, 1000, 2000, 4000, 8000, 16000, 32000]
-    machine = f"{platform.machine()}, {os.cpu_count()} CPUs, {platform.system()}, one core"
+    machine = describe("one core")
     print(f"# machine: {machine}; time per step over the first {args.cap} steps (set-up excluded); runs to "
           f"convergence up to N = {args.converge_max_n}")
     base = jamjax.Scene.preset("bidisperse")

@@ -15,8 +15,6 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import os
-import platform
 import subprocess
 import sys
 import tempfile
@@ -24,6 +22,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from machine import describe
 
 ROOT = Path(__file__).resolve().parents[1]
 PRESETS = ("bidisperse", "polydisperse")
@@ -94,7 +93,7 @@ def main():
     pressures = [float(x) for x in args.pressures.split(",")]
     base = args.out or Path(tempfile.mkdtemp())
     base.mkdir(parents=True, exist_ok=True)
-    machine = f"{platform.machine()}, {os.cpu_count()} CPUs, {platform.system()}"
+    machine = describe()
     print(f"# machine: {machine}; N = {args.n}, {args.seeds} seeds, {args.workers} worker processes")
     name = "sweep_figures.json" if args.n == 2000 else f"sweep_figures_n{args.n}.json"
     previous = ROOT / "benchmarks" / "results" / name
