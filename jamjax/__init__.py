@@ -10,7 +10,8 @@ inside ``jax.enable_x64(True)``, the caller's JAX code keeps its precision, and 
 environment variable is set or read. Layers, lowest first: ``physics`` (the contact law, once),
 ``neighbors``, ``minimize``, ``backends`` (the ``jax`` and ``numba`` engines), ``protocols``
 (jam, relax, ensemble), ``results`` and ``contacts``, the analysis (``observables``, ``column``,
-``theory``, ``grad``, ``inference``: imported when asked for), ``io`` (scenes, files, plots) and
+``microscope``, ``theory``, ``grad``, ``inference``: the last three imported when asked
+for), ``io`` (scenes, files, plots) and
 ``apps`` (the CLI).
 """
 
@@ -18,6 +19,7 @@ from . import column, io, observables, physics
 from .contacts import find_contacts, packing_from_positions
 from .io.scene import (PRESETS, Material, Output, Particles, Run, Scene, SceneError, State,
                        load_scene, parse_overrides)
+from .microscope import Microscope, observe
 from .physics.units import Units
 from .protocols import (Ensemble, JamWarning, ensemble, jam, random_start, relax, relax_ensemble,
                         sample_radii_um)
@@ -27,6 +29,8 @@ __version__ = "0.1.0"
 
 __all__ = [
     "jam",
+    "observe",
+    "Microscope",
     "relax",
     "ensemble",
     "relax_ensemble",

@@ -1,5 +1,6 @@
 """Command line: ``jamjax jam SCENE [--out DIR] [--set section.key=value ...]``,
-``jamjax sweep SWEEP.toml --out DIR``, ``jamjax fit-alpha OBSERVED --scene SCENE --out DIR`` and
+``jamjax sweep SWEEP.toml --out DIR``, ``jamjax fit-alpha OBSERVED --scene SCENE --out DIR``,
+``jamjax observe RESULTS_DIR --out DIR [--microscope paper|ideal|FILE.toml]`` and
 ``jamjax --version``.
 
 With ``apps.sweep``, the only module that reads argv or the environment (``JAMJAX_CACHE_DIR``,
@@ -71,6 +72,16 @@ def _parser() -> argparse.ArgumentParser:
     fa.add_argument("--scan", type=int, default=9, help="alpha values in the loss scan (0: none)")
     fa.add_argument("--force", action="store_true")
     fa.add_argument("--quiet", action="store_true")
+    ob = sub.add_parser("observe", help="record a packing as the paper's confocal microscope "
+                                        "saw it (or another microscope)")
+    ob.add_argument("results", type=Path, help="a results directory of 'jamjax jam'")
+    ob.add_argument("--out", type=Path, required=True, help="output directory")
+    ob.add_argument("--microscope", default="paper",
+                    help="paper (default: the experiment's instrument), ideal (every contact, "
+                         "exactly) or a microscope TOML file")
+    ob.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                    help="override a microscope key, e.g. --set microscope.detection_limit_voxels=4")
+    ob.add_argument("--force", action="store_true")
     sw = sub.add_parser("sweep", help="run a grid of scene keys x seeds (resumable)")
     sw.add_argument("sweep", type=Path, help="sweep TOML file")
     sw.add_argument("--out", type=Path, required=True, help="results directory")
@@ -108,6 +119,8 @@ def main(argv: list[str] | None = None) -> int:
         return _sweep(args)
     if args.command == "fit-alpha":
         return _fit_alpha(args)
+    if args.command == "observe":
+        return _observe(args)
     t_start = time.perf_counter()
     import jamjax
     from jamjax import io
@@ -155,6 +168,51 @@ def main(argv: list[str] | None = None) -> int:
 def _agg() -> None:
     """The CLI draws into files only: matplotlib's Agg backend (set before pyplot loads)."""
     os.environ.setdefault("MPLBACKEND", "Agg")
+
+
+def _microscope_overrides(items):
+    """--set microscope.key=value items, as a dict (another section is refused)."""
+    import jamjax
+
+    overrides = jamjax.parse_overrides(items)
+    for key in overrides:
+        if not key.startswith("microscope."):
+            raise jamjax.SceneError(f"--set {key}: only microscope.* keys apply here")
+    return overrides
+
+
+def _observe(args) -> int:
+    _agg()
+    import json
+
+    import numpy as np
+
+    import jamjax
+    from jamjax import io, microscope
+    from jamjax.io import plots
+
+    try:
+        m = microscope.load_microscope(args.microscope, _microscope_overrides(args.overrides))
+        packing = io.read_results(args.results)
+        o = microscope.observe(packing, m)
+        with io.atomic_directory(args.out, force=args.force) as tmp:
+            data = o.to_json()
+            data["results"] = str(args.results)
+            with io.atomic_write(tmp / "observed.json", "w") as fh:
+                json.dump(io.to_json(data), fh, indent=2)
+                fh.write("\n")
+            with io.atomic_write(tmp / "observed.npz") as fh:
+                np.savez_compressed(fh, sigma=np.float64(packing.units.sigma_N_per_m), **o.arrays())
+            title = packing.scene.name if packing.scene is not None else ""
+            plots.plot_observed(o, tmp / "pf_observed.png", title=title)
+            plots.plot_slice(o, packing, tmp / "slice.png")
+    except (jamjax.SceneError, OSError) as err:
+        return _refused(err, args.out)
+    print(f"{args.out}: microscope '{m.name}' saw {o.n_droplets_seen} droplets and "
+          f"{o.n_forces_seen} forces ({o.forces_per_droplet:.2f} per droplet); n = "
+          f"{o.fit.n:.3f} ± {o.fit.n_err:.3f} (max. likelihood), {o.fit_lsq[0]:.3f} ± "
+          f"{o.fit_lsq[1]:.3f} (least squares, {m.lsq_bins} bins); phi seen = {o.phi_seen:.4f}")
+    return 0
 
 
 def _fit_alpha(args) -> int:

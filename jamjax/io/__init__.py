@@ -12,7 +12,7 @@ from ..results import Packing
 from .files import ResultsExist, atomic_directory, atomic_write, to_json, write_contacts, write_gsd
 from .summary import summary, write_summary
 
-__all__ = ["write_results", "summary", "write_summary", "write_contacts", "write_gsd",
+__all__ = ["write_results", "read_results", "summary", "write_summary", "write_contacts", "write_gsd",
            "atomic_write", "atomic_directory", "ResultsExist", "to_json"]
 
 
@@ -47,3 +47,45 @@ def write_results(p: Packing, directory: str | Path,
         (directory / "scene.toml").write_text(scene.to_toml())
     more = extra() if callable(extra) else extra
     return write_summary(p, directory / "summary.json", extra=more)
+
+
+def read_results(directory: str | Path) -> Packing:
+    """The packing of a results directory written by ``jamjax jam`` (``write_results``):
+    positions, radii, box, σ and α from contacts.npz, the units, target and provenance from
+    summary.json, the scene from it; the contacts are found again from the positions (they
+    agree with the stored ones to rounding). A column's walls and body force are restored."""
+    import json
+
+    import numpy as np
+
+    from ..contacts import packing_from_positions
+    from ..physics.units import Units
+    from .scene import Scene, SceneError
+
+    directory = Path(directory)
+    try:
+        meta = json.loads((directory / "summary.json").read_text())
+        data = np.load(directory / "contacts.npz", allow_pickle=False)
+        ell = float(meta["mean_radius_um"])
+        positions, radii, box = (np.asarray(data[k], float) / ell for k in ("positions", "radii", "box"))
+        sigma, alpha = float(data["sigma"]), float(data["alpha"])
+    except (OSError, ValueError, KeyError) as err:
+        raise SceneError(f"{directory}: not a jamjax results directory (summary.json and "
+                         f"contacts.npz from 'jamjax jam'): {err}") from None
+    scene = None
+    if meta.get("scene_spec"):
+        scene = Scene.from_dict(meta["scene_spec"], name=meta.get("scene") or "scene")
+    units = Units(ell, sigma)
+    column = None
+    if "wall_height" in data.files and scene is not None:
+        from ..physics.walls import ColumnTerms
+        from ..protocols.setup import bond_number
+
+        column = ColumnTerms(float(data["wall_height"]) / ell, float(bond_number(scene, units)))
+    target = meta.get("pressure_target_reduced")
+    return packing_from_positions(
+        positions, radii, box, alpha=alpha, units=units, pressure_target=target,
+        volume_fraction_target=meta.get("volume_fraction_target"), steps=int(meta.get("steps", 0)),
+        converged=bool(meta.get("converged")), status=meta.get("status", ""),
+        wall_s=float(meta.get("wall_s") or 0.0), seed=meta.get("seed"), scene=scene,
+        protocol=meta.get("protocol", ""), column=column, backend=meta.get("backend", ""))

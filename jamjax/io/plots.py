@@ -16,7 +16,7 @@ from ..results import Packing
 from .files import atomic_write
 
 __all__ = ["plot_force_distribution", "plot_pooled_force_distribution", "plot_forces",
-           "plot_force_network"]
+           "plot_force_network", "plot_observed", "plot_slice"]
 
 PAPER_N = 0.9  # the experiment's fit P(f) ∝ f^0.9 e^{−1.9 f/f̄} (Brujić et al. 2003)
 
@@ -246,3 +246,125 @@ def plot_slab_force_distribution(p: Packing, path: str | Path | None = None,
     title = (f"{_title(p)}\nslab at {s.depth * u.length_um:.0f} µm depth (Π = {slab_pressure_Pa:g} Pa): "
              f"φ = {s.phi:.3f}, Z = {s.Z:.2f}")
     return plot_forces(s.corrected, path, title=title, bins=bins)
+
+
+def plot_observed(o, path: str | Path | None = None, *, title: str = ""):
+    """P(f/⟨f⟩) as the microscope saw it (``jamjax.microscope.Observation``) against every
+    force-bearing contact of the packing and the experiment's f^0.9 e^{−1.9 f}: both fits of the
+    seen forces (maximum likelihood, least squares on the histogram), linear and log axes."""
+    plt = _pyplot()
+    seen, every = o.normalized_forces(), np.asarray(o.all_forces)
+    all_fit = obs.fit_gamma(every)
+    m = o.microscope
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4.2), constrained_layout=True)
+    x = np.linspace(1e-3, 4.5, 400)
+    edges = np.linspace(0.0, m.lsq_range_fbar, m.lsq_bins + 1)
+    for ax, log in zip(axes, (False, True)):
+        for f, style, label in ((every, dict(color="#bdbdbd", edgecolor="#636363"),
+                                 f"all contacts ({every.size}), n = {all_fit.n:.2f}"),
+                                (seen, dict(color="#9ecae1", edgecolor="#3182bd", alpha=0.75),
+                                 f"seen ({seen.size} facets)")):
+            counts, _ = np.histogram(f, edges)
+            ax.bar(0.5 * (edges[1:] + edges[:-1]), counts / (max(f.size, 1) * np.diff(edges)),
+                   width=np.diff(edges), label=label, **style)
+        ax.plot(x, _gamma_pdf(x, o.fit.n), color="#d62728", lw=2,
+                label=f"seen, max. likelihood n = {o.fit.n:.2f} ± {o.fit.n_err:.2f}")
+        if np.isfinite(o.fit_lsq[0]):
+            ax.plot(x, _gamma_pdf(x, o.fit_lsq[0]), color="#ff7f0e", lw=1.5, ls="-.",
+                    label=f"seen, least squares n = {o.fit_lsq[0]:.2f} ± {o.fit_lsq[1]:.2f}")
+        ax.plot(x, _gamma_pdf(x, PAPER_N), color="k", lw=1.5, ls="--",
+                label="experiment: f$^{0.9}$e$^{-1.9f}$")
+        ax.set_xlabel(r"$f/\langle f\rangle$")
+        ax.set_ylabel(r"$P(f)$")
+        if log:
+            ax.set_yscale("log")
+            ax.set_ylim(1e-3, 3)
+        ax.legend(frameon=False, fontsize=8)
+    w = o.window.width
+    head = (f"microscope '{m.name}': {o.n_droplets_seen} droplets, {o.n_forces_seen} forces "
+            f"({o.forces_per_droplet:.2f} per droplet), φ seen {o.phi_seen:.3f}; volume "
+            + " × ".join(f"{v:.1f}" for v in w) + " µm, detection limit "
+            f"{m.detection_limit_voxels:g} voxels")
+    fig.suptitle(f"{title}\n{head}" if title else head, fontsize=10)
+    return _save(fig, path, plt)
+
+
+def plot_slice(o, p: Packing, path: str | Path | None = None, *, height_um: float | None = None):
+    """A slice of the imaged volume at ``height_um`` (window coordinates along the optical axis;
+    default its middle), as in the paper's Fig. 2: droplet outlines where the plane cuts them,
+    and the facets it cuts, coloured by the measured force (f/⟨f⟩ of the facets seen); facets
+    below the detection limit dashed grey. A 2D packing is drawn whole."""
+    plt = _pyplot()
+    from matplotlib import cm, colors
+    from matplotlib.collections import LineCollection
+    from matplotlib.patches import Circle, Rectangle
+
+    from .. import microscope as mic
+
+    win = o.window
+    ell = p.units.length_um
+    d = p.dim
+    u = win.coordinates(p.positions * ell, p.box * ell)
+    radii = p.radii * ell
+    z0 = 0.5 * win.width[-1] if height_um is None else float(height_um)
+    fig, ax = plt.subplots(figsize=(7.2, 6.4), constrained_layout=True)
+    lo, hi = np.zeros(2), win.width[:2]
+    # droplet outlines (and their periodic images that reach into the picture)
+    for sx in (-1, 0, 1):
+        for sy in (-1, 0, 1):
+            shift = np.array([sx, sy]) * p.box[:2] * ell
+            if (sx or sy) and not all(win.periodic[:2]):
+                continue
+            centre = u[:, :2] + shift
+            dz = u[:, -1] - z0 if d == 3 else np.zeros(p.n)
+            r2 = radii**2 - dz**2
+            near = (r2 > 0) & np.all((centre + radii[:, None] > lo) & (centre - radii[:, None] < hi), 1)
+            for n in np.flatnonzero(near):
+                ax.add_patch(Circle(centre[n], math.sqrt(r2[n]), fill=False, lw=0.6,
+                                    color="#3182bd" if o.droplets[n] else "#bdbdbd"))
+    c = p.contacts
+    normal, centre = mic.facets(p, win)
+    a = np.sqrt(c.area * ell**2 / math.pi)
+    if d == 3:
+        s = z0 - centre[:, -1]
+        nz = normal[:, -1]
+        horiz = np.sqrt(np.maximum(1.0 - nz**2, 1e-12))
+        along = s / horiz                 # in-plane distance to the chord, along the steepest line
+        half = np.sqrt(np.maximum(a**2 - along**2, 0.0))
+        cut = (np.abs(along) < a)
+        u1 = (np.eye(3)[2][None, :] - nz[:, None] * normal) / horiz[:, None]
+        u2 = np.cross(normal, u1)
+        mid = centre + along[:, None] * u1
+        ends = np.stack([mid - half[:, None] * u2, mid + half[:, None] * u2], axis=1)[:, :, :2]
+    else:
+        cut = np.ones(c.n, bool)
+        t = np.stack([-normal[:, 1], normal[:, 0]], axis=1)
+        ends = np.stack([centre - a[:, None] * t, centre + a[:, None] * t], axis=1)
+    seen = np.zeros(c.n, bool)
+    seen[o.contacts] = True
+    f = np.zeros(c.n)
+    f[o.contacts] = o.normalized_forces()
+    inside = np.all((ends.mean(axis=1) >= lo) & (ends.mean(axis=1) < hi), axis=1)
+    _, cand = mic.candidates(p, o.microscope, win)
+    missed = np.zeros(c.n, bool)
+    missed[cand] = True
+    missed &= ~seen & cut & inside
+    shown = seen & cut & inside
+    norm = colors.Normalize(vmin=0.0, vmax=max(2.5, float(np.quantile(f[shown], 0.98)) if shown.any() else 2.5))
+    cmap = plt.get_cmap("inferno_r")
+    ax.add_collection(LineCollection(ends[missed], colors="#969696", linewidths=1.0, linestyles="--"))
+    ax.add_collection(LineCollection(ends[shown], colors=cmap(norm(f[shown])), linewidths=2.6))
+    ax.add_patch(Rectangle(lo, *(hi - lo), fill=False, lw=1.2, color="k"))
+    ax.set_xlim(-3, hi[0] + 3)
+    ax.set_ylim(-3, hi[1] + 3)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (µm)")
+    ax.set_ylabel("y (µm)")
+    fig.colorbar(cm.ScalarMappable(norm=norm, cmap=cmap), ax=ax, shrink=0.75,
+                 label=r"measured force $f/\langle f\rangle$")
+    where = f"slice z = {z0:.1f} µm of {win.width[-1]:.1f} µm; " if d == 3 else ""
+    ax.set_title(f"{where}{int(shown.sum())} facets seen in the plane (solid), "
+                 f"{int(missed.sum())} below the detection limit (dashed)\n"
+                 f"droplets located (blue) and not (grey) — microscope '{o.microscope.name}'",
+                 fontsize=9)
+    return _save(fig, path, plt)
