@@ -19,6 +19,14 @@ Observation models (what the observed numbers are):
   theorem whatever α is, and the shape of P(f/⟨f⟩) is nearly universal near jamming: α is only
   weakly identifiable from forces. The loss-vs-α plot shows it.
 
+Through a microscope (``microscope=``, :mod:`jamjax.microscope`): the simulated packings are
+observed as the data were — the same imaging volume, detection limit and measurement errors —
+before the distance is taken. The facets seen are chosen at each α (a stop-gradient selection,
+like the contact list); their measured values are differentiable functions of the packing's
+coordinates and α, so the gradient runs simulation → microscope → distance. The quantity
+compared is the microscope's force (Princen's σ A/R̃ on measured values for ``forces =
+"princen"``, the ``areas`` model; the true law for ``"true"``, the ``forces`` model).
+
 The distance is the squared 2-Wasserstein distance between the two distributions, computed from
 K matched quantiles of the values divided by the observed mean (so both scale and shape count):
 L = (1/K) Σ_k (Q_sim(u_k) − Q_obs(u_k))². It needs no bandwidth or binning, is differentiable
@@ -32,7 +40,7 @@ import math
 import time
 from collections.abc import Sequence
 from pathlib import Path
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -137,16 +145,75 @@ class _Problem:
     levels: np.ndarray
     q_obs: np.ndarray        # observed quantiles / observed mean
     scale: float             # observed mean (N)
+    microscope: Any = None   # a jamjax.microscope.Microscope, or None (every contact, exactly)
 
 
-def _make_problem(observed: Observed, observation: str, sigma: float) -> _Problem:
+def _make_problem(observed: Observed, observation: str, sigma: float,
+                  microscope=None) -> _Problem:
+    if microscope is not None:
+        observation = "areas" if microscope.forces == "princen" else "forces"
     if observation not in OBSERVATIONS:
         raise SceneError(f"--observe = {observation!r}: must be one of {', '.join(OBSERVATIONS)}")
     vals = observed.values(observation, sigma)
     vals = vals[vals > 0]
     scale = float(np.mean(vals))
     levels = (np.arange(N_QUANTILES) + 0.5) / N_QUANTILES
-    return _Problem(observation, levels, np.quantile(vals / scale, levels), scale)
+    return _Problem(observation, levels, np.quantile(vals / scale, levels), scale, microscope)
+
+
+def _microscope_values(p: Packing, st, m, scale: float, pairs=None):
+    """A replica's values as the microscope sees them, in units of the observed mean, as a
+    function of (y, α): the facets seen now (or the given ``pairs`` (2, F)) measured through
+    ``jamjax.microscope.measure``."""
+    from . import microscope as mic
+
+    win = mic.window(p, m)
+    if pairs is None:
+        c = p.contacts
+        o = mic.observe(p, m)
+        pairs = np.stack([c.i[o.contacts], c.j[o.contacts]])
+    pairs = np.asarray(pairs, np.int64).reshape(2, -1)
+    z_area, z_radius = mic.draws(m, pairs[0], pairs[1], p.n)
+    ell = p.units.length_um
+    voxel = np.asarray(m.voxel_um[: p.dim], float)
+    origin = jnp.asarray(win.origin)
+    periodic = np.asarray(win.periodic)
+    width = np.asarray(win.width)
+    unit = p.units.sigma_N_per_m * 1e-6 / scale          # σ · µm in units of the observed mean
+    jp = jnp.asarray(pairs)
+    radii = jnp.broadcast_to(st.radii, (p.n,))
+    Ri, Rj = radii[jp[0]], radii[jp[1]]
+    za, zi, zj = (jnp.asarray(z) for z in (z_area, z_radius[pairs[0]], z_radius[pairs[1]]))
+
+    def values(y, alpha):
+        s, box = st.unpack(y)
+        g = pair_geometry(s, box, st.radii, jp)
+        normal = -g.dr / g.r[:, None]                     # from i to j
+        x_i = (g.r**2 + Ri**2 - Rj**2) / (2.0 * g.r)
+        pos_i = s[jp[0]] * box * ell - origin
+        u_i = jnp.where(periodic, jnp.mod(pos_i, box * ell), pos_i)
+        *_, force = mic.measure(
+            jnp, area=pair_area(g.delta, g.rt) * ell**2, normal=normal,
+            facet_centre=u_i + (x_i * ell)[:, None] * normal, width=width, cut_axes=win.cut,
+            radius_i=Ri * ell, radius_j=Rj * ell, alpha=alpha, z_area=za, z_i=zi, z_j=zj, m=m,
+            voxel=voxel)
+        return force * unit
+
+    return values
+
+
+def _replicas(packings: Sequence[Packing], prob: _Problem, selections=None):
+    """Per replica: (stationary point, values(y, α) in units of the observed mean)."""
+    out = []
+    for k, (p, st) in enumerate(zip(packings, _stationaries(packings))):
+        if prob.microscope is None:
+            u = p.units.force_N / prob.scale
+            fn = (lambda y, a, st=st, u=u: _simulated_values(st, y, a, prob.observation, u))
+        else:
+            fn = _microscope_values(p, st, prob.microscope, prob.scale,
+                                    None if selections is None else selections[k])
+        out.append((st, fn))
+    return out
 
 
 def _stationaries(packings: Sequence[Packing]):
@@ -161,15 +228,17 @@ def _stationaries(packings: Sequence[Packing]):
 
 
 @x64
-def loss_and_grad(packings: Sequence[Packing], prob: _Problem, *, tol: float = 1e-10):
-    """The loss at these packings' α, and dL/dα through their minima (implicit adjoint)."""
-    sts = _stationaries(packings)
+def loss_and_grad(packings: Sequence[Packing], prob: _Problem, *, tol: float = 1e-10,
+                  selections=None):
+    """The loss at these packings' α, and dL/dα through their minima (implicit adjoint).
+    ``selections``: per replica the facets (2, F) a microscope sees (default: what it sees
+    now)."""
+    reps = _replicas(packings, prob, selections)
+    sts = [st for st, _ in reps]
     alpha = jnp.asarray(float(packings[0].alpha))
-    units = [p.units.force_N / prob.scale for p in packings]
 
     def loss(ys, a):
-        sim = jnp.concatenate([_simulated_values(st, y, a, prob.observation, u)
-                               for st, y, u in zip(sts, ys, units)])
+        sim = jnp.concatenate([fn(y, a) for (_, fn), y in zip(reps, ys)])
         return _w2(sim, jnp.asarray(prob.q_obs), jnp.asarray(prob.levels))
 
     value, (g_ys, g_a) = jax.value_and_grad(loss, argnums=(0, 1))([st.y for st in sts], alpha)
@@ -183,11 +252,8 @@ def loss_and_grad(packings: Sequence[Packing], prob: _Problem, *, tol: float = 1
 
 
 @x64
-def alpha_loss(packings: Sequence[Packing], prob: _Problem) -> float:
-    sts = _stationaries(packings)
-    units = [p.units.force_N / prob.scale for p in packings]
-    sim = jnp.concatenate([_simulated_values(st, st.y, st.alpha, prob.observation, u)
-                           for st, u in zip(sts, units)])
+def alpha_loss(packings: Sequence[Packing], prob: _Problem, selections=None) -> float:
+    sim = jnp.concatenate([fn(st.y, st.alpha) for st, fn in _replicas(packings, prob, selections)])
     return float(_w2(sim, jnp.asarray(prob.q_obs), jnp.asarray(prob.levels)))
 
 
@@ -239,9 +305,11 @@ class FitResult:
     packings: tuple[Packing, ...]
     wall_s: float
     timing: dict
+    microscope: Any = None
 
     def to_json(self) -> dict:
         return {"alpha": self.alpha, "alpha_err": self.alpha_err, "observation": self.observation,
+                "microscope": None if self.microscope is None else self.microscope.to_dict(),
                 "loss": self.loss, "iterations": self.iterations, "converged": self.converged,
                 "wall_s": self.wall_s, "timing": self.timing, "history": list(self.history)}
 
@@ -250,22 +318,32 @@ class FitResult:
 def fit_alpha(observed: Observed, scene: Scene | str, *, observation: str = "areas",
               replicas: int = 4, seed: int | None = None, learning_rate: float = 0.1,
               max_iterations: int = 40, alpha_tol: float = 2e-3, tolerance: float = 1e-10,
-              progress: bool = False, log=None) -> FitResult:
+              microscope=None, progress: bool = False, log=None) -> FitResult:
     """Fit α by gradient descent on ln α (an optax transformation with secant curvature,
     :func:`scale_by_secant`) on the P(f) distance.
 
     The scene gives Π, the size distribution and σ; its ``material.alpha`` is the start.
     ``replicas`` packings (seeds ``seed`` …, default the scene's run.seed) are jammed once and
     then relaxed from where they are at each new α. Stops when α moves less than ``alpha_tol``
-    for 3 iterations in a row.
+    for 3 iterations in a row. ``microscope`` (a preset name, file, mapping or Microscope):
+    the simulated packings are observed through it first, and it sets the observation model.
+    The gradient allows isotropic box changes only: an orthorhombic scene is refused.
     """
     import optax
 
     scene = load_scene(scene)
     if not scene.fixed_pressure:
         raise SceneError("state: fit-alpha needs a fixed-pressure scene (state.pressure_Pa)")
+    if scene.state.box != "isotropic":
+        raise SceneError(f"state.box = {scene.state.box!r}: fit-alpha's implicit gradient "
+                         "allows only isotropic box changes; use state.box = \"isotropic\"")
+    if microscope is not None:
+        from .microscope import load_microscope
+
+        microscope = load_microscope(microscope)
     sigma = scene.material.interfacial_tension_N_per_m
-    prob = _make_problem(observed, observation, sigma)
+    prob = _make_problem(observed, observation, sigma, microscope)
+    observation = prob.observation
     scene = scene.updated({"run.tolerance": min(scene.run.tolerance, tolerance)})
     t0 = time.perf_counter()
     base = seed if seed is not None else scene.run.seed
@@ -300,7 +378,7 @@ def fit_alpha(observed: Observed, scene: Scene | str, *, observation: str = "are
     alpha = history[-1]["alpha"]
     err = _bootstrap_error(ens.packings, observed, prob, sigma, alpha, scene)
     return FitResult(alpha, err, observation, history[-1]["loss"], len(history), tuple(history),
-                     still >= 3, tuple(ens.packings), time.perf_counter() - t0, timing)
+                     still >= 3, tuple(ens.packings), time.perf_counter() - t0, timing, microscope)
 
 
 def _bootstrap_error(packings, observed: Observed, prob: _Problem, sigma: float, alpha: float,
@@ -308,22 +386,21 @@ def _bootstrap_error(packings, observed: Observed, prob: _Problem, sigma: float,
     """σ_α = sd(∂L_b/∂α) / (∂²L/∂α²): gradients of the loss with resampled observed contacts and
     resampled replicas, at the fit (one linear solve per replica and resample is avoided: the
     adjoint is linear in ∂L/∂y), over the curvature from gradients at α ± h."""
-    sts = _stationaries(packings)
-    units = [p.units.force_N / prob.scale for p in packings]
+    reps = _replicas(packings, prob)
     a0 = jnp.asarray(alpha)
     values = observed.values(prob.observation, sigma)
     values = values[values > 0] / prob.scale
     rng = np.random.default_rng(0)
     levels = jnp.asarray(prob.levels)
-    per_replica = [_simulated_values(st, st.y, a0, prob.observation, u) for st, u in zip(sts, units)]
+    per_replica = [fn(st.y, a0) for st, fn in reps]
 
     # dL/dα = Σ_c ∂L/∂q_c · dq_c/dα, with the total derivative of every contact value
     # dq_c/dα = ∂_α q_c + ∂_y q_c · dy*/dα (one linear solve per replica, one jvp)
     dq = []
-    for st, u in zip(sts, units):
+    for st, fn in reps:
         dy = dy_dalpha(st)
-        q = lambda y, a, st=st, u=u: _simulated_values(st, y, a, prob.observation, u)  # noqa: E731
-        dq.append(np.asarray(jax.jvp(q, (st.y, a0), (dy, jnp.ones_like(a0)))[1]))
+        dq.append(np.asarray(jax.jvp(fn, (st.y, a0), (dy, jnp.ones_like(a0)))[1]))
+    sts = [st for st, _ in reps]
     grads = []
     for _ in range(n_boot):
         pick = rng.integers(0, len(sts), len(sts))
@@ -346,13 +423,20 @@ def _curvature(packings, prob, scene, alpha, h) -> float:
 
 @x64
 def loss_scan(packings: Sequence[Packing], observed: Observed, scene: Scene,
-              alphas: Sequence[float]) -> dict[str, list[float]]:
-    """The loss of both observation models at each α (identifiability): the packings are
-    relaxed from one α to the next, in the order given."""
+              alphas: Sequence[float], microscope=None) -> dict[str, list[float]]:
+    """The loss of both observation models at each α (identifiability), or of the one a
+    ``microscope`` sets (key ``"<model> through <name>"``): the packings are relaxed from one α
+    to the next, in the order given."""
     scene = load_scene(scene)
     sigma = scene.material.interfacial_tension_N_per_m
     probs = {}
-    for model in OBSERVATIONS:
+    if microscope is not None:
+        from .microscope import load_microscope
+
+        m = load_microscope(microscope)
+        prob = _make_problem(observed, "areas", sigma, m)
+        probs[f"{prob.observation} through '{m.name}'"] = prob
+    for model in OBSERVATIONS if microscope is None else ():
         try:
             probs[model] = _make_problem(observed, model, sigma)
         except SceneError:
@@ -366,9 +450,15 @@ def loss_scan(packings: Sequence[Packing], observed: Observed, scene: Scene,
     return out
 
 
-def simulated_values(packings: Sequence[Packing], observation: str) -> np.ndarray:
-    """The simulated counterpart of the observations (N), pooled: π σ δ or f."""
+def simulated_values(packings: Sequence[Packing], observation: str,
+                     microscope=None) -> np.ndarray:
+    """The simulated counterpart of the observations (N), pooled: π σ δ or f, or the forces a
+    ``microscope`` measures."""
     vals = []
+    if microscope is not None:
+        from .microscope import observe
+
+        return np.concatenate([observe(p, microscope).force_N for p in packings])
     for p in packings:
         keep = obs.force_bearing(p)
         c = p.contacts
@@ -479,7 +569,8 @@ def fit_force_balance(positions_um, radii_um, box_um, i, j, area_um2, *,
 
 
 def summary_line(fit: FitResult) -> str:
-    return (f"alpha = {fit.alpha:.4f} ± {fit.alpha_err:.4f} ({fit.observation}, "
+    through = "" if fit.microscope is None else f" through microscope '{fit.microscope.name}'"
+    return (f"alpha = {fit.alpha:.4f} ± {fit.alpha_err:.4f} ({fit.observation}{through}, "
             f"{fit.iterations} iterations, loss {fit.loss:.3e})")
 
 

@@ -23,7 +23,7 @@ simulated packing, so that the comparison with the paper's n = 0.9 is like for l
   axial voxel; each of the P/h boundary voxels adds an error uniform in ±h²/2), times
   ``area_error``, and a relative calibration error ``area_relative_error`` in quadrature; on
   each radius a normal error of ``radius_error_um``. The draws are fixed by ``seed`` (per
-  contact and per droplet of the packing), so the same packing is always seen the same way.
+  contact pair and per droplet), so the same packing is always seen the same way.
 * **forces** — ``princen``: f = σ A_m / R̃_m from the measured values (what the paper did; the
   apparent force whatever the packing's α); ``true``: the packing's law f = σ R̃ (A/R̃²)^α on
   them.
@@ -57,8 +57,8 @@ from . import observables as obs
 from .io.scene import SceneError, _boolean, _choice, _integer, _number, _number_list
 from .results import Packing
 
-__all__ = ["Microscope", "MICROSCOPES", "Observation", "load_microscope", "observe",
-           "measure", "lsq_fit"]
+__all__ = ["Microscope", "MICROSCOPES", "Observation", "Window", "load_microscope", "observe",
+           "window", "measure", "draws", "lsq_fit"]
 
 FORCE_MODELS = ("princen", "true")
 INF = math.inf
@@ -429,11 +429,35 @@ class Observation:
                 "units": np.array("force N, area um^2, lengths um")}
 
 
-def _draws(p: Packing, m: Microscope):
-    """Standard normals for the measurement errors: one per contact of the packing, one per
-    droplet (so the same contact gets the same error whatever else is selected)."""
-    rng = np.random.default_rng(m.seed)
-    return rng.standard_normal(p.contacts.n), rng.standard_normal(p.n)
+def _splitmix64(x: np.ndarray) -> np.ndarray:
+    """SplitMix64's finaliser (Steele, Lea & Flood 2014) on uint64 arrays (wrapping)."""
+    x = np.asarray(x, np.uint64)
+    with np.errstate(over="ignore"):
+        x = x + np.uint64(0x9E3779B97F4A7C15)
+        x = (x ^ (x >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+        x = (x ^ (x >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+    return x ^ (x >> np.uint64(31))
+
+
+def _normals(seed: int, stream: int, a, b) -> np.ndarray:
+    """Standard normals keyed by (seed, stream, a, b): the same key gives the same draw whatever
+    else is drawn (Box–Muller on two hashed uniforms)."""
+    a = np.asarray(a, np.uint64)
+    b = np.asarray(b, np.uint64)
+    with np.errstate(over="ignore"):
+        key = _splitmix64(np.uint64(seed) * np.uint64(0x100000001B3) + np.uint64(stream))
+        h1 = _splitmix64(key ^ _splitmix64(a * np.uint64(0xD6E8FEB86659FD93) + b))
+    h2 = _splitmix64(h1)
+    u1 = ((h1 >> np.uint64(11)).astype(np.float64) + 0.5) * 2.0**-53
+    u2 = ((h2 >> np.uint64(11)).astype(np.float64) + 0.5) * 2.0**-53
+    return np.sqrt(-2.0 * np.log(u1)) * np.cos(2.0 * math.pi * u2)
+
+
+def draws(m: Microscope, i, j, n: int):
+    """The measurement errors' standard normals: one per contact, keyed by its pair (i, j), and
+    one per droplet (N = n): a contact keeps its error when others open or close, and the same
+    packing is always seen the same way."""
+    return _normals(m.seed, 1, i, j), _normals(m.seed, 2, np.arange(n), 0)
 
 
 def facets(p: Packing, win: Window):
@@ -474,7 +498,7 @@ def observe(p: Packing, microscope: str | Path | Mapping | Microscope = "paper",
     seen, idx = candidates(p, m, win)
     c = p.contacts
     normal, centre = facets(p, win)
-    z_area, z_radius = _draws(p, m)
+    z_area, z_radius = draws(m, c.i, c.j, p.n)
     area, rt, voxels, _, fred = measure(
         np, area=c.area[idx] * ell**2, normal=normal[idx], facet_centre=centre[idx],
         width=win.width, cut_axes=win.cut, radius_i=p.radii[c.i[idx]] * ell,

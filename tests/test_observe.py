@@ -227,3 +227,57 @@ def test_observe_command_writes_its_files_and_ideal_matches_the_summary(run, tmp
                  "microscope.voxel_um=[0.3, 0.3]", "--set", "state.pressure_Pa=1"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "jamjax: error:" in err
+
+
+# --------------------------------------------------------------------------- inference through it
+
+
+@pytest.fixture(scope="module")
+def through(tmp_path_factory):
+    """Two replicas of the experiment's emulsion (N = 200, box ≈ 40 µm) seen through a slab
+    15 µm thick (cut along z), and 'observed' data at α = 1.1 from two other seeds."""
+    from jamjax import inference
+
+    m = mic.load_microscope("paper", {"volume_um": [math.inf, math.inf, 15.0]})
+    scene = jamjax.Scene.preset("experiment").updated({"particles.n": 200, "run.tolerance": 1e-10})
+    data = [mic.observe(p, m) for p in jamjax.ensemble(scene.updated({"material.alpha": 1.1}),
+                                                         [50, 51])]
+    observed = inference.Observed(*(np.concatenate([getattr(o, k) for o in data])
+                                    for k in ("force_N", "area_um2", "reduced_radius_um")), 2)
+    return m, scene, observed, jamjax.ensemble(scene, [0, 1])
+
+
+@pytest.mark.parametrize("alpha", [1.0, 1.3])
+def test_loss_gradient_through_the_microscope_matches_finite_differences(through, alpha):
+    from jamjax import inference
+
+    m, scene, observed, ens = through
+    scene = scene.updated({"material.alpha": alpha})
+    if alpha != 1.0:
+        ens = jamjax.relax_ensemble(scene, ens.packings)
+    prob = inference._make_problem(observed, "areas", 9.8e-3, m)
+    assert prob.microscope is m
+    # the facets seen at α are held fixed for the differences (the selection is a stop-gradient)
+    picks = []
+    for p in ens:
+        o = mic.observe(p, m)
+        assert 0 < o.n_forces_seen < obs.force_bearing(p).sum()     # the slab cuts
+        picks.append(np.stack([p.contacts.i[o.contacts], p.contacts.j[o.contacts]]))
+    value, grad, residual = inference.loss_and_grad(ens.packings, prob, selections=picks)
+    assert residual < 1e-8
+    h = 1e-4
+    losses = [inference.alpha_loss(jamjax.relax_ensemble(scene.updated({"material.alpha": a}),
+                                                         ens.packings).packings, prob, picks)
+              for a in (alpha + h, alpha - h)]
+    fd = (losses[0] - losses[1]) / (2 * h)
+    assert grad == pytest.approx(fd, rel=5e-3)
+    assert value == pytest.approx(inference.alpha_loss(ens.packings, prob, picks), rel=1e-12)
+
+
+def test_fit_alpha_refuses_an_orthorhombic_box_in_one_line(through):
+    from jamjax import inference
+
+    m, scene, observed, _ = through
+    with pytest.raises(jamjax.SceneError, match="isotropic") as err:
+        inference.fit_alpha(observed, scene.updated({"state.box": "orthorhombic"}), microscope=m)
+    assert "\n" not in str(err.value)

@@ -64,9 +64,13 @@ def _parser() -> argparse.ArgumentParser:
     fa.add_argument("--scene", required=True,
                     help="scene giving the pressure, size distribution and sigma; its "
                          "material.alpha is the starting guess")
-    fa.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    fa.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                    help="override a scene key, or a microscope key (microscope.key=value)")
     fa.add_argument("--observe", choices=["areas", "forces"], default="areas",
                     help="what the observations are (default: areas, what an experiment measures)")
+    fa.add_argument("--microscope", default=None,
+                    help="observe the simulated packings through this microscope (paper, ideal "
+                         "or a TOML file) before comparing; it sets the observation model")
     fa.add_argument("--replicas", type=int, default=4, help="simulated packings (default 4)")
     fa.add_argument("--out", type=Path, required=True, help="results directory")
     fa.add_argument("--scan", type=int, default=9, help="alpha values in the loss scan (0: none)")
@@ -229,12 +233,20 @@ def _fit_alpha(args) -> int:
     if args.replicas < 1:
         return _error(f"--replicas = {args.replicas}: must be >= 1")
     try:
-        scene = jamjax.load_scene(args.scene, jamjax.parse_overrides(args.overrides))
+        overrides = jamjax.parse_overrides(args.overrides)
+        micro = {k: v for k, v in overrides.items() if k.startswith("microscope.")}
+        scene = jamjax.load_scene(args.scene, {k: v for k, v in overrides.items()
+                                               if k not in micro})
+        m = None
+        if args.microscope is not None or micro:
+            from jamjax.microscope import load_microscope
+
+            m = load_microscope(args.microscope or "paper", micro)
         observed = inference.load_observed(args.observed)
         say = (lambda m: None) if args.quiet else (lambda m: print(m, file=sys.stderr))
         with io.atomic_directory(args.out, force=args.force) as tmp:
             fit = inference.fit_alpha(observed, scene, observation=args.observe,
-                                      replicas=args.replicas, log=say)
+                                      replicas=args.replicas, microscope=m, log=say)
             data = fit.to_json()
             scan = None
             if args.scan:
@@ -242,15 +254,16 @@ def _fit_alpha(args) -> int:
                 alphas = np.linspace(lo, hi, args.scan)
                 say(f"loss scan over alpha in [{lo:.2f}, {hi:.2f}]")
                 scan = {"alpha": alphas.tolist(),
-                        "loss": inference.loss_scan(fit.packings, observed, scene, alphas)}
+                        "loss": inference.loss_scan(fit.packings, observed, scene, alphas, m)}
                 data["scan"] = scan
             data.update(scene=scene.to_dict(), observed=[str(p) for p in args.observed],
                         replicas=args.replicas, n_observed=int(observed.values(
-                            args.observe, scene.material.interfacial_tension_N_per_m).size))
+                            fit.observation, scene.material.interfacial_tension_N_per_m).size))
             with io.atomic_write(tmp / "fit.json", "w") as fh:
                 json.dump(io.to_json(data), fh, indent=2)
-            plots.plot_fit(fit, observed.values(args.observe, scene.material.interfacial_tension_N_per_m),
-                           inference.simulated_values(fit.packings, args.observe), scan,
+            plots.plot_fit(fit, observed.values(fit.observation,
+                                                scene.material.interfacial_tension_N_per_m),
+                           inference.simulated_values(fit.packings, fit.observation, m), scan,
                            path_prefix=str(tmp) + "/")
     except (jamjax.SceneError, OSError) as err:
         return _refused(err, args.out)
