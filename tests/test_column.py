@@ -234,3 +234,26 @@ def test_a_sweep_of_columns_is_refused_at_load(tmp_path):
     f.write_text('scene = "centrifuge"\nseeds = 2\n[grid]\n"state.body_force_g" = [1000.0, 6000.0]\n')
     with pytest.raises(jamjax.SceneError, match="column"):
         load_sweep(f)
+
+
+def test_a_column_is_imaged_below_its_free_surface(cli_run):
+    """The microscope's volume hangs depth_um below the free surface (the paper: 30 µm); a
+    column shallower than that is refused in one line; read_results restores the walls."""
+    from jamjax import microscope as mic
+    from jamjax.geometry import surface_height
+
+    p = jamjax.io.read_results(cli_run)
+    assert p.column is not None
+    ell = p.units.length_um
+    surface = surface_height(p) * ell
+    depth = min(30.0, 0.3 * surface)
+    o = mic.observe(p, "paper", {"depth_um": depth, "detection_limit_voxels": 0.0})
+    top = o.window.origin[-1] + o.window.width[-1]
+    assert top == pytest.approx(surface - depth)
+    assert o.window.width[-1] == pytest.approx(min(23.6, surface - depth))
+    z = p.positions[:, -1] * ell
+    np.testing.assert_array_equal(o.droplets, (z >= o.window.origin[-1]) & (z < top))
+    assert o.n_forces_seen > 0
+    with pytest.raises(jamjax.SceneError, match="microscope.depth_um") as err:
+        mic.observe(p, "paper", {"depth_um": surface + 1.0})
+    assert "\n" not in str(err.value)

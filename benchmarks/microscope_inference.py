@@ -1,0 +1,78 @@
+"""α fitted back through the microscope, the bias when the fit ignores it, and the bias of a
+wrong pressure.
+
+Synthetic data: 4 packings (seeds 100–103) of the ``experiment`` preset (N = ``--n``, 125 Pa)
+at α_true, observed through the ``paper`` microscope (its volume, detection limit, errors,
+Princen forces). Fits (4 other replicas, seeds 0–3, start 1.25):
+
+* through ``paper`` (``fit_alpha(..., microscope="paper")``): the simulated replicas are seen
+  the same way;
+* ignoring the microscope: the seen areas compared with every contact of the simulation (the
+  ``areas`` model);
+* through ``paper`` with the scene's Π wrong by a factor 2 either way (the experiment's Π is
+  uncertain; the areas fix α mostly through their scale against σ and Π).
+
+Prints a table and writes benchmarks/results/microscope_inference.json.
+
+    python benchmarks/microscope_inference.py [--n 500]        # ~15 min on 2 cores
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+from machine import describe
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "benchmarks" / "results" / "microscope_inference.json"
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--n", type=int, default=500)
+    ap.add_argument("--alphas", type=float, nargs="+", default=[1.0, 1.5])
+    args = ap.parse_args()
+    import jamjax
+    from jamjax import inference
+    from jamjax import microscope as mic
+
+    scene = jamjax.Scene.preset("experiment").updated({"particles.n": args.n})
+    rows = []
+    print(f"# machine: {describe()}; experiment preset N = {args.n}, 125 Pa; data: 4 packings "
+          f"seen through 'paper'; fits: 4 replicas from alpha = 1.25")
+    print(f"{'alpha_true':>10} {'fit':>26} {'alpha':>8} {'err':>7} {'bias':>7} {'iters':>5} "
+          f"{'forces':>7} {'s':>6}")
+    for alpha_true in args.alphas:
+        truth = jamjax.ensemble(scene.updated({"material.alpha": alpha_true}), [100, 101, 102, 103])
+        seen = [mic.observe(p, "paper") for p in truth]
+        observed = inference.Observed(*(np.concatenate([getattr(o, k) for o in seen])
+                                        for k in ("force_N", "area_um2", "reduced_radius_um")),
+                                      len(seen))
+        start = scene.updated({"material.alpha": 1.25})
+        cases = [("through paper", start, "paper"), ("ignoring the microscope", start, None)]
+        if alpha_true == args.alphas[0]:
+            cases += [(f"through paper, Pi x {f:g}", start.updated({"state.pressure_Pa": 125.0 * f}),
+                       "paper") for f in (0.5, 2.0)]
+        for label, sc, micro in cases:
+            t = time.perf_counter()
+            fit = inference.fit_alpha(observed, sc, observation="areas", replicas=4,
+                                      microscope=micro)
+            row = {"alpha_true": alpha_true, "fit": label, "pressure_Pa": sc.state.pressure_Pa,
+                   "microscope": micro, "alpha": fit.alpha, "alpha_err": fit.alpha_err,
+                   "bias": fit.alpha - alpha_true, "iterations": fit.iterations,
+                   "converged": fit.converged, "n_observed": int(observed.force_N.size),
+                   "wall_s": time.perf_counter() - t}
+            rows.append(row)
+            print(f"{alpha_true:>10.2f} {label:>26} {fit.alpha:>8.4f} {fit.alpha_err:>7.4f} "
+                  f"{row['bias']:>+7.3f} {fit.iterations:>5} {row['n_observed']:>7} "
+                  f"{row['wall_s']:>6.0f}", flush=True)
+    RESULTS.write_text(json.dumps({"machine": describe(), "n": args.n, "rows": rows}, indent=1)
+                       + "\n")
+
+
+if __name__ == "__main__":
+    main()
