@@ -117,19 +117,32 @@ def main():
         row("Forces on every droplet balance (the paper's check of its model)", "balanced",
             f"max_i ‖Σ_j f_ij‖/⟨f⟩ ≤ {max(res):.1e} in every packing", "python benchmarks/core_figures.py")
     if theory:
-        by_n = {r["N"]: r for r in theory.get("results", [])}
-        if 4 in by_n:
-            r4 = by_n[4]
+        paper = {r["N"]: r for r in theory.get("paper_family", [])}
+        variant = {r["N"]: r for r in theory.get("lambda2_variant", [])}
+        M = theory.get("parameters", {}).get("population")
+        if 4 in paper:
+            r4 = paper[4]
             row("Theory, N = 4: P(f) = (2/√π) f^{1/2} p^{−3/2} e^{−f/p}", "exact",
-                f"population dynamics: n = {r4['n']:.4f} ± {r4['n_err']:.4f} (0.5 exact), KS distance "
-                f"{r4['ks_distance']:.4f} (noise floor {r4['ks_noise_floor']:.4f})", "python benchmarks/theory_population.py")
-        claim = []
-        for N in (5, 6, 7, 8):
-            if N in by_n:
-                claim.append(f"N = {N}: claim {1 / (N - 2):.3f}, measured {by_n[N]['n']:.2f}")
-        if claim:
-            row("Theory, general N: P(f) ∝ f^{1/(N−2)} e^{−f/p}", "n = 1/(N − 2)", "; ".join(claim) +
-                " — the claim fails for N ≠ 4 (docs/theory.md)", "python benchmarks/theory_population.py")
+                f"population dynamics of f = λ1² f1 + λ2² f2 + λ3² f3 (M = {M:,}): n = {r4['n']:.4f} ± "
+                f"{r4['n_err']:.4f} (0.5 exact), KS distance {r4['ks_distance']:.4f} (noise floor "
+                f"{r4['ks_noise_floor']:.4f}), mean factor {r4['mean_factor']:.5f} ± {r4['mean_factor_err']:.5f}",
+                "python benchmarks/theory_population.py")
+        if paper:
+            measured = "; ".join(f"N = {N}: {paper[N]['n']:.3f} ± {paper[N]['n_err']:.3f} (exact {1 / (N - 2):.3f})"
+                                 for N in sorted(paper))
+            worst = max(paper[N]["ks_distance"] / paper[N]["ks_noise_floor"] for N in paper)
+            n3 = f"; N = 3 gives n = {paper[3]['n']:.2f}, the paper's 2D model, vs the experiment's 0.9" if 3 in paper else ""
+            row("Theory, general N: P(f) ∝ f^{1/(N−2)} e^{−f/p}", "n = 1/(N − 2)",
+                "exact fixed point of f = Σ_{i<N} λ_i^{N−2} f_i (keeps the mean; N = 4 is the paper's λ² equation; "
+                "proof in docs/theory.md); population dynamics, no renormalisation: " + measured +
+                f"; KS distance ≤ {worst:.2f}× its noise floor" + n3, "python benchmarks/theory_population.py")
+        if variant:
+            fitted = ", ".join(f"{variant[N]['n']:.2f}" for N in sorted(variant) if N >= 5)
+            row("(beyond the paper) λ² kept for every N, N − 1 forces, mean renormalised", "—",
+                "a different map: Gamma only at N = 4; N = 5…8 fit n = " + fitted + " (variance 4/(5N − 14), "
+                "small-f exponent (N − 3)/2, KS distance up to "
+                f"{max(variant[N]['ks_distance'] / variant[N]['ks_noise_floor'] for N in variant if N >= 5):.0f}× "
+                "its noise floor: not Gamma)", "python benchmarks/theory_population.py")
     if fits:
         areas = [r for r in fits["rows"] if r["observation"] == "areas"]
         if areas:
