@@ -10,11 +10,14 @@ Princen forces). Fits (4 other replicas, seeds 0–3, start 1.25):
 * ignoring the microscope: the seen areas compared with every contact of the simulation (the
   ``areas`` model);
 * through ``paper`` with the scene's Π wrong by a factor 2 either way (the experiment's Π is
-  uncertain; the areas fix α mostly through their scale against σ and Π).
+  uncertain; the areas fix α mostly through their scale against σ and Π);
+* through ``paper`` with Π fitted too (``fit_pressure=True``), started from 2 Π.
 
 Prints a table and writes benchmarks/results/microscope_inference.json.
 
-    python benchmarks/microscope_inference.py [--n 500]        # ~15 min on 2 cores
+    python benchmarks/microscope_inference.py [--n 500]        # ~25 min on 2 cores
+    python benchmarks/microscope_inference.py --only joint       # only the joint fits, added
+                                                                  # to the stored table
 """
 
 from __future__ import annotations
@@ -35,6 +38,8 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=500)
     ap.add_argument("--alphas", type=float, nargs="+", default=[1.0, 1.5])
+    ap.add_argument("--only", choices=["joint"], default=None,
+                    help="run only these fits and replace their rows in the stored table")
     args = ap.parse_args()
     import jamjax
     from jamjax import inference
@@ -53,23 +58,36 @@ def main():
                                         for k in ("force_N", "area_um2", "reduced_radius_um")),
                                       len(seen))
         start = scene.updated({"material.alpha": 1.25})
-        cases = [("through paper", start, "paper"), ("ignoring the microscope", start, None)]
+        cases = [("through paper", start, "paper", False),
+                 ("ignoring the microscope", start, None, False)]
         if alpha_true == args.alphas[0]:
             cases += [(f"through paper, Pi x {f:g}", start.updated({"state.pressure_Pa": 125.0 * f}),
-                       "paper") for f in (0.5, 2.0)]
-        for label, sc, micro in cases:
+                       "paper", False) for f in (0.5, 2.0)]
+        cases.append(("through paper, Pi fitted from x 2",
+                      start.updated({"state.pressure_Pa": 250.0}), "paper", True))
+        if args.only == "joint":
+            cases = [c for c in cases if c[3]]
+        for label, sc, micro, joint in cases:
             t = time.perf_counter()
             fit = inference.fit_alpha(observed, sc, observation="areas", replicas=4,
-                                      microscope=micro)
+                                      microscope=micro, fit_pressure=joint)
             row = {"alpha_true": alpha_true, "fit": label, "pressure_Pa": sc.state.pressure_Pa,
                    "microscope": micro, "alpha": fit.alpha, "alpha_err": fit.alpha_err,
                    "bias": fit.alpha - alpha_true, "iterations": fit.iterations,
                    "converged": fit.converged, "n_observed": int(observed.force_N.size),
+                   "fitted_pressure_Pa": fit.pressure_Pa, "fitted_pressure_err_Pa": fit.pressure_err_Pa,
+                   "alpha_pressure_correlation": fit.correlation,
                    "wall_s": time.perf_counter() - t}
             rows.append(row)
+            extra = ("" if fit.pressure_Pa is None else
+                     f"  Pi = {fit.pressure_Pa:.1f} ± {fit.pressure_err_Pa:.1f} Pa, corr {fit.correlation:.2f}")
             print(f"{alpha_true:>10.2f} {label:>26} {fit.alpha:>8.4f} {fit.alpha_err:>7.4f} "
                   f"{row['bias']:>+7.3f} {fit.iterations:>5} {row['n_observed']:>7} "
-                  f"{row['wall_s']:>6.0f}", flush=True)
+                  f"{row['wall_s']:>6.0f}{extra}", flush=True)
+    if args.only and RESULTS.exists():
+        old = json.loads(RESULTS.read_text())["rows"]
+        labels = {(r["alpha_true"], r["fit"]) for r in rows}
+        rows = [r for r in old if (r["alpha_true"], r["fit"]) not in labels] + rows
     RESULTS.write_text(json.dumps({"machine": describe(), "n": args.n, "rows": rows}, indent=1)
                        + "\n")
 

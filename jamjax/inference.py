@@ -48,7 +48,7 @@ import numpy as np
 
 from . import observables as obs
 from ._x64 import x64
-from .grad.implicit import adjoint_term, dy_dalpha, stationary_point
+from .grad.implicit import adjoint_term, adjoint_terms, dy_dalpha, dy_dpressure, stationary_point
 from .io.scene import Scene, SceneError, load_scene
 from .physics import law
 from .physics.pairs import pair_area, pair_force, pair_geometry
@@ -56,7 +56,7 @@ from .protocols.ensemble import ensemble, relax_ensemble
 from .results import Packing
 
 __all__ = ["Observed", "load_observed", "FitResult", "fit_alpha", "alpha_loss", "loss_scan",
-           "simulated_values", "scale_by_secant", "ForceBalanceFit", "fit_force_balance",
+           "loss_and_grads", "simulated_values", "scale_by_secant", "scale_by_bfgs", "ForceBalanceFit", "fit_force_balance",
            "OBSERVATIONS"]
 
 OBSERVATIONS = ("areas", "forces")
@@ -252,6 +252,30 @@ def loss_and_grad(packings: Sequence[Packing], prob: _Problem, *, tol: float = 1
 
 
 @x64
+def loss_and_grads(packings: Sequence[Packing], prob: _Problem, *, tol: float = 1e-10,
+                   selections=None):
+    """The loss, dL/dα and dL/dp̂ (the reduced pressure, common to the replicas' scene) through
+    the minima, one linear solve per replica. Returns (loss, dL/dα, dL/dp̂ per replica summed
+    as d/d ln Π: Σ_r p̂_r ∂L/∂p̂_r, residual)."""
+    reps = _replicas(packings, prob, selections)
+    sts = [st for st, _ in reps]
+    alpha = jnp.asarray(float(packings[0].alpha))
+
+    def loss(ys, a):
+        sim = jnp.concatenate([fn(y, a) for (_, fn), y in zip(reps, ys)])
+        return _w2(sim, jnp.asarray(prob.q_obs), jnp.asarray(prob.levels))
+
+    value, (g_ys, g_a) = jax.value_and_grad(loss, argnums=(0, 1))([st.y for st in sts], alpha)
+    d_alpha, d_lnp, residuals = g_a, 0.0, []
+    for st, g in zip(sts, g_ys):
+        ta, tp, res = adjoint_terms(st, g, tol=tol)
+        d_alpha = d_alpha + ta
+        d_lnp = d_lnp + tp * st.pressure
+        residuals.append(res)
+    return float(value), float(d_alpha), float(d_lnp), max(residuals)
+
+
+@x64
 def alpha_loss(packings: Sequence[Packing], prob: _Problem, selections=None) -> float:
     sim = jnp.concatenate([fn(st.y, st.alpha) for st, fn in _replicas(packings, prob, selections)])
     return float(_w2(sim, jnp.asarray(prob.q_obs), jnp.asarray(prob.levels)))
@@ -264,6 +288,43 @@ class _SecantState(NamedTuple):
     prev_params: jax.Array
     prev_grad: jax.Array
     count: jax.Array
+
+
+class _BfgsState(NamedTuple):
+    prev_params: jax.Array
+    prev_grad: jax.Array
+    inverse_hessian: jax.Array
+    count: jax.Array
+
+
+def scale_by_bfgs(learning_rate: float, max_step: float = 0.1):
+    """An optax transformation for a smooth loss of a few parameters: quasi-Newton steps
+    −H⁻¹ g with the inverse Hessian built by BFGS updates from successive gradients (the first
+    update also sets its scale, sᵀy/yᵀy), gradient steps of ``learning_rate`` until then or when
+    the curvature is not positive; each component clipped to ``max_step``. For the joint fit
+    of α and Π, whose loss valley is long and narrow (the areas fix mostly Π^{1/α})."""
+    import optax
+
+    def init(params):
+        n = params.size
+        return _BfgsState(params, jnp.zeros_like(params), jnp.eye(n), jnp.zeros((), jnp.int32))
+
+    def update(grads, state, params):
+        s = params - state.prev_params
+        y = grads - state.prev_grad
+        sy = jnp.vdot(s, y)
+        ok = (state.count > 0) & (sy > 1e-300)
+        H0 = jnp.where(state.count == 1, jnp.vdot(s, y) / jnp.maximum(jnp.vdot(y, y), 1e-300)
+                       * jnp.eye(params.size), state.inverse_hessian)
+        rho = 1.0 / jnp.where(ok, sy, 1.0)
+        eye = jnp.eye(params.size)
+        Hn = (eye - rho * jnp.outer(s, y)) @ H0 @ (eye - rho * jnp.outer(y, s)) + rho * jnp.outer(s, s)
+        H = jnp.where(ok, Hn, state.inverse_hessian)
+        step = jnp.where(ok, -H @ grads, -learning_rate * grads)
+        step = jnp.clip(step, -max_step, max_step)
+        return step, _BfgsState(params, grads, H, state.count + 1)
+
+    return optax.GradientTransformation(init, update)
 
 
 def scale_by_secant(learning_rate: float, max_step: float = 0.1):
@@ -306,9 +367,14 @@ class FitResult:
     wall_s: float
     timing: dict
     microscope: Any = None
+    pressure_Pa: float | None = None        # the fitted Π (``fit_pressure``), else None
+    pressure_err_Pa: float | None = None
+    correlation: float | None = None        # of the α and ln Π estimates
 
     def to_json(self) -> dict:
         return {"alpha": self.alpha, "alpha_err": self.alpha_err, "observation": self.observation,
+                "pressure_Pa": self.pressure_Pa, "pressure_err_Pa": self.pressure_err_Pa,
+                "alpha_pressure_correlation": self.correlation,
                 "microscope": None if self.microscope is None else self.microscope.to_dict(),
                 "loss": self.loss, "iterations": self.iterations, "converged": self.converged,
                 "wall_s": self.wall_s, "timing": self.timing, "history": list(self.history)}
@@ -318,7 +384,8 @@ class FitResult:
 def fit_alpha(observed: Observed, scene: Scene | str, *, observation: str = "areas",
               replicas: int = 4, seed: int | None = None, learning_rate: float = 0.1,
               max_iterations: int = 40, alpha_tol: float = 2e-3, tolerance: float = 1e-10,
-              microscope=None, progress: bool = False, log=None) -> FitResult:
+              microscope=None, fit_pressure: bool = False, progress: bool = False,
+              log=None) -> FitResult:
     """Fit α by gradient descent on ln α (an optax transformation with secant curvature,
     :func:`scale_by_secant`) on the P(f) distance.
 
@@ -328,6 +395,9 @@ def fit_alpha(observed: Observed, scene: Scene | str, *, observation: str = "are
     for 3 iterations in a row. ``microscope`` (a preset name, file, mapping or Microscope):
     the simulated packings are observed through it first, and it sets the observation model.
     The gradient allows isotropic box changes only: an orthorhombic scene is refused.
+    ``fit_pressure``: fit Π together with α (the scene's Π is the start; :func:`scale_by_bfgs`
+    on (ln α, ln Π), the gradient in Π from the same implicit solve); the errors then come
+    from the bootstrap covariance of both gradient components and the 2 × 2 curvature.
     """
     import optax
 
@@ -349,6 +419,9 @@ def fit_alpha(observed: Observed, scene: Scene | str, *, observation: str = "are
     base = seed if seed is not None else scene.run.seed
     t = time.perf_counter()
     ens = ensemble(scene, list(range(base, base + replicas)), progress=progress)
+    if fit_pressure:
+        return _fit_alpha_pressure(ens, observed, scene, prob, sigma, microscope, learning_rate,
+                                   max_iterations, alpha_tol, t0, t, log)
     timing = {"first_ensemble_s": time.perf_counter() - t, "relax_s": 0.0, "gradient_s": 0.0}
     theta = jnp.log(jnp.asarray(scene.material.alpha))
     opt = scale_by_secant(learning_rate)
@@ -379,6 +452,94 @@ def fit_alpha(observed: Observed, scene: Scene | str, *, observation: str = "are
     err = _bootstrap_error(ens.packings, observed, prob, sigma, alpha, scene)
     return FitResult(alpha, err, observation, history[-1]["loss"], len(history), tuple(history),
                      still >= 3, tuple(ens.packings), time.perf_counter() - t0, timing, microscope)
+
+
+def _fit_alpha_pressure(ens, observed, scene, prob, sigma, microscope, learning_rate,
+                        max_iterations, alpha_tol, t0, t, log) -> FitResult:
+    """fit_alpha with Π free too (see there)."""
+    import optax
+
+    timing = {"first_ensemble_s": time.perf_counter() - t, "relax_s": 0.0, "gradient_s": 0.0}
+    theta = jnp.log(jnp.asarray([scene.material.alpha, scene.state.pressure_Pa]))
+    opt = scale_by_bfgs(learning_rate)
+    state = opt.init(theta)
+    history, still = [], 0
+    for it in range(max_iterations):
+        alpha, P = (float(x) for x in jnp.exp(theta))
+        current = scene.updated({"material.alpha": alpha, "state.pressure_Pa": P})
+        if it:
+            t = time.perf_counter()
+            ens = relax_ensemble(current, ens.packings)
+            timing["relax_s"] += time.perf_counter() - t
+        if not all(p.converged for p in ens):
+            raise RuntimeError(f"fit-alpha: a replica did not converge at alpha = {alpha:.4f}, "
+                               f"pressure = {P:.4g} Pa")
+        t = time.perf_counter()
+        value, g_a, g_lnp, residual = loss_and_grads(ens.packings, prob)
+        timing["gradient_s"] += time.perf_counter() - t
+        history.append({"iteration": it, "alpha": alpha, "pressure_Pa": P, "loss": value,
+                        "dloss_dalpha": g_a, "dloss_dlnP": g_lnp, "cg_residual": residual})
+        if log:
+            log(f"iteration {it}: alpha = {alpha:.4f}, Pi = {P:.4g} Pa, loss = {value:.4e}")
+        update, state = opt.update(jnp.asarray([g_a * alpha, g_lnp]), state, theta)
+        new = optax.apply_updates(theta, update)
+        moved = np.abs(np.exp(np.asarray(new)) / np.exp(np.asarray(theta)) - 1.0)
+        still = still + 1 if moved[0] * alpha < alpha_tol and moved[1] < alpha_tol else 0
+        theta = new
+        if still >= 3:
+            break
+    alpha, P = history[-1]["alpha"], history[-1]["pressure_Pa"]
+    current = scene.updated({"material.alpha": alpha, "state.pressure_Pa": P})
+    cov = _joint_covariance(ens.packings, observed, prob, sigma, current)
+    a_err = math.sqrt(cov[0, 0]) if cov[0, 0] > 0 else float("nan")
+    lnp_err = math.sqrt(cov[1, 1]) if cov[1, 1] > 0 else float("nan")
+    corr = float(cov[0, 1] / (a_err * lnp_err)) if a_err > 0 and lnp_err > 0 else float("nan")
+    return FitResult(alpha, a_err, prob.observation, history[-1]["loss"], len(history),
+                     tuple(history), still >= 3, tuple(ens.packings), time.perf_counter() - t0,
+                     timing, microscope, P, P * lnp_err, corr)
+
+
+def _joint_covariance(packings, observed: Observed, prob: _Problem, sigma: float, scene: Scene,
+                      n_boot: int = 200, h: float = 0.01) -> np.ndarray:
+    """Cov(α, ln Π) = K⁻¹ C K⁻¹: C the bootstrap covariance of (∂L/∂α, ∂L/∂ln Π) over resampled
+    observed contacts and replicas, K the curvature from gradients at α ± h and Π e^{±h}."""
+    reps = _replicas(packings, prob)
+    a0 = jnp.asarray(float(packings[0].alpha))
+    values = observed.values(prob.observation, sigma)
+    values = values[values > 0] / prob.scale
+    rng = np.random.default_rng(0)
+    levels = jnp.asarray(prob.levels)
+    per_replica = [fn(st.y, a0) for st, fn in reps]
+    dqa, dqp = [], []
+    for st, fn in reps:
+        ya, yp = dy_dalpha(st), dy_dpressure(st) * st.pressure
+        dqa.append(np.asarray(jax.jvp(fn, (st.y, a0), (ya, jnp.ones_like(a0)))[1]))
+        dqp.append(np.asarray(jax.jvp(lambda y, st=st, fn=fn: fn(y, a0), (st.y,), (yp,))[1]))
+    grads = []
+    for _ in range(n_boot):
+        pick = rng.integers(0, len(reps), len(reps))
+        sim = jnp.concatenate([per_replica[b] for b in pick])
+        q_obs = jnp.quantile(jnp.asarray(rng.choice(values, values.size)), levels)
+        g = np.asarray(jax.grad(lambda v: _w2(v, q_obs, levels))(sim))
+        grads.append([float(g @ np.concatenate([dqa[b] for b in pick])),
+                      float(g @ np.concatenate([dqp[b] for b in pick]))])
+    C = np.cov(np.asarray(grads).T)
+    alpha, P = float(packings[0].alpha), scene.state.pressure_Pa
+    K = np.zeros((2, 2))
+    for col, (da, f) in enumerate(((h, 1.0), (0.0, math.exp(h)))):
+        g = []
+        for sign in (1, -1):
+            sc = scene.updated({"material.alpha": alpha + sign * da,
+                                "state.pressure_Pa": P * f ** sign})
+            ens = relax_ensemble(sc, packings)
+            g.append(np.array(loss_and_grads(ens.packings, prob)[1:3]))
+        K[:, col] = (g[0] - g[1]) / (2 * h)
+    K = 0.5 * (K + K.T)
+    try:
+        Kinv = np.linalg.inv(K)
+    except np.linalg.LinAlgError:
+        return np.full((2, 2), np.nan)
+    return Kinv @ C @ Kinv
 
 
 def _bootstrap_error(packings, observed: Observed, prob: _Problem, sigma: float, alpha: float,
@@ -570,7 +731,10 @@ def fit_force_balance(positions_um, radii_um, box_um, i, j, area_um2, *,
 
 def summary_line(fit: FitResult) -> str:
     through = "" if fit.microscope is None else f" through microscope '{fit.microscope.name}'"
-    return (f"alpha = {fit.alpha:.4f} ± {fit.alpha_err:.4f} ({fit.observation}{through}, "
+    pressure = ("" if fit.pressure_Pa is None else
+                f", Pi = {fit.pressure_Pa:.4g} ± {fit.pressure_err_Pa:.2g} Pa (correlation "
+                f"{fit.correlation:.2f})")
+    return (f"alpha = {fit.alpha:.4f} ± {fit.alpha_err:.4f}{pressure} ({fit.observation}{through}, "
             f"{fit.iterations} iterations, loss {fit.loss:.3e})")
 
 

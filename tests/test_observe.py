@@ -274,6 +274,28 @@ def test_loss_gradient_through_the_microscope_matches_finite_differences(through
     assert value == pytest.approx(inference.alpha_loss(ens.packings, prob, picks), rel=1e-12)
 
 
+def test_pressure_gradient_through_the_microscope_matches_finite_differences(through):
+    """dL/d ln Π from the same implicit solve (∂_Π ∇H = ∇V), against relaxations at Π e^{±h}."""
+    from jamjax import inference
+
+    m, scene, observed, ens = through
+    prob = inference._make_problem(observed, "areas", 9.8e-3, m)
+    picks = []
+    for p in ens:
+        o = mic.observe(p, m)
+        picks.append(np.stack([p.contacts.i[o.contacts], p.contacts.j[o.contacts]]))
+    value, d_alpha, d_lnp, residual = inference.loss_and_grads(ens.packings, prob, selections=picks)
+    assert residual < 1e-8
+    assert d_alpha == pytest.approx(inference.loss_and_grad(ens.packings, prob, selections=picks)[1],
+                                    rel=1e-9)
+    h = 1e-4
+    P = scene.state.pressure_Pa
+    losses = [inference.alpha_loss(jamjax.relax_ensemble(scene.updated({"state.pressure_Pa": P * f}),
+                                                         ens.packings).packings, prob, picks)
+              for f in (math.exp(h), math.exp(-h))]
+    assert d_lnp == pytest.approx((losses[0] - losses[1]) / (2 * h), rel=5e-3)
+
+
 def test_fit_alpha_refuses_an_orthorhombic_box_in_one_line(through):
     from jamjax import inference
 

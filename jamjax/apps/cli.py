@@ -71,6 +71,8 @@ def _parser() -> argparse.ArgumentParser:
     fa.add_argument("--microscope", default=None,
                     help="observe the simulated packings through this microscope (paper, ideal "
                          "or a TOML file) before comparing; it sets the observation model")
+    fa.add_argument("--fit-pressure", action="store_true",
+                    help="fit the osmotic pressure together with alpha (the scene's is the start)")
     fa.add_argument("--replicas", type=int, default=4, help="simulated packings (default 4)")
     fa.add_argument("--out", type=Path, required=True, help="results directory")
     fa.add_argument("--scan", type=int, default=9, help="alpha values in the loss scan (0: none)")
@@ -246,10 +248,11 @@ def _fit_alpha(args) -> int:
         say = (lambda m: None) if args.quiet else (lambda m: print(m, file=sys.stderr))
         with io.atomic_directory(args.out, force=args.force) as tmp:
             fit = inference.fit_alpha(observed, scene, observation=args.observe,
-                                      replicas=args.replicas, microscope=m, log=say)
+                                      replicas=args.replicas, microscope=m,
+                                      fit_pressure=args.fit_pressure, log=say)
             data = fit.to_json()
             scan = None
-            if args.scan:
+            if args.scan and not args.fit_pressure:
                 lo, hi = max(0.3, fit.alpha - 0.4), fit.alpha + 0.4
                 alphas = np.linspace(lo, hi, args.scan)
                 say(f"loss scan over alpha in [{lo:.2f}, {hi:.2f}]")

@@ -31,7 +31,8 @@ from .._x64 import x64
 from ..physics.pairs import energy, pair_force, pair_geometry
 from ..results import Packing
 
-__all__ = ["Stationary", "stationary_point", "implicit_grad", "adjoint_term", "dy_dalpha"]
+__all__ = ["Stationary", "stationary_point", "implicit_grad", "adjoint_term", "adjoint_terms",
+           "dy_dalpha", "dy_dpressure"]
 
 RIDGE = 1e-10           # Tikhonov shift, relative to the mean contact stiffness
 
@@ -147,6 +148,34 @@ def _solve(st: Stationary, rhs, tol=1e-10):
 def _dg_dalpha(st: Stationary):
     grad_y = jax.grad(st.enthalpy, argnums=0)
     return jax.jvp(lambda a: grad_y(st.y, a), (st.alpha,), (jnp.ones_like(st.alpha),))[1]
+
+
+def _dg_dpressure(st: Stationary):
+    """∂(∇_y H)/∂p̂ = ∇_y V (the box coordinate only; zero at fixed volume)."""
+    grad_y = jax.grad(lambda y, p: st.replace(pressure=p).enthalpy(y, st.alpha), argnums=0)
+    return jax.jvp(lambda p: grad_y(st.y, p), (st.pressure,), (jnp.ones_like(st.pressure),))[1]
+
+
+@jax.jit
+def _adjoint2(st: Stationary, rhs, tol):
+    v, residual = _solve(st, rhs, tol)
+    return -jnp.vdot(v, _dg_dalpha(st)), -jnp.vdot(v, _dg_dpressure(st)), residual
+
+
+@x64
+def adjoint_terms(st: Stationary, dO_dy, *, tol: float = 1e-10):
+    """The parts of dO/dα and dO/dp̂ that flow through the minimum, from one linear solve:
+    (−vᵀ ∂_α g, −vᵀ ∂_p̂ g, relative CG residual) with H_yy v = ∂O/∂y."""
+    ta, tp, residual = _adjoint2(_padded(st), jnp.asarray(dO_dy), tol)
+    return ta, tp, float(residual)
+
+
+@x64
+def dy_dpressure(st: Stationary, *, tol: float = 1e-10):
+    """dy*/dp̂ = −H⁻¹ ∇_y V (projected): how the minimum moves with the pressure."""
+    stp = _padded(st)
+    v, _ = _solve(stp, _dg_dpressure(stp), tol)
+    return -v
 
 
 @jax.jit
