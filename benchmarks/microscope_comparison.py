@@ -7,7 +7,8 @@ the same numbers are taken:
 
 1. the ``experiment`` preset over a pressure scan (the experiment's Π is uncertain): 50, 125,
    250, 500, 1000 Pa;
-2. the detection limit at 125 Pa: 0 … 6 voxels (the paper gives none);
+2. the detection limit at 125 Pa: 0 … 6 voxels (the paper gives none); and the other parts of
+   the microscope switched off one at a time (edge cuts, area errors, radius errors);
 3. the size range: the Gaussian truncated at 6.6 µm (the simulations') against 10 µm (the
    experiment's range 1–10 µm), at 125 Pa;
 4. the bidisperse preset at the experiment's reduced pressure p̂ = Π⟨R⟩/σ (the paper's closing
@@ -91,7 +92,8 @@ def main():
     seeds = list(range(args.seeds))
     t0 = time.perf_counter()
     exp = jamjax.Scene.preset("experiment")
-    rows = {"pressure": [], "limit": [], "size_range": [], "bidisperse": [], "polydispersity": []}
+    rows = {"pressure": [], "limit": [], "effects": [], "size_range": [], "bidisperse": [],
+            "polydispersity": []}
 
     by_pressure = {}
     for P in PRESSURES:
@@ -102,6 +104,12 @@ def main():
     for limit in LIMITS:
         rows["limit"].append({"detection_limit_voxels": limit,
                               **seen_row(at125, "paper", {"detection_limit_voxels": limit})})
+    for label, over in (("facets not cut at the edges", {"cut_facets": False}),
+                        ("no area error", {"area_error": 0.0}),
+                        ("no radius error", {"radius_error_um": 0.0}),
+                        ("none of the three", {"cut_facets": False, "area_error": 0.0,
+                                               "radius_error_um": 0.0})):
+        rows["effects"].append({"change": label, **seen_row(at125, "paper", over)})
     wide = jam_all(exp.updated({"particles.max_um": 10.0}), seeds)
     rows["size_range"] = [{"max_um": 6.6, **seen_row(at125, "paper")},
                           {"max_um": 10.0, **seen_row(wide, "paper")}]
@@ -154,6 +162,7 @@ def report(data):
         for r in rs:
             label = {"pressure": lambda r: f"experiment {r['pressure_Pa']:g} Pa",
                      "limit": lambda r: f"125 Pa, limit {r['detection_limit_voxels']:g} vox",
+                     "effects": lambda r: f"125 Pa, {r['change'][:18]}",
                      "size_range": lambda r: f"125 Pa, max {r['max_um']:g} um",
                      "bidisperse": lambda r: f"bidisperse {r['pressure_Pa']:.0f} Pa {r['microscope'][:12]}",
                      "polydispersity": lambda r: f"{r['preset'][:5]} p=1e-3 {r['microscope']}"}[group](r)

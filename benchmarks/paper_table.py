@@ -1,7 +1,9 @@
 """docs/paper.md: every quantitative statement of Brujić et al. (2003) against jamjax's figure.
 
 Reads the results of the scripts that produce them (each row names its command):
-benchmarks/results/{core_figures,sweep_figures,theory_population,inference_fits}.json.
+benchmarks/results/{core_figures,sweep_figures,theory_population,inference_fits,
+microscope_comparison,microscope_inference,damped_md,column}.json; the microscope section is
+written by paper_microscope.py.
 
     python benchmarks/paper_table.py        # rewrites docs/paper.md and docs/results.md (no simulation)
 """
@@ -11,6 +13,8 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
+
+from paper_microscope import section, table_rows
 
 ROOT = Path(__file__).resolve().parents[1]
 RES = ROOT / "benchmarks" / "results"
@@ -37,6 +41,8 @@ def main():
     fits = load("inference_fits.json")
     md = load("damped_md.json")
     column = load("column.json")
+    comp = load("microscope_comparison.json")
+    seen_fits = load("microscope_inference.json")
     rows = []
 
     def row(claim, paper, ours, command):
@@ -58,8 +64,11 @@ def main():
                 "n = 0.9, coefficient 1.9",
                 f"`experiment` preset (N = 2000, Gaussian 3.4 ± 1.44 µm, 125 Pa, α = 1): n = "
                 f"{n_mean:.2f} ± {n_sd:.2f} over {len(ns)} seeds (coefficient {n_mean + 1:.2f}); "
-                f"φ = {exp[0]['phi']:.3f}, Z = {exp[0]['Z_no_rattlers']:.2f}",
+                f"φ = {exp[0]['phi']:.3f}, Z = {exp[0]['Z_no_rattlers']:.2f} — every contact of the "
+                "whole packing; seen as the microscope saw it, next row",
                 "python benchmarks/core_figures.py")
+    for claim, paper, ours, command in table_rows(comp, seen_fits):
+        row(claim, paper, ours, command)
     row("Simulation set-up: N = 2000 in a periodic cube; 1000 × 1.05 µm + 1000 × 0.95 µm; "
         "Gaussian ⟨R⟩ = 3.4 µm, sd 1.44 µm, truncated to [1, 6.6] µm", "as stated",
         "presets `bidisperse`, `polydisperse` (exact counts 1000/1000; truncated normal per seed)",
@@ -157,10 +166,12 @@ def main():
             "what jamjax measures, and the command that produced it (regenerate this page with "
             "`python benchmarks/paper_table.py`).",
             ""]
-    machines = {d["machine"] for d in (core, sweep, fits, md, column) if d and "machine" in d}
+    machines = {d["machine"] for d in (core, sweep, fits, md, column, theory, comp, seen_fits)
+                if d and "machine" in d}
     if machines:
         text += [f"Measured on: {'; '.join(sorted(machines))}.", ""]
     text += ["| statement | paper | jamjax | command |", "|---|---|---|---|", *rows, ""]
+    text += section(comp, seen_fits)
     (ROOT / "docs" / "paper.md").write_text("\n".join(text) + "\n")
     print("\n".join(text))
 
