@@ -27,6 +27,7 @@ SMALL = {
     "04_accuracy_vs_time.ipynb": {"JAMJAX_NB_N": "64"},
     "05_theory.ipynb": {"JAMJAX_NB_N": "64", "JAMJAX_NB_POPULATION": "5000",
                         "JAMJAX_NB_SWEEPS": "40"},
+    "06_microscope.ipynb": {"JAMJAX_NB_N": "300"},
 }
 CELL_TIMEOUT_S = 300
 
@@ -81,6 +82,8 @@ def test_notebook_runs(name, tmp_path, monkeypatch):
         assert text.count("PASS") + text.count("CHECK") >= 10
     if name == "04_accuracy_vs_time.ipynb":
         assert "float32 refused" in text and "below what float32" in text
+    if name == "06_microscope.ipynb":
+        assert "ideal :" in text and "paper :" in text and "limit 6 voxels" in text
     if name == "05_theory.ipynb":
         assert "PASS   N = 4: the claim holds" in text
         assert "PASS   N = 4: population dynamics gives n = 1/2" in text
