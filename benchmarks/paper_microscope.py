@@ -172,11 +172,26 @@ def section(comp, inf):
                  f"with α {r['alpha_pressure_correlation']:.2f})")
             lines.append(f"| {r['alpha_true']:g} | {r['fit']} | {r['alpha']:.3f} ± {r['alpha_err']:.3f} | "
                          f"{r['bias']:+.3f} | {r['iterations']} | {P} |")
-        lines += ["",
-                  "Through the microscope α comes back within its error; ignoring it (the seen areas "
-                  "compared with every simulated contact) biases it; a factor-2 error in Π biases α "
-                  "far more than the microscope does, because the areas fix α mostly through their "
-                  "scale against σ and Π (δ/R̃ ∝ p̂^{1/α}). Fitting Π too (`--fit-pressure`) frees "
-                  "the scale; the correlation column says how much of α and Π the areas can tell "
-                  "apart.", ""]
+        def bias(label):
+            return "; ".join(f"α_true {r['alpha_true']:g}: {r['bias']:+.3f} ± {r['alpha_err']:.3f}"
+                             for r in inf["rows"] if r["fit"] == label)
+
+        wrong = [r for r in inf["rows"] if r["fit"].startswith("through paper, Pi x")]
+        joint = [r for r in inf["rows"] if "fitted" in r["fit"]]
+        text = ("Through the microscope α comes back within its error (" + bias("through paper")
+                + "). Ignoring the microscope — the seen areas compared with every simulated "
+                "contact — costs little here (" + bias("ignoring the microscope") + "): the "
+                "areas fix α through their scale against σ and Π (δ/R̃ ∝ p̂^{1/α}), which the "
+                "detection limit shifts by a few per cent only.")
+        if wrong:
+            text += (" A wrong Π costs much more: " + "; ".join(
+                f"Π × {r['pressure_Pa'] / 125.0:g} gives α = {r['alpha']:.3f} ({r['bias']:+.3f})"
+                for r in wrong) + " — the experiment's uncertain Π, not its microscope, limits "
+                "what its areas say about α.")
+        if joint:
+            text += (" Fitting Π too (`--fit-pressure`, started from 2 Π): " + "; ".join(
+                f"α = {r['alpha']:.3f} ± {r['alpha_err']:.3f}, Π = {r['fitted_pressure_Pa']:.0f} ± "
+                f"{r['fitted_pressure_err_Pa']:.0f} Pa (correlation {r['alpha_pressure_correlation']:.2f})"
+                for r in joint) + ".")
+        lines += ["", text, ""]
     return lines
