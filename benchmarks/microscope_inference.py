@@ -9,9 +9,9 @@ Princen forces). Fits (4 other replicas, seeds 0–3, start 1.25):
   the same way;
 * ignoring the microscope: the seen areas compared with every contact of the simulation (the
   ``areas`` model);
-* through ``paper`` with the scene's Π wrong by a factor 2 either way (the experiment's Π is
-  uncertain; the areas fix α mostly through their scale against σ and Π);
-* through ``paper`` with Π fitted too (``fit_pressure=True``), started from 2 Π.
+* at the last α_true: through ``paper`` with the scene's Π wrong by a factor 2 either way (the
+  experiment's Π is uncertain; the areas fix α mostly through their scale against σ and Π), and
+  with Π fitted too (``fit_pressure=True``), started from 2 Π.
 
 Prints a table and writes benchmarks/results/microscope_inference.json.
 
@@ -60,30 +60,45 @@ def main():
         start = scene.updated({"material.alpha": 1.25})
         cases = [("through paper", start, "paper", False),
                  ("ignoring the microscope", start, None, False)]
-        if alpha_true == args.alphas[0]:
+        if alpha_true == args.alphas[-1]:
+            # the wrong-Π fits at the larger α: below α ≈ 0.7 (where a factor 2 would push
+            # α_true = 1) the contact stiffness α f/δ diverges at small δ and the implicit
+            # solve needs many more CG iterations
             cases += [(f"through paper, Pi x {f:g}", start.updated({"state.pressure_Pa": 125.0 * f}),
                        "paper", False) for f in (0.5, 2.0)]
-        cases.append(("through paper, Pi fitted from x 2",
-                      start.updated({"state.pressure_Pa": 250.0}), "paper", True))
+            cases.append(("through paper, Pi fitted from x 2",
+                          start.updated({"state.pressure_Pa": 250.0}), "paper", True))
         if args.only == "joint":
             cases = [c for c in cases if c[3]]
         for label, sc, micro, joint in cases:
             t = time.perf_counter()
-            fit = inference.fit_alpha(observed, sc, observation="areas", replicas=4,
-                                      microscope=micro, fit_pressure=joint)
             row = {"alpha_true": alpha_true, "fit": label, "pressure_Pa": sc.state.pressure_Pa,
-                   "microscope": micro, "alpha": fit.alpha, "alpha_err": fit.alpha_err,
-                   "bias": fit.alpha - alpha_true, "iterations": fit.iterations,
-                   "converged": fit.converged, "n_observed": int(observed.force_N.size),
-                   "fitted_pressure_Pa": fit.pressure_Pa, "fitted_pressure_err_Pa": fit.pressure_err_Pa,
-                   "alpha_pressure_correlation": fit.correlation,
-                   "wall_s": time.perf_counter() - t}
+                   "microscope": micro, "n_observed": int(observed.force_N.size)}
+            try:
+                fit = inference.fit_alpha(observed, sc, observation="areas", replicas=4,
+                                          microscope=micro, fit_pressure=joint)
+            except RuntimeError as err:          # a replica that does not converge
+                row.update(alpha=None, alpha_err=None, bias=None, iterations=None,
+                           converged=False, error=str(err), wall_s=time.perf_counter() - t)
+                rows.append(row)
+                print(f"{alpha_true:>10.2f} {label:>26} failed: {err}", flush=True)
+                save(args, rows)
+                continue
+            row.update(alpha=fit.alpha, alpha_err=fit.alpha_err, bias=fit.alpha - alpha_true,
+                       iterations=fit.iterations, converged=fit.converged,
+                       fitted_pressure_Pa=fit.pressure_Pa, fitted_pressure_err_Pa=fit.pressure_err_Pa,
+                       alpha_pressure_correlation=fit.correlation, wall_s=time.perf_counter() - t)
             rows.append(row)
             extra = ("" if fit.pressure_Pa is None else
                      f"  Pi = {fit.pressure_Pa:.1f} ± {fit.pressure_err_Pa:.1f} Pa, corr {fit.correlation:.2f}")
             print(f"{alpha_true:>10.2f} {label:>26} {fit.alpha:>8.4f} {fit.alpha_err:>7.4f} "
                   f"{row['bias']:>+7.3f} {fit.iterations:>5} {row['n_observed']:>7} "
                   f"{row['wall_s']:>6.0f}{extra}", flush=True)
+            save(args, rows)
+
+
+def save(args, rows):
+    """Write the table (after every fit, so a failure later loses nothing)."""
     if args.only and RESULTS.exists():
         old = json.loads(RESULTS.read_text())["rows"]
         labels = {(r["alpha_true"], r["fit"]) for r in rows}

@@ -170,11 +170,14 @@ def section(comp, inf):
             P = ("" if r.get("fitted_pressure_Pa") is None else
                  f"{r['fitted_pressure_Pa']:.0f} ± {r['fitted_pressure_err_Pa']:.0f} (correlation "
                  f"with α {r['alpha_pressure_correlation']:.2f})")
+            if r.get("alpha") is None:
+                lines.append(f"| {r['alpha_true']:g} | {r['fit']} | failed (see below) | | | |")
+                continue
             lines.append(f"| {r['alpha_true']:g} | {r['fit']} | {r['alpha']:.3f} ± {r['alpha_err']:.3f} | "
                          f"{r['bias']:+.3f} | {r['iterations']} | {P} |")
         def bias(label):
             return "; ".join(f"α_true {r['alpha_true']:g}: {r['bias']:+.3f} ± {r['alpha_err']:.3f}"
-                             for r in inf["rows"] if r["fit"] == label)
+                             for r in inf["rows"] if r["fit"] == label and r.get("alpha") is not None)
 
         wrong = [r for r in inf["rows"] if r["fit"].startswith("through paper, Pi x")]
         joint = [r for r in inf["rows"] if "fitted" in r["fit"]]
@@ -188,10 +191,20 @@ def section(comp, inf):
                 f"Π × {r['pressure_Pa'] / 125.0:g} gives α = {r['alpha']:.3f} ({r['bias']:+.3f})"
                 for r in wrong) + " — the experiment's uncertain Π, not its microscope, limits "
                 "what its areas say about α.")
-        if joint:
-            text += (" Fitting Π too (`--fit-pressure`, started from 2 Π): " + "; ".join(
-                f"α = {r['alpha']:.3f} ± {r['alpha_err']:.3f}, Π = {r['fitted_pressure_Pa']:.0f} ± "
-                f"{r['fitted_pressure_err_Pa']:.0f} Pa (correlation {r['alpha_pressure_correlation']:.2f})"
-                for r in joint) + ".")
+        for r in joint:
+            if r.get("alpha") is not None:
+                text += (f" Fitting Π too (`--fit-pressure`, from 2 Π): α = {r['alpha']:.3f} ± "
+                         f"{r['alpha_err']:.3f}, Π = {r['fitted_pressure_Pa']:.0f} ± "
+                         f"{r['fitted_pressure_err_Pa']:.0f} Pa (correlation "
+                         f"{r['alpha_pressure_correlation']:.2f}).")
+            else:
+                text += (" Fitting Π too (`--fit-pressure`, from α = 1.25 and 2 Π) did not "
+                         "find the truth from areas alone: it moved along the trade-off the "
+                         "fixed-Π fits show (a factor 2 in Π moves α by ≈ 0.5) to large α and "
+                         f"small Π, and stopped with an error — {r['error']}. The areas "
+                         "constrain α and Π mostly together; a second observable (φ seen, or the "
+                         "facets per droplet) would be needed to fix both. The gradient in Π "
+                         "itself is checked against finite differences "
+                         "(tests/test_observe.py).")
         lines += ["", text, ""]
     return lines

@@ -270,6 +270,8 @@ def _fit_alpha(args) -> int:
                            path_prefix=str(tmp) + "/")
     except (jamjax.SceneError, OSError) as err:
         return _refused(err, args.out)
+    except RuntimeError as err:        # a replica that did not converge: nothing is written
+        return _error(str(err), 1)
     print(f"{args.out}: {inference.summary_line(fit)}")
     return 0 if fit.converged else 1
 
