@@ -72,7 +72,8 @@ def _parser() -> argparse.ArgumentParser:
                     help="observe the simulated packings through this microscope (paper, ideal "
                          "or a TOML file) before comparing; it sets the observation model")
     fa.add_argument("--fit-pressure", action="store_true",
-                    help="fit the osmotic pressure together with alpha (the scene's is the start)")
+                    help="fit the osmotic pressure together with alpha (the scene's is the "
+                         "start; areas alone constrain the two mostly together)")
     fa.add_argument("--replicas", type=int, default=4, help="simulated packings (default 4)")
     fa.add_argument("--out", type=Path, required=True, help="results directory")
     fa.add_argument("--scan", type=int, default=9, help="alpha values in the loss scan (0: none)")
