@@ -61,9 +61,10 @@ def main():
         cases = [("through paper", start, "paper", False),
                  ("ignoring the microscope", start, None, False)]
         if alpha_true == args.alphas[-1]:
-            # the wrong-Π fits at the larger α: below α ≈ 0.7 (where a factor 2 would push
-            # α_true = 1) the contact stiffness α f/δ diverges at small δ and the implicit
-            # solve needs many more CG iterations
+            # the wrong-Π fits at the larger α: a factor 2 would push α_true = 1 below 0.7,
+            # where the contact stiffness α f/δ diverges at small δ and FIRE's relaxations
+            # need up to millions of steps (N = 500 × 4 at α = 0.7: 92 178 … 2 000 000 steps,
+            # 3 081 … 12 708 at α = 0.85; the implicit solve costs the same at every α)
             cases += [(f"through paper, Pi x {f:g}", start.updated({"state.pressure_Pa": 125.0 * f}),
                        "paper", False) for f in (0.5, 2.0)]
             cases.append(("through paper, Pi fitted from x 2",
