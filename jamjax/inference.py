@@ -170,8 +170,8 @@ def _microscope_values(p: Packing, st, m, scale: float, pairs=None):
     win = mic.window(p, m)
     if pairs is None:
         c = p.contacts
-        o = mic.observe(p, m)
-        pairs = np.stack([c.i[o.contacts], c.j[o.contacts]])
+        sel = mic.seen_contacts(p, m)
+        pairs = np.stack([c.i[sel], c.j[sel]])
     pairs = np.asarray(pairs, np.int64).reshape(2, -1)
     z_area, z_radius = mic.draws(m, pairs[0], pairs[1], p.n)
     ell = p.units.length_um

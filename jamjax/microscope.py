@@ -58,7 +58,7 @@ from .io.scene import SceneError, _boolean, _choice, _integer, _number, _number_
 from .results import Packing
 
 __all__ = ["Microscope", "MICROSCOPES", "Observation", "Window", "load_microscope", "observe",
-           "window", "measure", "draws", "lsq_fit"]
+           "window", "measure", "draws", "seen_contacts", "lsq_fit"]
 
 FORCE_MODELS = ("princen", "true")
 INF = math.inf
@@ -487,13 +487,10 @@ def candidates(p: Packing, m: Microscope, win: Window | None = None):
     return seen, np.flatnonzero(keep)
 
 
-def observe(p: Packing, microscope: str | Path | Mapping | Microscope = "paper",
-            overrides: Mapping[str, Any] | None = None) -> Observation:
-    """Packing ``p`` as ``microscope`` records it (see the module docstring)."""
-    m = load_microscope(microscope, overrides)
-    win = window(p, m)
+def _measured(p: Packing, m: Microscope, win: Window):
+    """The measurement of every candidate facet: (droplets seen, candidate indices, measured
+    area, measured R̃, voxels, σ-free force (µm), detected mask)."""
     ell = p.units.length_um
-    sigma = p.units.sigma_N_per_m
     voxel = _axes(m.voxel_um, p.dim, "voxel_um")
     seen, idx = candidates(p, m, win)
     c = p.contacts
@@ -505,11 +502,31 @@ def observe(p: Packing, microscope: str | Path | Mapping | Microscope = "paper",
         radius_j=p.radii[c.j[idx]] * ell, alpha=p.alpha, z_area=z_area[idx],
         z_i=z_radius[c.i[idx]], z_j=z_radius[c.j[idx]], m=m, voxel=voxel)
     detected = (area > 0) & (voxels >= m.detection_limit_voxels)
+    return seen, idx, area, rt, voxels, fred, detected
+
+
+def seen_contacts(p: Packing, microscope: str | Path | Mapping | Microscope = "paper") -> np.ndarray:
+    """Indices into ``p.contacts`` of the facets the microscope measures (what :func:`observe`
+    selects, without its fits and φ)."""
+    m = load_microscope(microscope)
+    _, idx, *_, detected = _measured(p, m, window(p, m))
+    return idx[detected]
+
+
+def observe(p: Packing, microscope: str | Path | Mapping | Microscope = "paper",
+            overrides: Mapping[str, Any] | None = None) -> Observation:
+    """Packing ``p`` as ``microscope`` records it (see the module docstring)."""
+    m = load_microscope(microscope, overrides)
+    win = window(p, m)
+    ell = p.units.length_um
+    sigma = p.units.sigma_N_per_m
+    seen, idx, area, rt, voxels, fred, detected = _measured(p, m, win)
+    c = p.contacts
     sel = idx[detected]
     force = fred[detected] * sigma * 1e-6          # σ [N/m] · µm
     fit = obs.fit_gamma(force)
     lsq = lsq_fit(force, m.lsq_bins, m.lsq_range_fbar, start=fit.n)
-    phi, phi_union = _phi_seen(p, win, voxel)
+    phi, phi_union = _phi_seen(p, win, _axes(m.voxel_um, p.dim, "voxel_um"))
     return Observation(m, win, seen, sel, area[detected], rt[detected], force,
                        c.area[sel] * ell**2, c.force[sel] * p.units.force_N, voxels[detected],
                        int(idx.size), fit, lsq, phi, phi_union, obs.normalized_forces(p))

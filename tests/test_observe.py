@@ -93,6 +93,12 @@ def test_detection_limit_zero_is_ideal(packing):
     assert 0.97 * noisy.n_candidates <= noisy.n_forces_seen < noisy.n_candidates
 
 
+def test_seen_contacts_is_observes_selection(packing):
+    for m in ("paper", "ideal"):
+        np.testing.assert_array_equal(mic.seen_contacts(packing, m),
+                                      mic.observe(packing, m).contacts)
+
+
 def test_n_rises_with_the_detection_limit(packing):
     limits = [0.0, 1.0, 2.0, 4.0, 8.0]
     seen = [mic.observe(packing, "paper", {"detection_limit_voxels": v}) for v in limits]
