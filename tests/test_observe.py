@@ -309,3 +309,20 @@ def test_fit_alpha_refuses_an_orthorhombic_box_in_one_line(through):
     with pytest.raises(jamjax.SceneError, match="isotropic") as err:
         inference.fit_alpha(observed, scene.updated({"state.box": "orthorhombic"}), microscope=m)
     assert "\n" not in str(err.value)
+
+
+@pytest.mark.slow
+def test_fit_alpha_cli_through_the_microscope(tmp_path, capsys):
+    """jam (α = 1.25) → observe through 'paper' → fit-alpha --microscope paper: α comes back."""
+    data = tmp_path / "data"
+    assert main(["jam", "experiment", "--set", "particles.n=160", "--set", "material.alpha=1.25",
+                 "--set", "run.seed=100", "--out", str(data), "--quiet"]) == 0
+    assert main(["observe", str(data), "--out", str(tmp_path / "seen")]) == 0
+    rc = main(["fit-alpha", str(tmp_path / "seen" / "observed.npz"), "--scene", "experiment",
+               "--set", "particles.n=160", "--microscope", "paper", "--replicas", "3",
+               "--scan", "0", "--out", str(tmp_path / "fit"), "--quiet"])
+    assert rc == 0
+    fit = json.loads((tmp_path / "fit" / "fit.json").read_text())
+    assert fit["microscope"]["name"] == "paper" and fit["observation"] == "areas"
+    assert abs(fit["alpha"] - 1.25) < max(3 * fit["alpha_err"], 0.1), fit["alpha"]
+    assert "through microscope 'paper'" in capsys.readouterr().out
