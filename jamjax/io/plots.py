@@ -63,6 +63,14 @@ def plot_pooled_force_distribution(ensemble, path: str | Path | None = None, *, 
                        bins=bins)
 
 
+def _paper_law_and_labels(ax, x):
+    """The experiment's f^0.9 e^{−1.9 f} on a P(f/⟨f⟩) axis, and the axis labels."""
+    ax.plot(x, _gamma_pdf(x, PAPER_N), color="k", lw=1.5, ls="--",
+            label="experiment: f$^{0.9}$e$^{-1.9f}$")
+    ax.set_xlabel(r"$f/\langle f\rangle$")
+    ax.set_ylabel(r"$P(f)$")
+
+
 def plot_forces(f, path: str | Path | None = None, *, title: str = "", bins: int = 30):
     """P(f/⟨f⟩) of normalised forces ``f``: histogram, maximum-likelihood Gamma fit, and the
     experiment's f^0.9 e^{−1.9 f} (Brujić et al. 2003), on linear and log-linear axes."""
@@ -77,10 +85,7 @@ def plot_forces(f, path: str | Path | None = None, *, title: str = "", bins: int
                label=f"jamjax ({f.size} forces)")
         ax.plot(x, _gamma_pdf(x, fit.n), color="#d62728", lw=2,
                 label=f"fit n = {fit.n:.2f} ± {fit.n_err:.2f}")
-        ax.plot(x, _gamma_pdf(x, PAPER_N), color="k", lw=1.5, ls="--",
-                label="experiment: f$^{0.9}$e$^{-1.9f}$")
-        ax.set_xlabel(r"$f/\langle f\rangle$")
-        ax.set_ylabel(r"$P(f)$")
+        _paper_law_and_labels(ax, x)
         if log:
             ax.set_yscale("log")
             positive = density[density > 0]
@@ -272,10 +277,7 @@ def plot_observed(o, path: str | Path | None = None, *, title: str = ""):
         if np.isfinite(o.fit_lsq[0]):
             ax.plot(x, _gamma_pdf(x, o.fit_lsq[0]), color="#ff7f0e", lw=1.5, ls="-.",
                     label=f"seen, least squares n = {o.fit_lsq[0]:.2f} ± {o.fit_lsq[1]:.2f}")
-        ax.plot(x, _gamma_pdf(x, PAPER_N), color="k", lw=1.5, ls="--",
-                label="experiment: f$^{0.9}$e$^{-1.9f}$")
-        ax.set_xlabel(r"$f/\langle f\rangle$")
-        ax.set_ylabel(r"$P(f)$")
+        _paper_law_and_labels(ax, x)
         if log:
             ax.set_yscale("log")
             ax.set_ylim(1e-3, 3)
