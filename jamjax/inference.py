@@ -7,7 +7,7 @@ Two routes:
   the scene's pressure, size distribution and σ; gradients come from implicit differentiation at
   the enthalpy minimum (``_implicit``).
 * :func:`fit_force_balance` — from one static configuration (positions, radii, contact areas):
-  the α that best balances the forces on every droplet. No simulation.
+  the α that best balances the forces on every droplet. No simulation (``jamjax.force_balance``).
 
 Observation models (what the observed numbers are):
 
@@ -40,7 +40,7 @@ import math
 import time
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -48,11 +48,12 @@ import numpy as np
 
 from . import observables as obs
 from ._x64 import x64
-from .grad.implicit import adjoint_term, adjoint_terms, dy_dalpha, dy_dpressure, stationary_point
+from .grad.implicit import adjoint_terms, dy_dalpha, dy_dpressure, stationary_point
 from .io.scene import Scene, SceneError, load_scene
-from .physics import law
 from .physics.pairs import pair_area, pair_force, pair_geometry
 from .protocols.ensemble import ensemble, relax_ensemble
+from .force_balance import ForceBalanceFit, fit_force_balance
+from .optimizers import scale_by_bfgs, scale_by_secant
 from .results import Packing
 
 __all__ = ["Observed", "load_observed", "FitResult", "fit_alpha", "alpha_loss", "loss_scan",
@@ -228,30 +229,6 @@ def _stationaries(packings: Sequence[Packing]):
 
 
 @x64
-def loss_and_grad(packings: Sequence[Packing], prob: _Problem, *, tol: float = 1e-10,
-                  selections=None):
-    """The loss at these packings' α, and dL/dα through their minima (implicit adjoint).
-    ``selections``: per replica the facets (2, F) a microscope sees (default: what it sees
-    now)."""
-    reps = _replicas(packings, prob, selections)
-    sts = [st for st, _ in reps]
-    alpha = jnp.asarray(float(packings[0].alpha))
-
-    def loss(ys, a):
-        sim = jnp.concatenate([fn(y, a) for (_, fn), y in zip(reps, ys)])
-        return _w2(sim, jnp.asarray(prob.q_obs), jnp.asarray(prob.levels))
-
-    value, (g_ys, g_a) = jax.value_and_grad(loss, argnums=(0, 1))([st.y for st in sts], alpha)
-    total = g_a
-    residuals = []
-    for st, g in zip(sts, g_ys):
-        term, res = adjoint_term(st, g, tol=tol)
-        total = total + term
-        residuals.append(res)
-    return float(value), float(total), max(residuals)
-
-
-@x64
 def loss_and_grads(packings: Sequence[Packing], prob: _Problem, *, tol: float = 1e-10,
                    selections=None):
     """The loss, dL/dα and dL/dp̂ (the reduced pressure, common to the replicas' scene) through
@@ -275,6 +252,15 @@ def loss_and_grads(packings: Sequence[Packing], prob: _Problem, *, tol: float = 
     return float(value), float(d_alpha), float(d_lnp), max(residuals)
 
 
+def loss_and_grad(packings: Sequence[Packing], prob: _Problem, *, tol: float = 1e-10,
+                  selections=None):
+    """The loss at these packings' α, and dL/dα through their minima (implicit adjoint):
+    (loss, dL/dα, residual) of :func:`loss_and_grads`. ``selections``: per replica the facets
+    (2, F) a microscope sees (default: what it sees now)."""
+    value, d_alpha, _, residual = loss_and_grads(packings, prob, tol=tol, selections=selections)
+    return value, d_alpha, residual
+
+
 @x64
 def alpha_loss(packings: Sequence[Packing], prob: _Problem, selections=None) -> float:
     sim = jnp.concatenate([fn(st.y, st.alpha) for st, fn in _replicas(packings, prob, selections)])
@@ -282,73 +268,6 @@ def alpha_loss(packings: Sequence[Packing], prob: _Problem, selections=None) -> 
 
 
 # --------------------------------------------------------------------------- fitting
-
-
-class _SecantState(NamedTuple):
-    prev_params: jax.Array
-    prev_grad: jax.Array
-    count: jax.Array
-
-
-class _BfgsState(NamedTuple):
-    prev_params: jax.Array
-    prev_grad: jax.Array
-    inverse_hessian: jax.Array
-    count: jax.Array
-
-
-def scale_by_bfgs(learning_rate: float, max_step: float = 0.1):
-    """An optax transformation for a smooth loss of a few parameters: quasi-Newton steps
-    −H⁻¹ g with the inverse Hessian built by BFGS updates from successive gradients (the first
-    update also sets its scale, sᵀy/yᵀy), gradient steps of ``learning_rate`` until then or when
-    the curvature is not positive; each component clipped to ``max_step``. For the joint fit
-    of α and Π, whose loss valley is long and narrow (the areas fix mostly Π^{1/α})."""
-    import optax
-
-    def init(params):
-        n = params.size
-        return _BfgsState(params, jnp.zeros_like(params), jnp.eye(n), jnp.zeros((), jnp.int32))
-
-    def update(grads, state, params):
-        s = params - state.prev_params
-        y = grads - state.prev_grad
-        sy = jnp.vdot(s, y)
-        ok = (state.count > 0) & (sy > 1e-300)
-        H0 = jnp.where(state.count == 1, jnp.vdot(s, y) / jnp.maximum(jnp.vdot(y, y), 1e-300)
-                       * jnp.eye(params.size), state.inverse_hessian)
-        rho = 1.0 / jnp.where(ok, sy, 1.0)
-        eye = jnp.eye(params.size)
-        Hn = (eye - rho * jnp.outer(s, y)) @ H0 @ (eye - rho * jnp.outer(y, s)) + rho * jnp.outer(s, s)
-        H = jnp.where(ok, Hn, state.inverse_hessian)
-        step = jnp.where(ok, -H @ grads, -learning_rate * grads)
-        step = jnp.clip(step, -max_step, max_step)
-        return step, _BfgsState(params, grads, H, state.count + 1)
-
-    return optax.GradientTransformation(init, update)
-
-
-def scale_by_secant(learning_rate: float, max_step: float = 0.1):
-    """An optax transformation for a smooth one-parameter loss: a Newton step with the
-    curvature estimated from the last two gradients (secant), falling back to a gradient step
-    of size ``learning_rate`` while the curvature is unknown or not positive; every step is
-    clipped to ``max_step``. Each loss evaluation is a relaxation of the whole ensemble, so
-    few iterations matter more than optax's usual adaptive first-order steps (Adam with
-    momentum oscillated for 40 iterations around α = 1.25 in a test)."""
-    import optax
-
-    def init(params):
-        return _SecantState(params, jnp.zeros_like(params), jnp.zeros((), jnp.int32))
-
-    def update(grads, state, params):
-        dp = params - state.prev_params
-        dg = grads - state.prev_grad
-        curvature_ok = (state.count > 0) & (dp * dg > 0)
-        newton = -grads * dp / jnp.where(curvature_ok, dg, 1.0)
-        step = jnp.where(curvature_ok, newton, -learning_rate * grads)
-        step = jnp.clip(step, -max_step, max_step)
-        return step, _SecantState(params, grads, state.count + 1)
-
-    return optax.GradientTransformation(init, update)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -627,106 +546,6 @@ def simulated_values(packings: Sequence[Packing], observation: str,
                    else c.force[keep])
         vals.append(reduced * p.units.force_N)
     return np.concatenate(vals)
-
-
-# --------------------------------------------------------------------------- force balance
-
-
-@dataclasses.dataclass(frozen=True)
-class ForceBalanceFit:
-    """α (and the prefactor c in f = c σ R̃ (A/R̃²)^α) that best balance a static configuration.
-
-    ``residual(α)`` = Σ_i |Σ_j f_ij n̂_ij|² / Σ_i Σ_j f_ij² (0: perfect balance).
-    ``alpha_naive`` minimises it; noise in the areas biases that low (a relative area error ε
-    adds ≈ α² ε² to the residual, which favours small α), so ``alpha`` is the debiased
-    estimate (see :func:`fit_force_balance`) and ``area_noise`` the relative area noise it
-    implies. ``alpha_err``: bootstrap over droplets. ``prefactor``: from the pressure if given."""
-
-    alpha: float
-    alpha_err: float
-    alpha_naive: float
-    area_noise: float
-    prefactor: float
-    residual: float
-    residual_princen: float
-
-
-class _Balance:
-    """The relative net-force residual of a static configuration as a function of α."""
-
-    def __init__(self, positions_um, radii_um, box_um, i, j, area_um2):
-        pos = np.asarray(positions_um, float)
-        radii = np.asarray(radii_um, float)
-        self.box = np.broadcast_to(np.asarray(box_um, float), pos.shape[1:])
-        self.i, self.j = np.asarray(i), np.asarray(j)
-        b = pos[self.j] - pos[self.i]
-        b -= self.box * np.round(b / self.box)
-        self.dist = np.linalg.norm(b, axis=1)
-        self.n_hat = b / self.dist[:, None]
-        self.rt = law.reduced_radius(radii[self.i], radii[self.j])
-        area = np.asarray(area_um2, float)
-        self.keep = area > 0
-        self.delta = np.where(self.keep, area, 1.0) / (law.PI * self.rt)   # A = π R̃ δ
-        self.n, self.d = pos.shape
-
-    def forces(self, alpha):
-        """σ-free forces R̃ (A/R̃²)^α (µm units: multiply by σ·1e-6 for newtons)."""
-        return np.where(self.keep, law.overlap_force(self.delta, self.rt, alpha), 0.0)
-
-    def residual(self, alpha, rows=None):
-        f = self.forces(alpha)
-        fvec = f[:, None] * self.n_hat
-        net = np.zeros((self.n, self.d))
-        np.add.at(net, self.i, -fvec)
-        np.add.at(net, self.j, fvec)
-        num = np.sum(net**2, axis=1)
-        den = np.bincount(self.i, f**2, self.n) + np.bincount(self.j, f**2, self.n)
-        if rows is not None:
-            num, den = num[rows], den[rows]
-        return float(np.sum(num) / np.sum(den))
-
-
-def _debiased(balance: _Balance, start: float, rows=None, width: float = 0.02):
-    """Iterate a local quadratic fit r(α) ≈ a2 α² + a1 α + a0 around the estimate. With
-    multiplicative area noise r(α) ≈ c (α − α_t)² + ε² α², so α_t = −2 a0 / a1 whatever ε is,
-    and ε² = a2 − a0/α_t²."""
-    a = start
-    for _ in range(50):
-        grid = np.linspace(a - width, a + width, 11)
-        a2, a1, a0 = np.polyfit(grid, [balance.residual(g, rows) for g in grid], 2)
-        new = float(np.clip(-2 * a0 / a1, a - 0.2, a + 0.2)) if a1 < 0 else a
-        if abs(new - a) < 1e-7:
-            a = new
-            break
-        a = new
-    return a, float(np.sqrt(max(a2 - a0 / a**2, 0.0)))
-
-
-def fit_force_balance(positions_um, radii_um, box_um, i, j, area_um2, *,
-                      sigma: float = 9.8e-3, pressure_Pa: float | None = None,
-                      bounds: tuple[float, float] = (0.3, 3.0), n_boot: int = 50) -> ForceBalanceFit:
-    """Find α from one static configuration: positions (N, d), radii (N,), box (d,) in µm, and
-    the contacts (i, j, area A in µm²). The law f = c σ R̃ (A/R̃²)^α is evaluated on the given
-    areas; c cancels in the relative residual and follows from the virial pressure when
-    ``pressure_Pa`` is given. No simulation is needed."""
-    from scipy import optimize
-
-    balance = _Balance(positions_um, radii_um, box_um, i, j, area_um2)
-    naive = optimize.minimize_scalar(balance.residual, bounds=bounds, method="bounded",
-                                     options={"xatol": 1e-8})
-    alpha, noise = _debiased(balance, float(naive.x))
-    rng = np.random.default_rng(0)
-    alive = np.flatnonzero(np.bincount(balance.i, minlength=balance.n)
-                           + np.bincount(balance.j, minlength=balance.n))
-    boots = [_debiased(balance, alpha, rng.choice(alive, alive.size))[0] for _ in range(n_boot)]
-    prefactor = 1.0
-    if pressure_Pa is not None:
-        f = balance.forces(alpha) * sigma * 1e-6   # σ R̃ (A/R̃²)^α in N, R̃ in µm
-        volume = float(np.prod(balance.box)) * 1e-18
-        P = float(np.sum(f * balance.dist * 1e-6) / (balance.d * volume))
-        prefactor = pressure_Pa / P
-    return ForceBalanceFit(alpha, float(np.std(boots, ddof=1)), float(naive.x), noise, prefactor,
-                           balance.residual(alpha), balance.residual(1.0))
 
 
 def summary_line(fit: FitResult) -> str:
