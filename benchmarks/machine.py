@@ -22,3 +22,12 @@ def describe(how: str = "") -> str:
     """"x86_64, <model>, 2 CPUs" (+ ``how`` the script ran, e.g. "one process")."""
     text = f"{platform.machine()}, {cpu_model()}, {os.cpu_count()} CPUs"
     return f"{text}{', ' + how if how else ''}"
+
+
+def save_figure(fig, path: Path, title: str) -> None:
+    """Title (the machine), tight layout, write ``path`` at 150 dpi (its folder made)."""
+    fig.suptitle(title, fontsize=9)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=150)
+    print(f"wrote {path}")

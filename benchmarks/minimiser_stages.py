@@ -39,7 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
-from machine import describe
+from machine import describe, save_figure
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results" / "minimiser_stages.json"
@@ -261,11 +261,7 @@ def plot(data):
     bx.set_xlabel("FIRE steps per jam (dots: seeds; bar: median)")
     bx.invert_yaxis()
     bx.set_title("schedules and FIRE constants")
-    fig.suptitle(data["machine"], fontsize=9)
-    fig.tight_layout()
-    FIGURE.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(FIGURE, dpi=150)
-    print(f"wrote {FIGURE}")
+    save_figure(fig, FIGURE, data["machine"])
 
 
 def main():
