@@ -323,6 +323,9 @@ def fit_alpha(observed: Observed, scene: Scene | str, *, observation: str = "are
     scene = load_scene(scene)
     if not scene.fixed_pressure:
         raise SceneError("state: fit-alpha needs a fixed-pressure scene (state.pressure_Pa)")
+    if scene.material.law != "princen":
+        raise SceneError(f"material.law = {scene.material.law!r}: fit-alpha fits Princen's "
+                         "exponent from facet areas; set material.law = \"princen\"")
     if scene.state.box != "isotropic":
         raise SceneError(f"state.box = {scene.state.box!r}: fit-alpha's implicit gradient "
                          "allows only isotropic box changes; use state.box = \"isotropic\"")

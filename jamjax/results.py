@@ -43,7 +43,7 @@ class Packing:
       positions: (N, d) droplet centres, wrapped into [0, L).
       radii: (N,) radii.
       box: (d,) box side lengths.
-      alpha: force-law exponent.
+      alpha: force-law exponent α of f ∝ δ^α (Princen's α; for the soft sphere a − 1).
       units: reduced ↔ SI conversion.
       contacts: every touching pair.
       energy: total contact energy U.
@@ -54,6 +54,10 @@ class Packing:
       seed, scene, protocol, backend: provenance (``backend``: the engine that ran).
       column: a column's walls and body force (``jamjax.physics.ColumnTerms``: wall height, Bond
         number), else None; see ``jamjax.column``.
+      law: the contact law, ``"princen"`` or ``"soft_sphere"`` (``jamjax.physics.law``); a
+        soft-sphere packing's units have the energy unit ε (``Units.from_energy``).
+      epsilon: the soft-sphere law's ε in the packing's reduced energy unit (1 for a jam;
+        ``packing_from_positions(..., epsilon=)``).
     """
 
     positions: np.ndarray
@@ -77,6 +81,13 @@ class Packing:
     history: tuple = ()
     column: Any = None
     backend: str = ""
+    law: str = "princen"
+    epsilon: float = 1.0
+
+    @property
+    def exponent(self) -> float:
+        """The soft-sphere law's a = α + 1 (U ∝ δ^a); for Princen's law too (U ∝ δ^(α+1))."""
+        return self.alpha + 1.0
 
     @property
     def n(self) -> int:

@@ -43,32 +43,39 @@ def _assert_same(got, ref, scale):
 # --------------------------------------------------------------------------- the kernels
 
 
+def _law_keywords(law, alpha):
+    return {"alpha": alpha} if law == "princen" else {"law": law, "exponent": alpha + 1.0}
+
+
 @pytest.mark.parametrize("dim", [2, 3])
 @pytest.mark.parametrize("alpha", [1.0, 1.5])
 @pytest.mark.parametrize("equal", [False, True])
-def test_forces_energies_virials_agree_to_1e_12(dim, alpha, equal, x64):
+@pytest.mark.parametrize("law", ["princen", "soft_sphere"])
+def test_forces_energies_virials_agree_to_1e_12(dim, alpha, equal, law, x64):
     """numba kernels = the JAX reference on a dense configuration (with padding, a self pair,
     a pair through the boundary and coincident centres): forces, virial, energy, force sum and
     contact count to 1e-12; and the NumPy analysis of the same state (``packing_from_positions``:
-    net forces, stress) agrees too."""
+    net forces, stress) agrees too. Both laws: Princen α = 1, 1.5 and the soft sphere a = 2
+    (harmonic), 2.5 (Hertz)."""
     s, box, radii, pairs = _stored(dim, equal)
     ref = forces_and_virial(jnp.asarray(s), jnp.asarray(box), jnp.asarray(radii), alpha,
-                            jnp.asarray(pairs))
-    got = numba_forces(s, box, radii, alpha, pairs)
+                            jnp.asarray(pairs), law_name=law)
+    got = numba_forces(s, box, radii, alpha, pairs, law_name=law)
     assert float(ref.n_contacts) > 100                       # a dense state: the test bites
     scale = float(jnp.max(jnp.abs(ref.force)))
     _assert_same(got, ref, scale)
     # the coincident pair is pushed apart along +x
     only = np.array([[0], [1]], np.int32)
-    f01 = numba_forces(s, box, radii, alpha, only).force
+    f01 = numba_forces(s, box, radii, alpha, only, law_name=law).force
     assert f01[0, 0] > 0 and f01[1, 0] == -f01[0, 0]
     # the analysis: the same forces and the virial pressure from the contacts alone (without
     # the coincident pair, which has no direction)
     s2 = s.copy()
     s2[1] = np.mod(s2[1] + 0.5, 1.0)
-    p = packing_from_positions(s2 * box, np.broadcast_to(radii, (s.shape[0],)), box, alpha=alpha)
+    p = packing_from_positions(s2 * box, np.broadcast_to(radii, (s.shape[0],)), box,
+                               **_law_keywords(law, alpha))
     ref2 = forces_and_virial(jnp.asarray(s2), jnp.asarray(box), jnp.asarray(radii), alpha,
-                             jnp.asarray(pairs))
+                             jnp.asarray(pairs), law_name=law)
     np.testing.assert_allclose(obs.net_forces(p), ref2.force, rtol=1e-11, atol=1e-11 * scale)
     np.testing.assert_allclose(np.diag(obs.stress_tensor(p)) * np.prod(box), ref2.virial,
                                rtol=1e-11)
@@ -147,8 +154,9 @@ def _start(scene, seeds):
     sts = [setup(scene, seed) for seed in seeds]
     problem = problem_of(scene, *sts)
     B = len(sts)
-    params = Params(np.full(B, 1e-2), np.full(B, scene.material.alpha), np.full(B, 1e-30),
-                    np.full(B, dt_max(scene.material.alpha, 1e-2)), np.full(B, 10**8),
+    alpha = scene.material.force_exponent
+    params = Params(np.full(B, 1e-2), np.full(B, alpha), np.full(B, 1e-30),
+                    np.full(B, dt_max(alpha, 1e-2, scene.material.law)), np.full(B, 10**8),
                     sts[0].radii, np.zeros(B), np.ones(B))
     return problem, np.stack([st.s0 for st in sts]), np.stack([st.box0 for st in sts]), params
 
@@ -159,6 +167,10 @@ TRAJECTORIES = {     # overrides, seeds, tolerance on positions (reduced lengths
     "batch of 2": ({}, [0, 1], 1e-9),
     # α ≠ 1: XLA's pow and libm's round differently, and FIRE amplifies it (measured: 2e-9)
     "alpha 1.5": ({"material.alpha": 1.5}, [1], 1e-8),
+    # the soft sphere's FIRE steps at dt_max = 1 (its contacts are ~12x softer than Princen's):
+    # rounding differences grow ~10x per 50 steps (measured: 2e-14 at 50, 7e-10 at 400), so 300
+    "soft sphere": ({"material.law": "soft_sphere"}, [0], 1e-9, 300),
+    "hertz": ({"material.law": "soft_sphere", "material.exponent": 2.5}, [2], 1e-9, 300),
 }
 
 
@@ -168,14 +180,15 @@ def test_the_same_600_step_trajectory(case):
     random start (lists re-pruned and rebuilt on each engine's own schedule): positions and
     box agree to 1e-9 between the jax and numba engines (sums round differently; FIRE is not
     chaotic over this stretch), and they moved."""
-    over, seeds, tol = TRAJECTORIES[case]
+    over, seeds, tol, *steps = TRAJECTORIES[case]
+    steps = steps[0] if steps else 600
     scene = jamjax.Scene.preset("bidisperse").updated(
         {"particles.n": 128, "state.pressure_Pa": 100.0, "run.pairs": "cell_list", **over})
     problem, s0, box0, params = _start(scene, seeds)
     out = []
     for engine in (JaxEngine(problem), NumbaEngine(problem)):
-        state = engine.run(engine.start(s0, box0, params.radii, params), 600)
-        assert list(engine.report(state).steps) == [600] * len(seeds)
+        state = engine.run(engine.start(s0, box0, params.radii, params), steps)
+        assert list(engine.report(state).steps) == [steps] * len(seeds)
         out.append(engine.positions(state))
     (s_j, b_j), (s_n, b_n) = out
     d = np.mod(s_n - s_j + 0.5, 1.0) - 0.5

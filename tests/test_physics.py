@@ -181,3 +181,83 @@ def test_the_law_compiles_in_numba_to_the_same_numbers():
         for delta, rt in ((1e-7, 0.95), (0.05, 1.0), (0.3, 1.2)):
             assert K._overlap_force(delta, rt, alpha) == law.overlap_force(delta, rt, alpha)
             assert K._wall_overlaps(0.3, 1.0, 9.5) == law.wall_overlaps(0.3, 1.0, 9.5)
+
+
+# --------------------------------------------------------------------------- the soft sphere
+
+SOFT = "soft_sphere"
+
+
+@pytest.mark.parametrize("a", [2.0, 2.5, 3.2])
+@pytest.mark.parametrize("delta", [0.0, 0.01, 0.3, -0.1])
+def test_soft_sphere_two_droplets_match_the_formula(a, delta):
+    """U = (ε/a)(1 − r/σ_ij)^a, f = −dU/dr = (ε/σ_ij)(1 − r/σ_ij)^(a−1), k = d²U/dr² =
+    (a − 1)(ε/σ_ij²)(1 − r/σ_ij)^(a−2) for r < σ_ij = R_i + R_j (ε = 1), else 0; the engines'
+    α is a − 1."""
+    R1, R2 = 1.2, 0.8
+    sig = R1 + R2
+    r = sig - delta
+    s, radii, pairs = two_droplets(r, R1, R2)
+    res = forces_and_virial(s, BOX, radii, a - 1.0, pairs, law_name=SOFT)
+    x = max(1.0 - r / sig, 0.0)
+    u = x**a / a
+    f = x ** (a - 1.0) / sig
+    k = (a - 1.0) * x ** (a - 2.0) / sig**2 if delta > 0 else 0.0
+    np.testing.assert_allclose(res.force[0], [-f, 0, 0], atol=1e-14)
+    np.testing.assert_allclose(res.force[1], [f, 0, 0], atol=1e-14)
+    np.testing.assert_allclose(res.energy, u, atol=1e-16)
+    np.testing.assert_allclose(energy(s, BOX, radii, a - 1.0, pairs, SOFT), u, atol=1e-16)
+    # the virial of one pair along x: W_xx = f r
+    np.testing.assert_allclose(res.virial, [f * r, 0, 0], atol=1e-14)
+    from jamjax.physics.pairs import pair_stiffness
+
+    np.testing.assert_allclose(pair_stiffness(delta, sig, a - 1.0, SOFT), k, rtol=1e-12, atol=1e-16)
+    if delta > 0:   # and against autodiff: k = −df/dr = d²U/dr²
+        d2u = jax.grad(jax.grad(lambda rr: pair_energy(sig - rr, sig, a - 1.0, SOFT)))(r)
+        np.testing.assert_allclose(d2u, k, rtol=1e-10)
+    # in physical units: ε in joules, the force in ε/⟨R⟩, the pressure in ε/⟨R⟩³
+    units = jamjax.Units.from_energy(2.0, 1e-15)
+    assert units.energy_J == pytest.approx(1e-15, rel=1e-14)
+    assert units.pressure_Pa == pytest.approx(1e-15 / (2e-6) ** 3, rel=1e-12)
+
+
+@pytest.mark.parametrize("a", [2.0, 2.5])
+def test_soft_sphere_force_virial_and_exponent_gradient_by_autodiff(key, a):
+    """The soft sphere on a dense random state: F = −∇U, P_virial = −dU/dV, and dU/da finite
+    and right (check_grads) — the exponent is differentiable like α."""
+    s, box, radii, pairs = random_overlapping(key)
+    alpha = a - 1.0
+    res = forces_and_virial(s, box, radii, alpha, pairs, law_name=SOFT)
+    assert int(res.n_contacts) > 5
+    grad_s = jax.grad(energy)(s, box, radii, alpha, pairs, SOFT)
+    np.testing.assert_allclose(res.force, -grad_s / box, rtol=1e-10, atol=1e-12)
+    L0 = box[0]
+    P_autodiff = -jax.grad(lambda V: energy(s, jnp.full(3, V ** (1 / 3)), radii, alpha, pairs,
+                                            SOFT))(L0**3)
+    np.testing.assert_allclose(jnp.sum(res.virial) / (3 * L0**3), P_autodiff, rtol=1e-11)
+    check_grads(lambda q: energy(s, box, radii, q, pairs, SOFT), (alpha,), order=2,
+                modes=["fwd", "rev"], eps=1e-6)
+
+
+def test_soft_sphere_packing_from_positions_and_its_keywords():
+    """``packing_from_positions(..., law="soft_sphere", exponent, epsilon)``: energy and forces
+    scale with ε, the stress tensor is positive (compressive) and equals Σ r f / V; bad
+    keywords are refused in one line."""
+    pos = np.array([[5.0, 5.0, 5.0], [6.8, 5.0, 5.0], [5.0, 6.9, 5.0]])
+    radii = np.array([1.0, 1.0, 1.0])
+    p1 = jamjax.packing_from_positions(pos, radii, 20.0, law="soft_sphere", exponent=2.5)
+    p3 = jamjax.packing_from_positions(pos, radii, 20.0, law="soft_sphere", exponent=2.5,
+                                       epsilon=3.0)
+    assert p1.law == SOFT and p1.alpha == 1.5 and p1.exponent == 2.5 and p1.contacts.n == 2
+    expected = (0.2 / 2) ** 2.5 / 2.5 + (0.1 / 2) ** 2.5 / 2.5
+    assert p1.energy == pytest.approx(expected, rel=1e-12)
+    assert p3.energy == pytest.approx(3 * expected, rel=1e-12)
+    np.testing.assert_allclose(p3.contacts.force, 3 * p1.contacts.force, rtol=1e-14)
+    stress = jamjax.observables.stress_tensor(p3)
+    assert stress[0, 0] == pytest.approx(3 * (0.2 / 2) ** 1.5 / 2 * 1.8 / 20**3, rel=1e-12)
+    assert stress[1, 1] > 0 and abs(stress[0, 1]) < 1e-15
+    for kw, word in (({"law": "hertz"}, "law"), ({"alpha": 1.5, "law": SOFT}, "alpha"),
+                     ({"exponent": 1.0, "law": SOFT}, "exponent"), ({"exponent": 2.0}, "exponent"),
+                     ({"epsilon": 2.0}, "epsilon")):
+        with pytest.raises(ValueError, match=word):
+            jamjax.packing_from_positions(pos, radii, 20.0, **kw)

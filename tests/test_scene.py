@@ -86,6 +86,17 @@ BAD_UPDATES = [
     (BI, {"material.alpha": -1}, ["material.alpha", "-1", "(0, 10)"]),
     (BI, {"material.alpha": math.nan}, ["material.alpha", "nan", "finite"]),
     (BI, {"material.alpha": "one"}, ["material.alpha", "'one'", "number"]),
+    (BI, {"material.law": "hertz"}, ["material.law", "'hertz'", "'princen'", "'soft_sphere'"]),
+    (BI, {"material.exponent": 2.5}, ["material.exponent", "2.5", "soft_sphere"]),
+    (BI, {"material.energy_J": 1e-15}, ["material.energy_J", "soft_sphere"]),
+    (BI, {"material.law": "soft_sphere", "material.exponent": 1.0},
+     ["material.exponent", "1.0", "(1, 11)", "harmonic"]),
+    (BI, {"material.law": "soft_sphere", "material.alpha": 1.5},
+     ["material.alpha", "1.5", "material.exponent"]),
+    (BI, {"material.law": "soft_sphere", "material.energy_J": -1.0},
+     ["material.energy_J", "-1.0", "(0, inf)"]),
+    (BI, {"material.law": "soft_sphere", "state.body_force_g": 1.0},
+     ["material.law", "column", "Princen"]),
     (BI, {"material.interfacial_tension_N_per_m": -9.8e-3},
      ["material.interfacial_tension_N_per_m", "-0.0098", "(0, inf)"]),
     (BI, {"run.dimension": 4}, ["run.dimension", "4", "[2, 3]"]),
@@ -532,3 +543,23 @@ def test_any_override_gives_a_scene_or_a_one_line_scene_error(overrides):
         assert_one_line_error(err)
     else:
         assert Scene.from_dict(scene.to_dict(), name=scene.name) == scene
+
+
+def test_soft_sphere_keys_units_and_switching_back(tmp_path):
+    """material.law = "soft_sphere": exponent defaults to 2 (α = a − 1 for the engines), ε
+    (energy_J) sets the reduced units (pressure unit ε/⟨R⟩³); switching the law back to
+    Princen drops the soft sphere's keys; the scene round-trips through TOML."""
+    s = jamjax.Scene.preset("bidisperse").updated({"material.law": "soft_sphere"})
+    assert s.material.exponent == 2.0 and s.material.force_exponent == 1.0
+    assert s.material.units(1.0) == jamjax.Units(1.0, 9.8e-3)       # default ε = σ⟨R⟩²
+    h = s.updated({"material.exponent": 2.5, "material.energy_J": 2e-15})
+    assert h.material.force_exponent == 1.5
+    u = h.material.units(2.0)
+    assert u.energy_J == pytest.approx(2e-15) and u.pressure_Pa == pytest.approx(2e-15 / 8e-18)
+    path = tmp_path / "soft.toml"
+    path.write_text(h.to_toml())
+    again = jamjax.Scene.from_toml(path)
+    assert again.material == h.material
+    back = h.updated({"material.law": "princen"})
+    assert back.material.exponent is None and back.material.energy_J is None
+    assert back.material.force_exponent == 1.0

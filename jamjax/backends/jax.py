@@ -84,7 +84,7 @@ def force_fn(problem: Problem, params: Params, box_ref, idx, unit_alpha=None):
     """Generalised forces and Aux at FIRE coordinates x (``minimize.problem``)."""
     def force(x):
         s, box = coordinates(problem, x, box_ref)
-        res = forces_and_virial(s, box, params.radii, params.alpha, idx, unit_alpha)
+        res = forces_and_virial(s, box, params.radii, params.alpha, idx, unit_alpha, problem.law)
         if problem.column is not None:
             f_ext, u_ext, f_wall, n_wall = column_forces(s, box, params.radii, params.alpha,
                                                          problem.column, unit_alpha)

@@ -28,6 +28,8 @@ __all__ = ["pair_forces", "column_terms", "fire_run", "refresh", "prune", "max_d
 _jit = numba.njit(inline="always", cache=True, error_model="numpy")
 _overlap_force = _jit(law.overlap_force)
 _princen_force = _jit(law.princen_force)
+_soft_sphere_force = _jit(law.soft_sphere_force)
+_harmonic_force = _jit(law.harmonic_force)
 _overlap_energy = _jit(law.overlap_energy)
 _wall_overlaps = _jit(law.wall_overlaps)
 _wall_energy = _jit(law.wall_energy)
@@ -43,7 +45,7 @@ _list_margin = _jit(_lists.list_margin)
 (P_PRESSURE, P_ALPHA, P_TOL, P_DT_MAX, P_FORCE_TOL, P_PRESSURE_TOL, P_SKIN, P_CONTACT_MAX,
  P_BOX_MASS, P_MAX_STEP, P_MAX_BOX_STEP, P_F_INC, P_F_DEC, P_A_START, P_F_A, P_DT_MIN_FRACTION,
  P_UNJAMMED, P_HEIGHT, P_BOND, N_FLOAT) = range(20)
-I_MAX_STEPS, I_BUDGET, I_UNIT, I_DENSE, I_N_DELAY, I_N_BOX, I_COLUMN, N_INT = range(8)
+I_MAX_STEPS, I_BUDGET, I_UNIT, I_DENSE, I_N_DELAY, I_N_BOX, I_COLUMN, I_LAW, N_INT = range(9)
 # fs (float state): dt, a, then the Aux of the last force evaluation and FIRE's F·v, v·v, F·F
 F_DT, F_A, F_PRESSURE, F_MEAN, F_MAX, F_ENERGY, F_NC, F_FV, F_VV, F_FF, N_FS = range(11)
 # st (int state): n_pos, step, status, steps taken in the last call, list complete
@@ -59,12 +61,13 @@ def _empty_slot(i, j, n):
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
-def pair_forces(s, box, radii, alpha, unit, pairs, force, stats, dims):
+def pair_forces(s, box, radii, alpha, unit, soft, pairs, force, stats, dims):
     """Contact forces of the listed pairs (``physics.pairs.forces_and_virial``): ``force``
     (N, d) is overwritten; ``stats`` = (W_00 … W_dd, U, Σ f, contacts). ``radii`` is a 0-d
     array (equal droplets) or (N,), and ``dims`` a tuple of d entries: their types make the
     two cases and the dimension compile-time constants, which the pair loop needs to run at
-    full speed (12 % at N = 2000). ``unit``: α = 1, Princen's law without the power. Empty slots
+    full speed (12 % at N = 2000). ``unit``: α = 1, the law without the power; ``soft``: the
+    soft-sphere law (length scale σ_ij) instead of Princen's (R̃). Empty slots
     (an index ≥ N), self pairs and non-touching pairs are skipped; two droplets at the same
     point are pushed apart along +x."""
     n = s.shape[0]
@@ -102,7 +105,10 @@ def pair_forces(s, box, radii, alpha, unit, pairs, force, stats, dims):
             continue
         r = math.sqrt(r2)
         delta = contact - r
-        f = _princen_force(delta) if unit else _overlap_force(delta, rt, alpha)
+        if soft:
+            f = _harmonic_force(delta, contact) if unit else _soft_sphere_force(delta, contact, alpha)
+        else:
+            f = _princen_force(delta) if unit else _overlap_force(delta, rt, alpha)
         if not f > 0.0:
             continue
         nc += 1
@@ -191,7 +197,8 @@ def _force_pass(v, fpos, bdof, fs, s, raw, stats, box, box_ref, radii, prm, iprm
     n = s.shape[0]
     dim = len(dims)
     n_box = iprm[I_N_BOX]
-    pair_forces(s, box, radii, prm[P_ALPHA], iprm[I_UNIT] != 0, pairs, raw, stats, dims)
+    pair_forces(s, box, radii, prm[P_ALPHA], iprm[I_UNIT] != 0, iprm[I_LAW] != 0, pairs, raw,
+                stats, dims)
     if iprm[I_COLUMN] != 0:
         column_terms(s, box, radii, prm[P_ALPHA], iprm[I_UNIT] != 0, prm[P_HEIGHT], prm[P_BOND],
                      raw, stats, dims)

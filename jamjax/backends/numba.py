@@ -23,6 +23,7 @@ import numpy as np
 from ..minimize.problem import UNJAMMED_FORCE, Params, Problem, Status, residuals
 from ..neighbors.cells import morton_order, periodic_pairs
 from ..neighbors.lists import bucket, list_margin
+from ..physics.law import law_code
 from ..physics.pairs import ForceResult
 from . import kernels as K
 from .base import Report
@@ -101,6 +102,7 @@ class NumbaEngine:
         iprm[K.I_N_DELAY] = cfg.n_delay
         iprm[K.I_N_BOX] = pb.n_box
         iprm[K.I_COLUMN] = col is not None
+        iprm[K.I_LAW] = law_code(pb.law)
         return prm, iprm
 
     def _at_rest(self, rep: _Replica, params: Params, b: int) -> None:
@@ -243,7 +245,7 @@ class NumbaEngine:
         return np.stack(out), np.stack([r.scratch[3].copy() for r in state])
 
 
-def forces_and_virial(s, box, radii, alpha, pairs, column=None) -> ForceResult:
+def forces_and_virial(s, box, radii, alpha, pairs, column=None, law_name="princen") -> ForceResult:
     """``jamjax.physics.forces_and_virial`` (plus ``column_forces`` for a column) by the
     numba kernels, on NumPy arrays: what the engine's force pass computes."""
     s = np.ascontiguousarray(s, np.float64)
@@ -253,8 +255,8 @@ def forces_and_virial(s, box, radii, alpha, pairs, column=None) -> ForceResult:
     force, stats = np.zeros((n, d)), np.zeros(d + 3)
     unit = float(alpha) == 1.0
     dims = (0,) * d
-    K.pair_forces(s, box, radii, float(alpha), unit, np.ascontiguousarray(pairs, np.int32),
-                  force, stats, dims)
+    K.pair_forces(s, box, radii, float(alpha), unit, law_code(law_name) != 0,
+                  np.ascontiguousarray(pairs, np.int32), force, stats, dims)
     if column is not None:
         K.column_terms(s, box, radii, float(alpha), unit, float(column.height),
                        float(column.bond), force, stats, dims)

@@ -39,7 +39,7 @@ RIDGE = 1e-10           # Tikhonov shift, relative to the mean contact stiffness
 
 @functools.partial(jax.tree_util.register_dataclass,
                    data_fields=["y", "alpha", "pressure", "box0", "mass", "radii", "pairs", "mask"],
-                   meta_fields=["n", "dim", "n_box"])
+                   meta_fields=["n", "dim", "n_box", "law"])
 @dataclasses.dataclass(frozen=True)
 class Stationary:
     """A packing's minimum as a differentiable function of α (reduced units).
@@ -58,6 +58,7 @@ class Stationary:
     n: int
     dim: int
     n_box: int
+    law: str = "princen"
 
     def replace(self, **kw) -> "Stationary":
         return dataclasses.replace(self, **kw)
@@ -70,7 +71,7 @@ class Stationary:
 
     def enthalpy(self, y, alpha):
         s, box = self.unpack(y)
-        H = energy(s, box, self.radii, alpha, self.pairs)
+        H = energy(s, box, self.radii, alpha, self.pairs, self.law)
         if self.n_box:
             H = H + self.pressure * jnp.prod(box)
         return H
@@ -79,6 +80,9 @@ class Stationary:
 @x64
 def stationary_point(p: Packing, *, box_mass: float = 0.05) -> Stationary:
     """Describe packing ``p``'s minimum for implicit differentiation."""
+    if p.epsilon != 1.0:
+        raise ValueError("stationary_point: a soft-sphere packing with epsilon != 1; make it "
+                         "with epsilon = 1 (ε the energy unit)")
     n, d = p.n, p.dim
     box0 = jnp.asarray(p.box)
     y = jnp.asarray((p.positions / p.box * p.box).reshape(-1))
@@ -95,7 +99,7 @@ def stationary_point(p: Packing, *, box_mass: float = 0.05) -> Stationary:
     return Stationary(y, jnp.asarray(float(p.alpha)),
                       jnp.asarray(p.pressure_target if fixed_pressure else 0.0), box0,
                       jnp.asarray(mass), jnp.asarray(p.radii), pairs, jnp.asarray(mask), n, d,
-                      1 if fixed_pressure else 0)
+                      1 if fixed_pressure else 0, p.law)
 
 
 def _project(st: Stationary, v):
@@ -131,7 +135,7 @@ def _solve(st: Stationary, rhs, tol=1e-10):
     s, box = st.unpack(y)
     g = pair_geometry(s, box, st.radii, st.pairs)
     touching = g.delta > 0
-    f = pair_force(g.delta, g.rt, alpha)
+    f = pair_force(g.delta, g.scale(st.law), alpha, law_name=st.law)
     k = jnp.where(touching, alpha * f / jnp.where(touching, g.delta, 1.0), 0.0)
     ridge = RIDGE * jnp.maximum(jnp.sum(k) / jnp.maximum(jnp.sum(touching), 1), 1e-300)
 

@@ -148,7 +148,8 @@ def atomic_directory(path: str | Path, *, force: bool = False,
 def write_contacts(p: Packing, path: str | Path) -> None:
     """contacts.npz: per contact i, j, force (N), area (µm²), branch (µm, from i to j),
     overlap, distance and reduced_radius (µm), force_bearing; per droplet positions, radii (µm),
-    rattler; and box (µm), sigma (N/m), alpha, pressure_Pa."""
+    rattler; and box (µm), sigma (N/m; a soft sphere's ε/⟨R⟩²), alpha (f ∝ δ^α), law,
+    pressure_Pa."""
     u = p.units
     c = p.contacts
     ell = u.length_um
@@ -159,6 +160,7 @@ def write_contacts(p: Packing, path: str | Path) -> None:
             reduced_radius=c.reduced_radius * ell, force_bearing=obs.force_bearing(p),
             positions=p.positions * ell, radii=p.radii * ell, rattler=obs.rattlers(p),
             box=p.box * ell, sigma=np.float64(u.sigma_N_per_m), alpha=np.float64(p.alpha),
+            law=np.array(p.law),
             pressure_Pa=np.float64(_pressure_reduced(p) * u.pressure_Pa),
             units=np.array("force N, area um^2, lengths um"), **_wall_arrays(p))
 

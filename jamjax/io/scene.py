@@ -23,6 +23,9 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from ..physics.law import LAWS
+from ..physics.units import Units
+
 __all__ = [
     "SceneError",
     "Particles",
@@ -222,15 +225,39 @@ class Material:
     ``damped_md`` protocol (Stokes drag 6πηR, mass ρ 4/3 π R³); the density difference Δρ
     between the two phases (kg/m³) only a column (``state.body_force_g``: buoyant weight
     Δρ V g). Its default, 160 kg/m³, is silicone oil (0.97 g/cm³) in a refractive-index-matched
-    water–glycerol phase (~1.13 g/cm³), an assumption for the paper's emulsion."""
+    water–glycerol phase (~1.13 g/cm³), an assumption for the paper's emulsion.
+
+    ``law = "soft_sphere"`` replaces Princen's law by U = (ε/a)(1 − r/σ_ij)^a for
+    r < σ_ij = R_i + R_j (O'Hern et al. 2003): ``exponent`` is a (> 1; default 2, harmonic;
+    2.5 Hertz) and ``energy_J`` is ε (default σ⟨R⟩², the Princen scene's energy unit). Its force
+    exponent is α = a − 1 (``force_exponent``); ``alpha`` is Princen's and stays 1."""
 
     interfacial_tension_N_per_m: float = 9.8e-3
     alpha: float = 1.0
     viscosity_Pa_s: float = 1.0e-3
     density_kg_per_m3: float = 1.0e3
     density_difference_kg_per_m3: float = 160.0
+    law: str = "princen"
+    exponent: float | None = None
+    energy_J: float | None = None
 
     def __post_init__(self):
+        _choice("material.law", self.law, LAWS)
+        if self.law == "princen":
+            for key in ("exponent", "energy_J"):
+                if getattr(self, key) is not None:
+                    raise SceneError(f"material.{key} = {getattr(self, key)!r}: only used by "
+                                     "material.law = 'soft_sphere'; remove it or set the law")
+        else:
+            if _is_number(self.alpha) and float(self.alpha) != 1.0:
+                raise SceneError(f"material.alpha = {self.alpha!r}: Princen's exponent; the "
+                                 "soft_sphere law's is material.exponent (a in (1 − r/σ)^a)")
+            object.__setattr__(self, "exponent", _number(
+                "material.exponent", 2.0 if self.exponent is None else self.exponent, lo=1,
+                hi=11, what=" (a in U = (ε/a)(1 − r/σ_ij)^a; 2 harmonic, 2.5 Hertz)"))
+            if self.energy_J is not None:
+                object.__setattr__(self, "energy_J", _number(
+                    "material.energy_J", self.energy_J, lo=0, what=" (ε of the soft-sphere law, J, > 0)"))
         object.__setattr__(self, "interfacial_tension_N_per_m", _number(
             "material.interfacial_tension_N_per_m", self.interfacial_tension_N_per_m, lo=0,
             what=" (N/m, > 0)"))
@@ -243,6 +270,24 @@ class Material:
         object.__setattr__(self, "density_difference_kg_per_m3", _number(
             "material.density_difference_kg_per_m3", self.density_difference_kg_per_m3, lo=0,
             what=" (|ρ_continuous − ρ_droplet|, kg/m³, > 0)"))
+
+    @property
+    def force_exponent(self) -> float:
+        """α of f ∝ δ^α: ``alpha`` (Princen) or ``exponent`` − 1 (soft sphere)."""
+        return self.alpha if self.law == "princen" else self.exponent - 1.0
+
+    def law_keywords(self) -> dict:
+        """The law's keywords of ``jamjax.packing_from_positions``."""
+        if self.law == "princen":
+            return {"alpha": self.alpha}
+        return {"law": self.law, "exponent": self.exponent}
+
+    def units(self, mean_um: float) -> Units:
+        """The reduced units of a packing of number-mean radius ``mean_um``: force σ⟨R⟩ (Princen),
+        or energy ε for the soft sphere (``Units.from_energy``)."""
+        if self.law == "soft_sphere" and self.energy_J is not None:
+            return Units.from_energy(mean_um, self.energy_J)
+        return Units(mean_um, self.interfacial_tension_N_per_m)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -386,6 +431,9 @@ class Scene:
         if self.state.column and self.run.protocol != "fire":
             raise SceneError(f"run.protocol = {self.run.protocol!r}: a column "
                              "(state.body_force_g) is settled with 'fire' only")
+        if self.state.column and self.material.law != "princen":
+            raise SceneError(f"material.law = {self.material.law!r}: a column's walls follow "
+                             "Princen's law; the soft_sphere law is for periodic boxes")
         if self.output.slab_pressure_Pa is not None and not self.state.column:
             raise SceneError(f"output.slab_pressure_Pa = {self.output.slab_pressure_Pa!r}: only used "
                              "by a column (state.body_force_g); remove it")
@@ -549,6 +597,10 @@ def apply_overrides(data: Mapping[str, Mapping[str, Any]], overrides: Mapping[st
             for other in drop:
                 if other not in pairs:
                     out.get(other[0], {}).pop(other[1], None)
+        if (section, key) == ("material", "law") and value == "princen":
+            for k in ("exponent", "energy_J"):      # the soft sphere's own keys go with it
+                if ("material", k) not in pairs:
+                    out.get("material", {}).pop(k, None)
         if (section, key) == ("particles", "distribution") and isinstance(value, str) \
                 and value in _DISTRIBUTION_KEYS:
             for k in _ALL_DISTRIBUTION_KEYS:

@@ -62,11 +62,12 @@ def summary(p: Packing) -> dict[str, Any]:
         "steps": p.steps,
         "wall_s": p.wall_s,
         "alpha": p.alpha,
+        "law": p.law,
         "n_particles": p.n,
         "dimension": p.dim,
         "seed": p.seed,
         "mean_radius_um": u.length_um,
-        "interfacial_tension_N_per_m": u.sigma_N_per_m,
+        "interfacial_tension_N_per_m": u.sigma_N_per_m if p.law == "princen" else None,
         "box_um": p.box * u.length_um,
         "protocol": p.protocol,
         "backend": p.backend,
@@ -77,6 +78,9 @@ def summary(p: Packing) -> dict[str, Any]:
         "versions": _versions(),
         "machine": f"{platform.machine()}, {os.cpu_count()} CPUs, {platform.system()}",
     }
+    if p.law == "soft_sphere":
+        out["exponent"] = p.exponent                      # a of U = (ε/a)(1 − r/σ_ij)^a
+        out["epsilon_J"] = p.epsilon * u.energy_J         # ε
     if p.column is not None:
         _column_entries(p, out)
     return to_json(out)

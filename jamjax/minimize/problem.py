@@ -26,6 +26,7 @@ from enum import IntEnum
 from typing import Any, NamedTuple
 
 from ..neighbors.lists import ListSpec
+from ..physics.law import LAWS
 from ..physics.walls import ColumnTerms
 from .fire import FireConfig
 
@@ -80,6 +81,7 @@ class Problem:
       drag: damped_md's reduced drag of a droplet of radius ⟨R⟩ (mass 1).
       fire: FIRE's constants.
       box_mass: c in M = √(c V_ref).
+      law: the contact law, ``"princen"`` or ``"soft_sphere"`` (``physics.law``).
     """
 
     n: int
@@ -91,8 +93,14 @@ class Problem:
     drag: float = 0.0
     fire: FireConfig = FireConfig()
     box_mass: float = 0.35
+    law: str = "princen"
 
     def __post_init__(self):
+        if self.law not in LAWS:
+            raise ValueError(f"law = {self.law!r}: one of {', '.join(LAWS)}")
+        if self.law != "princen" and self.column is not None:
+            raise ValueError("a column's walls follow Princen's law; law = 'soft_sphere' is for "
+                             "periodic boxes")
         if self.box_dof not in BOX_DOFS:
             raise ValueError(f"box_dof = {self.box_dof!r}: one of {', '.join(BOX_DOFS)}")
         if self.integrator not in INTEGRATORS:

@@ -14,6 +14,12 @@ the generalised Princen law (Princen at α = 1; Morse–Witten, Lacasse et al. f
 
 so that at α = 1, f = π σ δ and U = π σ δ² / 2: a harmonic spring of stiffness πσ.
 
+The soft-sphere law of the jamming literature (O'Hern, Silbert, Liu & Nagel, PRE 68, 011306,
+2003) is U = (ε/a)(1 − r/σ_ij)^a for r < σ_ij = R_i + R_j (a = 2 harmonic, 5/2 Hertz). Its
+force is f = (ε/σ_ij)(δ/σ_ij)^α with α = a − 1, so that U = f δ / (α + 1) as for Princen's
+law: both laws are f ∝ δ^α, and the engines carry α for either. A soft-sphere scene takes ε as
+its energy unit (reduced ε = 1; ``jamjax.Units.from_energy``), so f = (δ/σ_ij)^α / σ_ij.
+
 A flat wall touches a droplet as its mirror image would (R̃ = R, overlap δ = 2 (R − h) for a
 centre at distance h), with half the mirror pair's energy. A column's droplets carry a
 buoyant weight w = Bo · v (Bo = Δρ g ⟨R⟩²/σ, v the droplet's volume), potential energy w z.
@@ -28,11 +34,19 @@ import math
 
 __all__ = [
     "PI",
+    "LAWS",
+    "law_code",
     "reduced_radius",
     "contact_area",
     "overlap_force",
     "princen_force",
+    "soft_sphere_force",
+    "harmonic_force",
     "overlap_energy",
+    "overlap_stiffness",
+    "princen_overlap",
+    "soft_sphere_overlap",
+    "typical_overlap",
     "sphere_volume",
     "wall_overlaps",
     "wall_energy",
@@ -42,6 +56,12 @@ __all__ = [
 ]
 
 PI = math.pi
+LAWS = ("princen", "soft_sphere")
+
+
+def law_code(law):
+    """The integer the numba kernels use for a contact law's name (0 Princen, 1 soft sphere)."""
+    return LAWS.index(law)
 
 
 def reduced_radius(Ri, Rj):
@@ -62,6 +82,33 @@ def overlap_force(delta, rt, alpha):
 def princen_force(delta):
     """Princen's law, α = 1: f = π δ (σ⟨R⟩); equal to ``overlap_force(δ, R̃, 1)``."""
     return PI * delta
+
+
+def soft_sphere_force(delta, contact, alpha):
+    """Soft-sphere force f = (δ/σ_ij)^α / σ_ij of an overlap δ > 0 between droplets whose
+    contact distance is σ_ij = R_i + R_j (ε/⟨R⟩; α = a − 1)."""
+    return (delta / contact) ** alpha / contact
+
+
+def harmonic_force(delta, contact):
+    """The harmonic soft sphere, a = 2: f = δ / σ_ij²; equal to ``soft_sphere_force(δ, σ_ij, 1)``."""
+    return delta / (contact * contact)
+
+
+def princen_overlap(force, rt, alpha):
+    """The overlap δ = R̃ (f/R̃)^(1/α) / π that carries the force f under Princen's law."""
+    return rt * (force / rt) ** (1.0 / alpha) / PI
+
+
+def soft_sphere_overlap(force, contact, alpha):
+    """The overlap δ = σ_ij (f σ_ij)^(1/α) that carries the force f under the soft-sphere law."""
+    return contact * (force * contact) ** (1.0 / alpha)
+
+
+def overlap_stiffness(force, delta, alpha):
+    """Contact stiffness k = df/dδ = d²U/dr² = α f / δ of an overlap δ > 0 carrying the force f
+    (either law: f ∝ δ^α)."""
+    return alpha * force / delta
 
 
 def overlap_energy(force, delta, alpha):
@@ -101,3 +148,11 @@ def box_force(virial, n_axes, pressure, volume):
 def virial_pressure(virial_trace, dim, volume):
     """P = Σ_a W_aa / (d V) = −∂U/∂V (σ/⟨R⟩)."""
     return virial_trace / (dim * volume)
+
+
+def typical_overlap(force, alpha, law="princen"):
+    """The overlap that carries the force f between two droplets of radius ⟨R⟩ = 1 under the
+    named law (R̃ = 1, σ_ij = 2): for time steps and precision floors, not per pair."""
+    if law == "soft_sphere":
+        return soft_sphere_overlap(force, 2.0, alpha)
+    return princen_overlap(force, 1.0, alpha)

@@ -2,7 +2,9 @@
 
 Positions are fractional, s ∈ [0, 1)^d, and the box is given by its side lengths L (shape (d,)):
 r_ij = (s_i − s_j − round(s_i − s_j)) · L. Pairs are index arrays ``(2, M)``; an index equal to
-N marks an empty slot of a padded list. The law itself is ``jamjax.physics.law``.
+N marks an empty slot of a padded list. The law itself is ``jamjax.physics.law``; ``law`` (a
+static Python string, one of ``law.LAWS``) picks Princen's (length scale R̃) or the soft
+sphere's (length scale σ_ij = R_i + R_j), both f ∝ δ^α.
 
 Every function here is finite, with finite gradients in positions, box and α, at δ = 0, for
 non-touching pairs, for empty slots and for two droplets at the same point: the law is
@@ -19,29 +21,58 @@ import jax.numpy as jnp
 
 from . import law
 
-__all__ = ["pair_force", "pair_energy", "pair_area", "PairGeometry", "pair_geometry", "energy",
-           "ForceResult", "forces_and_virial"]
+__all__ = ["pair_force", "pair_energy", "pair_stiffness", "pair_area", "PairGeometry",
+           "pair_geometry", "energy", "ForceResult", "forces_and_virial", "check_law"]
 
 
-def pair_force(delta, rt, alpha, unit_alpha=None):
-    """Contact force f(δ) (``law.overlap_force``) for δ > 0, else 0 (σ⟨R⟩).
+def check_law(law_name):
+    """Refuse an unknown contact law in one line naming the choices."""
+    if law_name not in law.LAWS:
+        raise ValueError(f"law = {law_name!r}: one of {', '.join(law.LAWS)}")
+    return law_name
+
+
+def _force(delta, scale, alpha, law_name):
+    if law_name == "soft_sphere":
+        return law.soft_sphere_force(delta, scale, alpha)
+    return law.overlap_force(delta, scale, alpha)
+
+
+def _unit_force(delta, scale, law_name):
+    if law_name == "soft_sphere":
+        return law.harmonic_force(delta, scale)
+    return law.princen_force(delta)
+
+
+def pair_force(delta, scale, alpha, unit_alpha=None, law_name="princen"):
+    """Contact force f(δ) for δ > 0, else 0: ``law.overlap_force`` (Princen, σ⟨R⟩; ``scale``
+    = R̃) or ``law.soft_sphere_force`` (ε/⟨R⟩; ``scale`` = σ_ij), ``PairGeometry.scale``.
 
     ``unit_alpha``: None, or a traced bool that is not batched; when true (α = 1 for the whole
-    batch: Princen) the power is skipped at run time (``lax.cond``), ~a third of a step's cost
-    with a traced α on CPU."""
+    batch: Princen, or the harmonic soft sphere) the power is skipped at run time
+    (``lax.cond``), ~a third of a step's cost with a traced α on CPU."""
     touching = delta > 0
     safe = jnp.where(touching, delta, 1.0)
     if unit_alpha is None:
-        f = law.overlap_force(safe, rt, alpha)
+        f = _force(safe, scale, alpha, law_name)
     else:
-        f = jax.lax.cond(unit_alpha, law.princen_force,
-                         lambda d: law.overlap_force(d, rt, alpha), safe)
+        f = jax.lax.cond(unit_alpha, lambda d: _unit_force(d, scale, law_name),
+                         lambda d: _force(d, scale, alpha, law_name), safe)
     return jnp.where(touching, f, 0.0)
 
 
-def pair_energy(delta, rt, alpha):
-    """Contact energy U(δ) (``law.overlap_energy``) for δ > 0, else 0 (σ⟨R⟩²)."""
-    return law.overlap_energy(pair_force(delta, rt, alpha), jnp.maximum(delta, 0.0), alpha)
+def pair_energy(delta, scale, alpha, law_name="princen"):
+    """Contact energy U(δ) (``law.overlap_energy``) for δ > 0, else 0 (σ⟨R⟩², or ε)."""
+    return law.overlap_energy(pair_force(delta, scale, alpha, law_name=law_name),
+                              jnp.maximum(delta, 0.0), alpha)
+
+
+def pair_stiffness(delta, scale, alpha, law_name="princen"):
+    """Contact stiffness k = df/dδ (``law.overlap_stiffness``) for δ > 0, else 0."""
+    touching = delta > 0
+    safe = jnp.where(touching, delta, 1.0)
+    k = law.overlap_stiffness(_force(safe, scale, alpha, law_name), safe, alpha)
+    return jnp.where(touching, k, 0.0)
 
 
 def pair_area(delta, rt):
@@ -57,6 +88,11 @@ class PairGeometry(NamedTuple):
     delta: jax.Array   # (M,) overlap R_i + R_j − r
     rt: jax.Array      # (M,) or () reduced radius R̃
     valid: jax.Array   # (M,) bool
+    contact: jax.Array  # (M,) or () contact distance σ_ij = R_i + R_j
+
+    def scale(self, law_name="princen"):
+        """The law's length scale: R̃ (Princen) or σ_ij (soft sphere)."""
+        return self.contact if law_name == "soft_sphere" else self.rt
 
 
 def pair_geometry(s, box, radii, pairs) -> PairGeometry:
@@ -82,13 +118,14 @@ def pair_geometry(s, box, radii, pairs) -> PairGeometry:
         Ri, Rj = radii[i], radii[j]
         contact, rt = Ri + Rj, law.reduced_radius(Ri, Rj)
     delta = jnp.where(valid, contact - r, -1.0)
-    return PairGeometry(dr, r, delta, rt, valid)
+    return PairGeometry(dr, r, delta, rt, valid, contact)
 
 
-def energy(s, box, radii, alpha, pairs):
-    """Total contact energy U of the listed pairs (σ⟨R⟩²); differentiable in every argument."""
+def energy(s, box, radii, alpha, pairs, law_name="princen"):
+    """Total contact energy U of the listed pairs (σ⟨R⟩², or ε); differentiable in every
+    argument."""
     g = pair_geometry(s, box, radii, pairs)
-    return jnp.sum(pair_energy(g.delta, g.rt, alpha))
+    return jnp.sum(pair_energy(g.delta, g.scale(law_name), alpha, law_name))
 
 
 class ForceResult(NamedTuple):
@@ -101,16 +138,17 @@ class ForceResult(NamedTuple):
     n_contacts: jax.Array     # () number of pairs with f > 0
 
 
-def forces_and_virial(s, box, radii, alpha, pairs, unit_alpha=None) -> ForceResult:
+def forces_and_virial(s, box, radii, alpha, pairs, unit_alpha=None,
+                      law_name="princen") -> ForceResult:
     """Net forces, diagonal virial, energy and contact-force sum in one pass over the pairs.
-    ``unit_alpha``: see ``pair_force``.
+    ``unit_alpha``, ``law_name``: see ``pair_force``.
 
     The virial gives the pressure P = Σ_a W_aa / (d V) = −∂U/∂V and −∂U/∂ln L_a = W_aa.
     Two droplets at the same point repel along +x (the force is −∇U everywhere else).
     """
     n = s.shape[0]
     g = pair_geometry(s, box, radii, pairs)
-    f = pair_force(g.delta, g.rt, alpha, unit_alpha)
+    f = pair_force(g.delta, g.scale(law_name), alpha, unit_alpha, law_name)
     inv_r = jnp.where(g.r > 0, 1.0 / jnp.where(g.r > 0, g.r, 1.0), 0.0)
     # unit vector from j to i; for coincident centres (no direction) a fixed one, +x, so the
     # pair is pushed apart rather than stuck (the energy's gradient there is a subgradient)

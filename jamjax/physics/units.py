@@ -4,6 +4,9 @@ Internal length unit ℓ = ⟨R⟩ (number-mean droplet radius), force unit σ�
 pressure (stress) unit σ/ℓ. The reduced pressure is p̂ = Π ℓ / σ.
 
 Example: ⟨R⟩ = 1 µm, σ = 9.8e-3 N/m, Π = 1 Pa gives p̂ = 1.02e-4.
+
+A soft-sphere packing (energy scale ε instead of a tension) has the energy unit ε, force unit
+ε/ℓ and pressure unit ε/ℓ³ (``Units.from_energy``: ``sigma_N_per_m`` is then ε/ℓ²).
 """
 
 from __future__ import annotations
@@ -43,6 +46,11 @@ class Units:
     def pressure_Pa(self) -> float:
         """One reduced pressure unit σ/ℓ in pascals."""
         return self.sigma_N_per_m / self.length_m
+
+    @classmethod
+    def from_energy(cls, length_um: float, energy_J: float) -> "Units":
+        """Units whose energy unit is ``energy_J`` (the soft-sphere law's ε) at length ℓ."""
+        return cls(length_um, energy_J / (length_um * 1e-6) ** 2)
 
     def reduced_pressure(self, pressure_Pa: float) -> float:
         """p̂ = Π ℓ / σ."""

@@ -16,6 +16,7 @@ import numpy as np
 
 from ..backends.base import Engine
 from ..minimize.problem import Params, Status
+from ..physics import law
 from .progress import Progress
 
 __all__ = ["Schedule", "BatchResult", "minimise", "resolution_floor"]
@@ -48,16 +49,18 @@ class BatchResult(NamedTuple):
     backend: str = ""
 
 
-def resolution_floor(dtype, box_max, mean_force, alpha):
+def resolution_floor(dtype, box_max, mean_force, alpha, law_name="princen"):
     """The smallest force residual the precision can resolve.
 
     Positions are known to eps·L (L the box side), so an overlap δ — and with it a contact
     force — to a relative eps·L/δ; the net force on a droplet, a sum of such forces, cannot be
-    balanced better than ~2 eps L / δ of ⟨f⟩. With ⟨f⟩ = (π δ)^α (R̃ ≈ 1), δ = ⟨f⟩^(1/α)/π.
+    balanced better than ~2 eps L / δ of ⟨f⟩, δ = ``law.typical_overlap`` (Princen's
+    ⟨f⟩ = (π δ)^α with R̃ ≈ 1: δ = ⟨f⟩^(1/α)/π).
     Near jamming δ ∝ p̂ and the floor rises: ≈ 3e-8 at p̂ = 1e-7 in float64 for L ≈ 7.
     """
     eps = float(np.finfo(dtype).eps)
-    delta = np.maximum(np.asarray(mean_force, np.float64), 1e-300) ** (1.0 / alpha) / np.pi
+    delta = law.typical_overlap(np.maximum(np.asarray(mean_force, np.float64), 1e-300), alpha,
+                                law_name)
     return 2.0 * eps * np.asarray(box_max) / delta
 
 
@@ -106,7 +109,8 @@ def minimise(engine: Engine, schedules: Sequence[Schedule], s, box, radii, dtype
             residual = np.maximum(rep.res_f, rep.res_p)
             better = residual < 0.5 * best
             best[better], best_step[better] = residual[better], rep.steps[better]
-            floor = resolution_floor(dtype, np.max(rep.box, axis=1), rep.mean_force, alpha)
+            floor = resolution_floor(dtype, np.max(rep.box, axis=1), rep.mean_force, alpha,
+                                     engine.problem.law)
             stalled = ((rep.status == Status.RUNNING) & (rep.steps - best_step > STALL_STEPS)
                        & (best < STALL_FLOOR_FACTOR * floor))
             status = rep.status

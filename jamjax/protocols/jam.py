@@ -15,7 +15,6 @@ from ..contacts import packing_from_positions
 from ..io.scene import Scene, SceneError, load_scene
 from ..minimize.problem import Problem, Status
 from ..physics import law
-from ..physics.units import Units
 from ..results import Packing
 from . import schedule as sch
 from .driver import BatchResult, Schedule, minimise
@@ -53,8 +52,9 @@ def run_protocol(scene: Scene, problem: Problem, setups, schedules, s0, box0, ra
     r_min = float(min(np.min(st.radii) for st in setups))
     problem = dataclasses.replace(problem, integrator="damped_md",
                                   drag=sch.md_drag(scene, setups[0].units.length_um))
+    name = scene.material.law
     schedules = [sc._replace(dt_max=tuple(sch.md_dt(sc.alpha, p if scene.fixed_pressure else 1e-2,
-                                                    r_min) for p, _ in sc.stages))
+                                                    r_min, name) for p, _ in sc.stages))
                  for sc in schedules]
     s, box = np.asarray(s0, np.float64), np.asarray(box0, np.float64)
     used = np.zeros(len(schedules), np.int64)
@@ -64,7 +64,7 @@ def run_protocol(scene: Scene, problem: Problem, setups, schedules, s0, box0, ra
         volume = np.array([np.sum(law.sphere_volume(st.radii, problem.dim)) for st in setups])
         phi_now = volume / np.prod(box, axis=1)
         leg = [Schedule(((0.0, sch.STAGE_TOLERANCE),), sc.alpha, sch.MD_LEG_STEPS,
-                        (sch.md_dt(sc.alpha, 1e-2, r_min),)) for sc in schedules]
+                        (sch.md_dt(sc.alpha, 1e-2, r_min, name),)) for sc in schedules]
         for phi_to in sch.MD_CYCLE:
             before = int(used[0])
             for phi in np.linspace(phi_now, phi_to, sch.MD_LEG_INCREMENTS + 1)[1:]:
@@ -137,7 +137,7 @@ def relax(scene: Scene | str, positions_um, box_um, radii_um, *, backend: str | 
     if scene.fixed_pressure and scene.state.box == "isotropic" and np.ptp(box_um) > 0:
         raise SceneError("box: an isotropic box must be cubic; use state.box = 'orthorhombic'")
     mean_um = float(np.mean(radii_um))
-    units = Units(mean_um, scene.material.interfacial_tension_N_per_m)
+    units = scene.material.units(mean_um)
     radii = radii_um / mean_um
     st = Setup(units, radii, np.mod(positions / box_um, 1.0), box_um / mean_um, None)
     problem = problem_of(scene, st)
@@ -181,7 +181,8 @@ def to_packing(scene: Scene, st: Setup, r: BatchResult, b: int, wall: float,
     status = int(r.status[b])
     text = _status_text(status, int(r.steps[b]), float(r.res_f[b]), float(r.res_p[b]))
     packing = packing_from_positions(
-        r.s[b] * r.box[b], st.radii, r.box[b], alpha=scene.material.alpha, units=st.units,
+        r.s[b] * r.box[b], st.radii, r.box[b], units=st.units,
+        **scene.material.law_keywords(),
         pressure_target=p_hat if scene.fixed_pressure else None,
         volume_fraction_target=scene.state.volume_fraction, column=st.column,
         steps=int(r.steps[b]), converged=status == Status.CONVERGED, status=text, wall_s=wall,
@@ -191,7 +192,8 @@ def to_packing(scene: Scene, st: Setup, r: BatchResult, b: int, wall: float,
     if status != Status.CONVERGED:
         _warn(f"{scene.name}: {text}")
     c = packing.contacts
-    if c.n and float(np.mean(c.overlap / c.reduced_radius)) > PRINCEN_RANGE:
+    if (packing.law == "princen" and c.n
+            and float(np.mean(c.overlap / c.reduced_radius)) > PRINCEN_RANGE):
         _warn(f"{scene.name}: mean overlap δ/R̃ = {np.mean(c.overlap / c.reduced_radius):.2f} > "
               f"{PRINCEN_RANGE}: the small-deformation contact law A = π R̃ δ is used outside its "
               "range")

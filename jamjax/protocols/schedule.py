@@ -20,6 +20,7 @@ import math
 import numpy as np
 
 from ..io.scene import Scene
+from ..physics import law
 from .driver import Schedule
 
 __all__ = ["schedule_of", "dt_max", "md_drag", "md_dt", "CONTINUATION_START", "STAGE_FACTOR",
@@ -33,16 +34,17 @@ MD_LEG_INCREMENTS = 5         # affine box increments per leg
 MD_LEG_STEPS = 400            # damped steps after each increment
 
 
-def typical_stiffness(alpha: float, pressure: float) -> float:
+def typical_stiffness(alpha: float, pressure: float, law_name: str = "princen") -> float:
     """The contact stiffness k = df/dδ = α f/δ at the typical force ⟨f⟩ ≈ 3.3 p̂ of a packing at
-    p̂ (Z ≈ 6, φ ≈ 0.64): with f = (π δ)^α, k = α π ⟨f⟩^((α−1)/α)."""
+    p̂ (Z ≈ 6, φ ≈ 0.64), δ = ``law.typical_overlap``: Princen's f = (π δ)^α gives
+    k = α π ⟨f⟩^((α−1)/α); the harmonic soft sphere k = 1/4."""
     f = max(3.3 * pressure, 1e-12)
-    return alpha * math.pi * f ** ((alpha - 1.0) / alpha)
+    return alpha * f / law.typical_overlap(f, alpha, law_name)
 
 
-def dt_max(alpha: float, pressure: float) -> float:
+def dt_max(alpha: float, pressure: float, law_name: str = "princen") -> float:
     """FIRE's largest time step: 0.45/√k (``typical_stiffness``), capped at 1."""
-    return min(1.0, 0.45 / math.sqrt(typical_stiffness(alpha, pressure)))
+    return min(1.0, 0.45 / math.sqrt(typical_stiffness(alpha, pressure, law_name)))
 
 
 def schedule_of(scene: Scene, p_hat: float | None, *, continuation: bool = True) -> Schedule:
@@ -50,7 +52,7 @@ def schedule_of(scene: Scene, p_hat: float | None, *, continuation: bool = True)
     volume, or without ``continuation``, one stage at the scene's tolerance; a column, one
     fixed-volume stage with the time step of the stiffness half-way down."""
     tol = scene.run.tolerance
-    alpha = scene.material.alpha
+    alpha, name = scene.material.force_exponent, scene.material.law
     if scene.column:
         return Schedule(((0.0, tol),), alpha, scene.run.max_steps, (dt_max(alpha, p_hat),))
     if not scene.fixed_pressure:
@@ -61,7 +63,7 @@ def schedule_of(scene: Scene, p_hat: float | None, *, continuation: bool = True)
         k = math.ceil(math.log(CONTINUATION_START / p_hat) / math.log(STAGE_FACTOR) - 1e-9)
         ps = np.geomspace(CONTINUATION_START, p_hat, k + 1)
         stages = [(float(p), max(tol, STAGE_TOLERANCE)) for p in ps[:-1]] + [(p_hat, tol)]
-    dt = tuple(dt_max(alpha, p if scene.fixed_pressure else 1e-2) for p, _ in stages)
+    dt = tuple(dt_max(alpha, p if scene.fixed_pressure else 1e-2, name) for p, _ in stages)
     return Schedule(tuple(stages), alpha, scene.run.max_steps, dt)
 
 
@@ -75,7 +77,7 @@ def md_drag(scene: Scene, mean_radius_um: float) -> float:
     return 6.0 * math.pi * m.viscosity_Pa_s * r / math.sqrt(m0 * m.interfacial_tension_N_per_m)
 
 
-def md_dt(alpha: float, pressure: float, r_min: float) -> float:
+def md_dt(alpha: float, pressure: float, r_min: float, law_name: str = "princen") -> float:
     """Time step of damped_md: 0.15 √(m_min/k) (the lightest droplet has m = r_min³): a droplet
     with ~12 contacts has ω ≈ √(24 k/m), and symplectic Euler needs dt < 2/ω ≈ 0.4 √(m/k)."""
-    return 0.15 * math.sqrt(r_min**3 / typical_stiffness(alpha, pressure))
+    return 0.15 * math.sqrt(r_min**3 / typical_stiffness(alpha, pressure, law_name))

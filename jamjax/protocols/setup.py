@@ -131,7 +131,7 @@ def setup(scene: Scene, key=None) -> Setup:
     k_radii, s_random, seed = draw(scene, key)
     radii_um = sample_radii_um(scene.particles, k_radii)
     mean_um = float(np.mean(radii_um))
-    units = Units(mean_um, scene.material.interfacial_tension_N_per_m)
+    units = scene.material.units(mean_um)
     radii = radii_um / mean_um
     dim = scene.run.dimension
     if scene.column:
@@ -217,12 +217,13 @@ def _check_resolution(scene: Scene, st: Setup) -> None:
     p_hat = st.units.reduced_pressure(scene.state.pressure_Pa)
     dim = scene.run.dimension
     side = (np.sum(law.sphere_volume(st.radii, dim)) / 0.64) ** (1.0 / dim)
-    floor = float(resolution_floor(dtype_of(scene), side, 3.3 * p_hat, scene.material.alpha))
+    alpha, name = scene.material.force_exponent, scene.material.law
+    floor = float(resolution_floor(dtype_of(scene), side, 3.3 * p_hat, alpha, name))
     if scene.run.tolerance < floor / 3:
         raise SceneError(
             f"run.tolerance = {scene.run.tolerance:g}: below what {scene.run.precision} resolves "
             f"at p̂ = {p_hat:.2g} for {scene.particles.n} droplets (about {floor:.1g}: overlaps of "
-            f"~{(3.3 * p_hat) ** (1 / scene.material.alpha) / np.pi:.1g}⟨R⟩ in a box of "
+            f"~{law.typical_overlap(3.3 * p_hat, alpha, name):.1g}⟨R⟩ in a box of "
             f"{side:.0f}⟨R⟩); use run.tolerance >= {floor:.1g}")
 
 
@@ -243,7 +244,8 @@ def problem_of(scene: Scene, *setups: Setup) -> Problem:
             raise SceneError("state.body_force_g: a column is jammed one replica at a time "
                              "(jamjax.jam); ensembles and sweeps of columns are not supported")
         column = setups[0].column
-    return Problem(n, dim, box_dof, ListSpec(method, n, dim, contact_max), column=column)
+    return Problem(n, dim, box_dof, ListSpec(method, n, dim, contact_max), column=column,
+                   law=scene.material.law)
 
 
 def engine_of(scene: Scene, problem: Problem, backend: str | None = None, **options):
