@@ -9,13 +9,13 @@ Importing jamjax changes nothing in the process: jamjax's own computations run i
 inside ``jax.enable_x64(True)``, the caller's JAX code keeps its precision, and no XLA flag or
 environment variable is set or read. Layers, lowest first: ``physics`` (the contact law, once),
 ``neighbors``, ``minimize``, ``backends`` (the ``jax`` and ``numba`` engines), ``protocols``
-(jam, relax, ensemble), ``results`` and ``contacts``, the analysis (``observables``, ``column``,
-``microscope``, ``theory``, ``grad``, ``inference``: the last three imported when asked
-for), ``io`` (scenes, files, plots) and
+(jam, relax, ensemble), ``results`` and ``contacts``, the analysis (``observables``,
+``mechanics``, ``column``, ``microscope``, ``theory``, ``grad``, ``inference``: the last three
+imported when asked for), ``io`` (scenes, files, plots) and
 ``apps`` (the CLI).
 """
 
-from . import column, io, observables, physics
+from . import column, io, mechanics, observables, physics
 from .contacts import find_contacts, packing_from_positions
 from .io.scene import (PRESETS, Material, Output, Particles, Run, Scene, SceneError, State,
                        load_scene, parse_overrides)
@@ -54,6 +54,7 @@ __all__ = [
     "JamWarning",
     "sample_radii_um",
     "observables",
+    "mechanics",
     "column",
     "physics",
     "io",

@@ -250,3 +250,27 @@ def test_scene_values_reach_the_run(jammed):
     assert spec["state"] == {"pressure_Pa": 100.0, "box": "isotropic"}
     scene = jamjax.Scene.from_toml(jammed["out"] / "scene.toml")
     assert scene.to_dict() == spec
+
+
+def test_output_mechanics_adds_the_moduli_and_modes_png(tmp_path):
+    """`--set output.mechanics=true` on a 3D harmonic soft-sphere jam: summary.json gains
+    bulk_modulus_Pa, shear_modulus_Pa, n_zero_modes (0: rigid), the law's keys and the units
+    (ε/⟨R⟩³ at the default ε = σ⟨R⟩², i.e. 9800 Pa); modes.png is written; the moduli are
+    jamjax.mechanics' on the packing read back from the directory."""
+    from jamjax import mechanics
+
+    out = tmp_path / "m"
+    assert main(["jam", "bidisperse", "--set", "particles.n=128", "--set",
+                 "material.law=soft_sphere", "--set", "output.mechanics=true", "--out", str(out),
+                 "--quiet"]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["law"] == "soft_sphere" and s["exponent"] == 2.0 and s["alpha"] == 1.0
+    assert s["n_zero_modes"] == 0 and s["converged"]
+    assert s["bulk_modulus_Pa"] > s["shear_modulus_Pa"] > 0
+    p = jamjax.io.read_results(out)
+    assert p.law == "soft_sphere" and p.exponent == 2.0
+    m = mechanics.moduli(p)
+    assert s["bulk_modulus_Pa"] == pytest.approx(m.bulk * 9800.0, rel=1e-6)
+    assert s["shear_modulus_Pa"] == pytest.approx(m.shear_Pa, rel=1e-6)
+    data = (out / "modes.png").read_bytes()
+    assert data[:8] == PNG_MAGIC and len(data) > 5000

@@ -20,8 +20,9 @@ def write_results(p: Packing, directory: str | Path,
                   extra: Mapping | Callable[[], Mapping] | None = None) -> dict:
     """Write the results of packing ``p`` into ``directory`` (made if missing), as ``jamjax jam``
     does: contacts.npz, packing.gsd (unless the scene's output.gsd = "none"), the plots (unless
-    output.plots = false: pf.png and network.png; a column's profile.png and its slab's pf.png),
-    scene.toml and, last, summary.json with ``extra`` (a mapping, or a function returning one
+    output.plots = false: pf.png and network.png; a column's profile.png and its slab's pf.png;
+    with output.mechanics = true the moduli and modes of ``jamjax.mechanics.summary`` and
+    modes.png), scene.toml and, last, summary.json with ``extra`` (a mapping, or a function returning one
     when the summary is written). Returns the summary. A column's slab that the column does
     not reach gives no pf.png and a warning."""
     directory = Path(directory)
@@ -43,10 +44,19 @@ def write_results(p: Packing, directory: str | Path,
         else:
             plots.plot_force_distribution(p, directory / "pf.png")
         plots.plot_force_network(p, directory / "network.png")
+    mech = {}
+    if scene is not None and scene.output.mechanics and p.column is None:
+        from .. import mechanics
+
+        mech, modes = mechanics.summary(p)
+        if scene.output.plots:
+            from . import plots
+
+            plots.plot_density_of_states(p, modes, mech, directory / "modes.png")
     if scene is not None:
         (directory / "scene.toml").write_text(scene.to_toml())
     more = extra() if callable(extra) else extra
-    return write_summary(p, directory / "summary.json", extra=more)
+    return write_summary(p, directory / "summary.json", extra={**mech, **(more or {})})
 
 
 def read_results(directory: str | Path) -> Packing:
@@ -69,6 +79,7 @@ def read_results(directory: str | Path) -> Packing:
         ell = float(meta["mean_radius_um"])
         positions, radii, box = (np.asarray(data[k], float) / ell for k in ("positions", "radii", "box"))
         sigma, alpha = float(data["sigma"]), float(data["alpha"])
+        law = str(data["law"]) if "law" in data.files else "princen"
     except (OSError, ValueError, KeyError) as err:
         raise SceneError(f"{directory}: not a jamjax results directory (summary.json and "
                          f"contacts.npz from 'jamjax jam'): {err}") from None
@@ -84,7 +95,8 @@ def read_results(directory: str | Path) -> Packing:
         column = ColumnTerms(float(data["wall_height"]) / ell, float(bond_number(scene, units)))
     target = meta.get("pressure_target_reduced")
     return packing_from_positions(
-        positions, radii, box, alpha=alpha, units=units, pressure_target=target,
+        positions, radii, box, units=units, pressure_target=target,
+        **({"alpha": alpha} if law == "princen" else {"law": law, "exponent": alpha + 1.0}),
         volume_fraction_target=meta.get("volume_fraction_target"), steps=int(meta.get("steps", 0)),
         converged=bool(meta.get("converged")), status=meta.get("status", ""),
         wall_s=float(meta.get("wall_s") or 0.0), seed=meta.get("seed"), scene=scene,

@@ -370,3 +370,45 @@ def plot_slice(o, p: Packing, path: str | Path | None = None, *, height_um: floa
                  f"droplets located (blue) and not (grey) — microscope '{o.microscope.name}'",
                  fontsize=9)
     return _save(fig, path, plt)
+
+
+def plot_density_of_states(p: Packing, modes, entries: dict | None = None,
+                           path: str | Path | None = None, bins: int = 50):
+    """modes.png: the density of vibrational states D(ω) of the packing's network (unit masses,
+    ω in reduced units √(stiffness)), linear and log-log, with ω* marked; for a spectrum that
+    holds only the lowest modes (Krylov), their cumulative count instead of a normalised D."""
+    from ..mechanics import density_of_states
+
+    plt = _pyplot()
+    w = modes.frequencies
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    if modes.complete and w.size:
+        counts, edges = np.histogram(w, bins)
+        axes[0].stairs(counts / (w.size * np.diff(edges)), edges, fill=True, color="#9ecae1",
+                       edgecolor="#3182bd")
+        axes[0].set_ylabel("D(ω)")
+        centres, D = density_of_states(w, bins)
+        axes[1].loglog(centres[D > 0], D[D > 0], "o-", ms=3, color="#3182bd")
+        axes[1].set_ylabel("D(ω)")
+        star = (entries or {}).get("omega_star_reduced")
+        if star:
+            for ax in axes:
+                ax.axvline(star, color="k", ls=":", label=f"ω* = {star:.3g}")
+            axes[0].legend(frameon=False)
+    elif w.size:
+        axes[0].step(w, np.arange(1, w.size + 1), where="post", color="#3182bd")
+        axes[0].set_ylabel("modes below ω")
+        axes[1].loglog(w, np.arange(1, w.size + 1), color="#3182bd")
+        axes[1].set_ylabel("modes below ω")
+    for ax in axes:
+        ax.set_xlabel("ω (reduced)")
+    what = (f"all {modes.eigenvalues.size} modes" if modes.complete
+            else f"lowest {modes.eigenvalues.size} of {modes.n_dof} modes")
+    moduli = ""
+    if entries:
+        moduli = (f", B = {entries['bulk_modulus_Pa']:.3g} Pa, G = {entries['shear_modulus_Pa']:.3g}"
+                  f" Pa, {entries['n_zero_modes']} zero modes")
+    fig.suptitle(f"vibrational modes ({what}, {modes.n_rattlers} rattlers removed{moduli})\n"
+                 + _title(p), fontsize=10)
+    fig.tight_layout()
+    return _save(fig, path, plt)

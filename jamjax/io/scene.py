@@ -396,9 +396,11 @@ class Output:
     plots: bool = True
     gsd: str = "final"
     slab_pressure_Pa: float | None = None   # a column: P(f) of the slab at this Π (default 125)
+    mechanics: bool = False                 # moduli and modes (jamjax.mechanics), modes.png
 
     def __post_init__(self):
         _boolean("output.plots", self.plots)
+        _boolean("output.mechanics", self.mechanics)
         _choice("output.gsd", self.gsd, GSD_MODES)
         if self.slab_pressure_Pa is not None:
             object.__setattr__(self, "slab_pressure_Pa", _number(
@@ -434,6 +436,9 @@ class Scene:
         if self.state.column and self.material.law != "princen":
             raise SceneError(f"material.law = {self.material.law!r}: a column's walls follow "
                              "Princen's law; the soft_sphere law is for periodic boxes")
+        if self.state.column and self.output.mechanics:
+            raise SceneError("output.mechanics = true: a column's walls are not in the Hessian; "
+                             "the mechanics are for periodic boxes")
         if self.output.slab_pressure_Pa is not None and not self.state.column:
             raise SceneError(f"output.slab_pressure_Pa = {self.output.slab_pressure_Pa!r}: only used "
                              "by a column (state.body_force_g); remove it")
