@@ -227,7 +227,7 @@ def modes(p: Packing, *, k: int | None = None, vectors: bool = False,
         k = min(100 if k is None else int(k), net.n_dof - 2)
         largest = float(sla.eigsh(H, k=1, which="LA", return_eigenvectors=False, tol=1e-3)[0])
         shift = -1e-6 * largest
-        lu = sla.splu((H - shift * sp.identity(net.n_dof, format="csr")).tocsc())
+        lu = _splu(H - shift * sp.identity(net.n_dof, format="csr"))
         op = sla.LinearOperator(H.shape, matvec=lu.solve, dtype=np.float64)
         out = sla.eigsh(H, k=k, sigma=shift, OPinv=op, which="LM", return_eigenvectors=vectors)
         lam, vec = (out if vectors else (out, None))
@@ -254,22 +254,30 @@ def density_of_states(frequencies, bins: int = 60):
     return np.sqrt(edges[:-1] * edges[1:]), counts / (w.size * np.diff(edges))
 
 
-def onset_frequency(frequencies, bins: int = 40) -> float:
+def _knn_density(w, k: int):
+    """D(ω_i) from the sorted frequencies: 2k / (M (ω_{i+k} − ω_{i−k})), the ends clipped."""
+    m = w.size
+    lo = np.clip(np.arange(m) - k, 0, m - 1)
+    hi = np.clip(np.arange(m) + k, 0, m - 1)
+    return (hi - lo) / (m * np.maximum(w[hi] - w[lo], 1e-300))
+
+
+def onset_frequency(frequencies) -> float:
     """ω*: where the density of states, coming up from low frequencies, first reaches half of
-    its plateau (the median of D over the top half of its range on a linear grid) — the
-    frequency below which a jammed packing has too few modes (ω* ∝ Δz, Silbert, Liu & Nagel,
-    PRL 95, 098301, 2005)."""
-    w = np.asarray(frequencies, np.float64)
+    its plateau — the frequency below which a jammed packing has too few modes (ω* ∝ Δz,
+    Silbert, Liu & Nagel, PRL 95, 098301, 2005). D(ω) is the nearest-neighbour estimate over
+    2k = M/50 modes (``_knn_density``, its resolution follows the modes); the plateau is the
+    median of D over the modes between the lowest fifth of the spectrum and D's maximum."""
+    w = np.sort(np.asarray(frequencies, np.float64))
     w = w[w > 0]
-    if w.size < 10:
+    if w.size < 50:
         return float("nan")
-    counts, edges = np.histogram(w, bins)
-    D = counts / (w.size * np.diff(edges))
-    centres = 0.5 * (edges[:-1] + edges[1:])
+    D = _knn_density(w, max(3, w.size // 100))
     peak = int(np.argmax(D))
-    plateau = float(np.median(D[: peak + 1][D[: peak + 1] >= 0.5 * D[peak]]))
+    band = D[w.size // 5: max(peak, w.size // 5 + 1) + 1]
+    plateau = float(np.median(band))
     above = np.nonzero(D >= 0.5 * plateau)[0]
-    return float(centres[above[0]]) if above.size else float("nan")
+    return float(w[above[0]]) if above.size else float("nan")
 
 
 # --------------------------------------------------------------------------- elastic constants
@@ -310,20 +318,28 @@ def _nonaffine(net: Network, xi, dense: bool):
         H = _network_hessian(net, sparse=False)
         T = np.tile(np.eye(d), (n, 1)) / math.sqrt(n)          # orthonormal translations
         return np.linalg.solve(H + kbar * (T @ T.T), xi)
-    import scipy.sparse.linalg as sla
-
     H = _network_hessian(net, sparse=True)
     keep = np.arange(d, n * d)                                  # droplet 0 pinned
-    lu = sla.splu(H[keep][:, keep].tocsc())
+    lu = _splu(H[keep][:, keep])
     u = np.zeros_like(xi)
     u[keep] = lu.solve(np.ascontiguousarray(xi[keep]))
     return u
 
 
+def _splu(A):
+    """SuperLU of a symmetric positive definite sparse matrix: the minimum-degree ordering of
+    AᵀA + A and symmetric mode, no pivoting (at N = 16 000, 48 s and 2.5 GB against 178 s and
+    3.3 GB with the default COLAMD ordering; benchmarks/mechanics_scaling.py --timing)."""
+    import scipy.sparse.linalg as sla
+
+    return sla.splu(A.tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                    options={"SymmetricMode": True})
+
+
 def elastic_constants(p: Packing, *, method: str = "auto") -> np.ndarray:
     """C[i, j, k, l] (d, d, d, d) of the packing in its reduced stress unit (module docstring;
     multiply by ``p.units.pressure_Pa`` for Pa). ``method``: ``"dense"`` (``numpy.linalg``),
-    ``"sparse"`` (``scipy.sparse``, droplet 0 pinned against translation, SuperLU) or
+    ``"sparse"`` (``scipy.sparse``, droplet 0 pinned against translation, SuperLU: ``_splu``) or
     ``"auto"`` (dense up to N·d = ``DENSE_MAX_DOF``)."""
     net = network(p)
     d = net.dim

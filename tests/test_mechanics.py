@@ -224,3 +224,14 @@ def test_dG_dalpha_and_dB_dalpha_match_finite_differences(disordered):
     dG = (values[0].shear - values[1].shear) / (2 * h)
     assert g.dbulk_dalpha == pytest.approx(dB, rel=2e-3)
     assert g.dshear_dalpha == pytest.approx(dG, rel=2e-3)
+
+
+def test_princen_only_tools_refuse_a_soft_sphere_packing(disordered):
+    """The microscope (forces from facet areas by Princen's law) and fit-alpha refuse the soft
+    sphere in one line naming the law."""
+    with pytest.raises(jamjax.SceneError, match="soft_sphere"):
+        jamjax.observe(disordered)
+    from jamjax.inference import fit_alpha
+
+    with pytest.raises(jamjax.SceneError, match="material.law"):
+        fit_alpha(None, disordered.scene)

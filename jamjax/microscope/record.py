@@ -208,6 +208,9 @@ def seen_contacts(p: Packing, microscope: str | Path | Mapping | Microscope = "p
 def observe(p: Packing, microscope: str | Path | Mapping | Microscope = "paper",
             overrides: Mapping[str, Any] | None = None) -> Observation:
     """Packing ``p`` as ``microscope`` records it (see the module docstring)."""
+    if p.law != "princen":
+        raise SceneError(f"observe: the microscope infers forces from facet areas by Princen's "
+                         f"law; this packing follows the {p.law} law")
     m = load_microscope(microscope, overrides)
     win = window(p, m)
     ell = p.units.length_um
