@@ -167,3 +167,20 @@ def test_random_start_is_the_eager_draw(seed):
         ell = float(np.mean(start.radii_um))
         np.testing.assert_allclose(start.positions_um / start.box_um, expected, rtol=1e-15)
         assert start.seed == seed and start.box_um.shape == (3,) and ell == pytest.approx(1.0)
+
+
+def test_the_soft_sphere_continuation_starts_at_princens_overlap():
+    """The soft sphere's pressure continuation starts where its typical overlap is a Princen
+    droplet's at p̂ = 1e-2 (same α), not at the same p̂: 8.0e-4 for the harmonic law."""
+    from jamjax.physics import law
+    from jamjax.protocols import schedule
+
+    for alpha in (1.0, 1.5):
+        start = schedule.continuation_start(alpha, "soft_sphere")
+        assert law.typical_overlap(3.3 * start, alpha, "soft_sphere") == pytest.approx(
+            law.typical_overlap(3.3e-2, alpha, "princen"), rel=1e-12)
+    assert schedule.continuation_start(1.0, "soft_sphere") == pytest.approx(1e-2 / (4 * np.pi))
+    assert schedule.continuation_start(1.25, "princen") == schedule.CONTINUATION_START
+    scene = jamjax.load_scene("bidisperse", {"material.law": "soft_sphere"})
+    stages = schedule.schedule_of(scene, 1e-5).stages
+    assert stages[0][0] == pytest.approx(1e-2 / (4 * np.pi)) and stages[-1] == (1e-5, 1e-8)

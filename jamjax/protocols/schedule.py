@@ -1,7 +1,8 @@
 """The stages a replica goes through, and the time steps of its integrators.
 
 Protocol ``fire`` (the default) at fixed pressure below p̂ = ``CONTINUATION_START`` is a
-pressure continuation: jam at p̂ = 1e-2, then lower the target by at most ``STAGE_FACTOR`` per
+pressure continuation: jam at p̂ = 1e-2 (the soft sphere: at the same overlap,
+``continuation_start``), then lower the target by at most ``STAGE_FACTOR`` per
 stage, each stage warm-started from the last and converged to ``STAGE_TOLERANCE``, the last
 one to ``run.tolerance``. (Preparation shifts φ_J by up to ~0.01 — Chaudhuri, Berthier &
 Sastry, PRL 104, 165701 (2010) — so results say which protocol made them.)
@@ -23,7 +24,8 @@ from ..io.scene import Scene
 from ..physics import law
 from .driver import Schedule
 
-__all__ = ["schedule_of", "dt_max", "md_drag", "md_dt", "CONTINUATION_START", "STAGE_FACTOR",
+__all__ = ["schedule_of", "dt_max", "md_drag", "md_dt", "continuation_start",
+           "CONTINUATION_START", "STAGE_FACTOR",
            "STAGE_TOLERANCE", "MD_CYCLE", "MD_LEG_INCREMENTS", "MD_LEG_STEPS"]
 
 CONTINUATION_START = 1e-2     # p̂ of the first stage of a pressure continuation
@@ -47,6 +49,19 @@ def dt_max(alpha: float, pressure: float, law_name: str = "princen") -> float:
     return min(1.0, 0.45 / math.sqrt(typical_stiffness(alpha, pressure, law_name)))
 
 
+def continuation_start(alpha: float, law_name: str = "princen") -> float:
+    """p̂ of a continuation's first stage: ``CONTINUATION_START`` for Princen droplets; for the
+    soft sphere the p̂ whose typical overlap (``law.typical_overlap``) is that of a Princen
+    droplet with the same α at ``CONTINUATION_START`` — the same compression, not the same
+    number (the harmonic soft sphere is 4π softer: 8.0e-4, φ ≈ 0.66; starting it at 1e-2,
+    φ = 0.77, left packings 0.008 denser and ~25 % softer in shear at p̂ = 1e-5,
+    docs/mechanics.md)."""
+    if law_name == "princen":
+        return CONTINUATION_START
+    delta = law.typical_overlap(3.3 * CONTINUATION_START, alpha, "princen")
+    return law.soft_sphere_force(delta, 2.0, alpha) / 3.3
+
+
 def schedule_of(scene: Scene, p_hat: float | None, *, continuation: bool = True) -> Schedule:
     """The stages of one replica at reduced pressure ``p_hat`` (module docstring); at fixed
     volume, or without ``continuation``, one stage at the scene's tolerance; a column, one
@@ -57,11 +72,11 @@ def schedule_of(scene: Scene, p_hat: float | None, *, continuation: bool = True)
         return Schedule(((0.0, tol),), alpha, scene.run.max_steps, (dt_max(alpha, p_hat),))
     if not scene.fixed_pressure:
         stages = [(0.0, tol)]
-    elif not continuation or p_hat >= CONTINUATION_START:
+    elif not continuation or p_hat >= (start := continuation_start(alpha, name)):
         stages = [(p_hat, tol)]
     else:
-        k = math.ceil(math.log(CONTINUATION_START / p_hat) / math.log(STAGE_FACTOR) - 1e-9)
-        ps = np.geomspace(CONTINUATION_START, p_hat, k + 1)
+        k = math.ceil(math.log(start / p_hat) / math.log(STAGE_FACTOR) - 1e-9)
+        ps = np.geomspace(start, p_hat, k + 1)
         stages = [(float(p), max(tol, STAGE_TOLERANCE)) for p in ps[:-1]] + [(p_hat, tol)]
     dt = tuple(dt_max(alpha, p if scene.fixed_pressure else 1e-2, name) for p, _ in stages)
     return Schedule(tuple(stages), alpha, scene.run.max_steps, dt)
