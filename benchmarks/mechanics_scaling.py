@@ -54,7 +54,7 @@ EXPECTED = {"harmonic": (0.5, 0.0), "hertz": (2 / 3, 1 / 3), "princen": (0.5, 0.
 PRESSURES = (1e-5, 1e-4, 1e-3, 1e-2, 1e-1)
 FIT_MAX = 1e-3                 # power laws fitted over p̂ = 1e-5 ... 1e-3 (near jamming)
 OMEGA_FIT_MAX = 1e-2           # ω* against Δz up to p̂ = 1e-2 (Δz ≈ 3; at 0.1, Δz ≈ 9, no plateau)
-SIZES = ((256, 6), (1024, 3), (2048, 3))  # (N, seeds); spectra (ω*) only up to N = 1024
+SIZES = ((256, 6), (1024, 3), (2048, 6))  # (N, seeds); spectra (ω*) only up to N = 1024
 MASON_ALPHAS = (1.0, 1.25, 1.5)
 MASON_PRESSURES = (1e-4, 3e-4, 1e-3, 3e-3, 1e-2, 3e-2, 0.1, 0.3)
 MASON_N, MASON_SEEDS = 512, 3
