@@ -28,6 +28,8 @@ SMALL = {
     "05_theory.ipynb": {"JAMJAX_NB_N": "64", "JAMJAX_NB_POPULATION": "5000",
                         "JAMJAX_NB_SWEEPS": "40"},
     "06_microscope.ipynb": {"JAMJAX_NB_N": "300"},
+    "07_mechanics.ipynb": {"JAMJAX_NB_N": "128", "JAMJAX_NB_PRESSURES": "1e-3,1e-2",
+                           "JAMJAX_NB_N_GRAD": "64"},
 }
 CELL_TIMEOUT_S = 300
 
@@ -84,6 +86,9 @@ def test_notebook_runs(name, tmp_path, monkeypatch):
         assert "float32 refused" in text and "below what float32" in text
     if name == "06_microscope.ipynb":
         assert "ideal :" in text and "paper :" in text and "limit 6 voxels" in text
+    if name == "07_mechanics.ipynb":
+        assert "0 zero modes beyond the translations" in text
+        assert "dG/da matches finite differences: True" in text
     if name == "05_theory.ipynb":
         assert "PASS   N = 4: the claim holds" in text
         assert "PASS   N = 4: population dynamics gives n = 1/2" in text
