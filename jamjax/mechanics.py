@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import functools
 import math
+import warnings
 from typing import NamedTuple
 
 import jax
@@ -179,7 +180,7 @@ class Modes(NamedTuple):
     eigenvalues: np.ndarray     # (M,) ascending, λ = ω², the d translations included
     vectors: np.ndarray | None  # (n·d, M) or None
     dim: int
-    n_zero_modes: int           # zero modes beyond the d global translations (0: rigid)
+    n_zero_modes: int           # zero (or negative: unstable) modes beyond the d translations
     n_rattlers: int
     n_dof: int                  # n·d of the network
     complete: bool              # every mode (dense), or only the lowest M (Krylov)
@@ -196,7 +197,9 @@ class Modes(NamedTuple):
 
 
 def _zero_count(lam, largest: float, dim: int) -> int:
-    """Zero modes beyond the d translations: eigenvalues below ZERO_MODE_TOL × the largest."""
+    """Zero modes beyond the d translations: eigenvalues below ZERO_MODE_TOL × the largest,
+    negative ones included (a state that is not a minimum: a compressed square lattice has 10
+    at 6 × 6)."""
     return max(int(np.sum(lam < ZERO_MODE_TOL * largest)) - dim, 0)
 
 
@@ -346,7 +349,17 @@ def elastic_constants(p: Packing, *, method: str = "auto") -> np.ndarray:
     born, xi = _affine(net.stiffness, net.grad, net.branch, net.i, net.j, net.n)
     u = _nonaffine(net, xi, _dense(net, method))
     relax = (xi.T @ u).reshape(d, d, d, d)
-    return (born - relax) / net.volume
+    C = (born - relax) / net.volume
+    if not np.all(np.isfinite(C)):
+        raise FloatingPointError("elastic_constants: the non-affine solve failed (the network's "
+                                 "Hessian is singular beyond its translations: mechanics.modes)")
+    low = float(np.linalg.eigvalsh(mandel(C))[0])
+    if low < -1e-8 * float(np.abs(C).max()):
+        warnings.warn(f"elastic_constants: C has a negative eigenvalue ({low:.3g} in Mandel form): "
+                      "the packing is unstable to that strain (a small packing jammed at "
+                      "isotropic pressure can be; or its network is not rigid: mechanics.modes)",
+                      RuntimeWarning, stacklevel=2)
+    return C
 
 
 class IsotropicModuli(NamedTuple):

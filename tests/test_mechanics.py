@@ -235,3 +235,19 @@ def test_princen_only_tools_refuse_a_soft_sphere_packing(disordered):
 
     with pytest.raises(jamjax.SceneError, match="material.law"):
         fit_alpha(None, disordered.scene)
+
+
+def test_an_unstable_lattice_is_flagged():
+    """A compressed 6 × 6 square lattice of discs (harmonic) is not a minimum: its rows slide.
+    ``modes`` counts 10 zero-or-negative modes beyond the 2 translations, and
+    ``elastic_constants`` warns that C has a negative eigenvalue: C_xyxy = −f/(2a), the
+    compressed bonds' (f/r)(I − n nᵀ) term alone, no bond resisting shear (by hand, as for FCC)."""
+    m, a = 6, 1.96
+    pos = np.array([[i, j] for i in range(m) for j in range(m)], float) * a
+    p = jamjax.packing_from_positions(pos, 1.0, m * a, law="soft_sphere")
+    md = M.modes(p)
+    assert md.n_zero_modes == 10 and md.eigenvalues[0] < 0
+    with pytest.warns(RuntimeWarning, match="negative eigenvalue"):
+        C = M.elastic_constants(p)
+    f = p.contacts.force[0]
+    np.testing.assert_allclose(C[0, 1, 0, 1], -f / (2 * a), rtol=1e-12)
