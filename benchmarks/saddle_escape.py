@@ -51,30 +51,10 @@ def _lowest_mode(s, box, radii):
 
 def run(seed, escape, patience, kick, solve_cost):
     import jamjax.backends.numba as nb
-    from jamjax.io.scene import load_scene
     from jamjax.neighbors.cells import periodic_pairs
-    from jamjax.protocols import schedule as sch
-    from jamjax.protocols.driver import _stage_params
-    from jamjax.protocols.jam import batch_radii
-    from jamjax.protocols.setup import engine_of, problem_of, setup
+    from saddles import to_last_stage
 
-    scene = load_scene("bidisperse", {"state.pressure_Pa": PRESSURE_PA, "run.tolerance": TOL,
-                                      "run.seed": seed, "run.backend": "numba"})
-    st = setup(scene)
-    engine = engine_of(scene, problem_of(scene, st), "numba")
-    schedule = sch.schedule_of(scene, st.units.reduced_pressure(PRESSURE_PA))
-    radii = batch_radii([st])
-    last = len(schedule.stages) - 1
-    state, before = None, 0
-    for k in range(last + 1):
-        params = _stage_params([schedule], k, np.array([schedule.max_steps]), radii)
-        state = (engine.start(st.s0[None], st.box0[None], radii, params) if state is None
-                 else engine.restage(state, params))
-        if k < last:
-            while engine.report(state).status[0] == 0:
-                state = engine.run(state, 2000)
-            before += int(engine.report(state).steps[0])
-    params = _stage_params([schedule], last, np.array([schedule.max_steps]), radii)
+    engine, state, st, params, radii, before = to_last_stage(seed)
     steps, solves, kicks = 0, 0, 0
     best, best_at, last_try = np.inf, 0, -10**9
     t0 = time.perf_counter()

@@ -53,7 +53,9 @@ def _lowest(s, box, radii, k=6):
     return (lam / kbar).tolist(), int(p.contacts.n)
 
 
-def run(seed):
+def to_last_stage(seed):
+    """The default protocol's jam of ``seed`` run up to the start of its last stage, on the
+    numba engine: (engine, state, setup, last stage's Params, batch radii, steps so far)."""
     from jamjax.io.scene import load_scene
     from jamjax.protocols import schedule as sch
     from jamjax.protocols.driver import _stage_params
@@ -67,17 +69,21 @@ def run(seed):
     schedule = sch.schedule_of(scene, st.units.reduced_pressure(PRESSURE_PA))
     radii = batch_radii([st])
     last = len(schedule.stages) - 1
-    state = None
-    t0 = time.perf_counter()
+    state, before = None, 0
     for k in range(last + 1):
         params = _stage_params([schedule], k, np.array([schedule.max_steps]), radii)
-        if state is None:
-            state = engine.start(st.s0[None], st.box0[None], radii, params)
-        else:
-            state = engine.restage(state, params)
+        state = (engine.start(st.s0[None], st.box0[None], radii, params) if state is None
+                 else engine.restage(state, params))
         if k < last:
             while engine.report(state).status[0] == 0:
                 state = engine.run(state, 2000)
+            before += int(engine.report(state).steps[0])
+    return engine, state, st, params, radii, before
+
+
+def run(seed):
+    t0 = time.perf_counter()
+    engine, state, st, _, _, _ = to_last_stage(seed)
     start_steps = int(engine.report(state).steps[0])
     best, best_state, events, trace = np.inf, None, [], []
     while True:
