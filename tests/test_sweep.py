@@ -2,6 +2,7 @@
 Dask."""
 
 import csv
+import json
 import os
 import signal
 import subprocess
@@ -140,3 +141,21 @@ def test_dask_local_cluster_gives_the_same_rows(reference, sweep_file, tmp_path)
             distributed.Client(cluster) as client:
         run_sweep(load_sweep(sweep_file), tmp_path / "out", client=client, progress=False)
     assert rows_of(tmp_path / "out" / "results.csv") == rows_of(reference[0] / "results.csv")
+
+
+def test_a_soft_sphere_sweep_with_mechanics_tabulates_the_moduli(tmp_path):
+    """A sweep over the soft sphere's exponent with output.mechanics: results.csv gains
+    bulk_modulus_Pa, shear_modulus_Pa and n_zero_modes, equal to each point's summary.json."""
+    f = tmp_path / "s.toml"
+    f.write_text('scene = "bidisperse"\nseeds = 1\n[grid]\n"material.exponent" = [2.0, 2.5]\n'
+                 '[set]\n"particles.n" = 128\n"material.law" = "soft_sphere"\n'
+                 '"state.pressure_Pa" = 9.8\n"output.plots" = false\n"output.mechanics" = true\n')
+    rows = run_sweep(load_sweep(f), tmp_path / "out", progress=False)
+    table = rows_of(tmp_path / "out" / "results.csv")
+    assert len(rows) == 2 and all(r["converged"] for r in rows)
+    for r in table:
+        s = json.loads((tmp_path / "out" / "points" / r["point"] / "seed-0" / "summary.json")
+                       .read_text())
+        assert float(r["shear_modulus_Pa"]) == pytest.approx(s["shear_modulus_Pa"], rel=1e-12)
+        assert float(r["bulk_modulus_Pa"]) > float(r["shear_modulus_Pa"]) > 0
+        assert int(r["n_zero_modes"]) == 0

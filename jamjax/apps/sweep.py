@@ -49,10 +49,11 @@ from ..io.files import ResultsExist, atomic_directory, atomic_write, to_json
 from ..io.scene import Scene, SceneError, load_scene
 from ..protocols.ensemble import Ensemble, ensemble, static_key
 
-__all__ = ["SweepSpec", "load_sweep", "run_sweep", "ROW_KEYS"]
+__all__ = ["SweepSpec", "load_sweep", "run_sweep", "ROW_KEYS", "MECHANICS_KEYS"]
 
 ROW_KEYS = ("point", "seed", "converged", "status", "phi", "Z", "Z_no_rattlers", "n_rattlers",
             "pressure_Pa", "pressure_target_Pa", "fit_n", "fit_n_err", "steps", "wall_s")
+MECHANICS_KEYS = ("bulk_modulus_Pa", "shear_modulus_Pa", "n_zero_modes")  # output.mechanics
 _TOP_KEYS = {"scene", "seeds", "grid", "set", "batch_size"}
 
 
@@ -313,12 +314,14 @@ def collect_rows(out: Path, spec: SweepSpec) -> list[dict]:
                 s = {"converged": False, "status": "missing (not run, or its batch failed)"}
             row = {"point": pid, **point, "seed": seed}
             row.update({key: s.get(key) for key in ROW_KEYS if key not in ("point", "seed")})
+            row.update({key: s[key] for key in MECHANICS_KEYS if key in s})
             rows.append(row)
     return rows
 
 
 def _write_csv(path: Path, rows: list[dict], grid_keys: list[str]) -> None:
     columns = ["point", *grid_keys, *[k for k in ROW_KEYS if k != "point"]]
+    columns += [k for k in MECHANICS_KEYS if any(k in r for r in rows)]   # output.mechanics
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=columns, extrasaction="ignore")
     w.writeheader()
