@@ -184,3 +184,15 @@ def test_the_soft_sphere_continuation_starts_at_princens_overlap():
     scene = jamjax.load_scene("bidisperse", {"material.law": "soft_sphere"})
     stages = schedule.schedule_of(scene, 1e-5).stages
     assert stages[0][0] == pytest.approx(1e-2 / (4 * np.pi)) and stages[-1] == (1e-5, 1e-8)
+
+
+def test_damped_md_drag_uses_the_soft_spheres_energy_unit():
+    """damped_md's reduced drag γ̂ = 6πη⟨R⟩ t₀/m₀ with t₀ = √(m₀/σ): for the soft sphere σ is
+    ε/⟨R⟩² (the energy unit), so 4x the ε halves γ̂; at the default ε = σ⟨R⟩² it is Princen's."""
+    from jamjax.protocols.schedule import md_drag
+
+    princen = jamjax.load_scene("bidisperse")
+    soft = princen.updated({"material.law": "soft_sphere"})
+    stiff = soft.updated({"material.energy_J": 4 * 9.8e-3 * 1e-12})
+    assert md_drag(soft, 1.0) == pytest.approx(md_drag(princen, 1.0), rel=1e-14)
+    assert md_drag(stiff, 1.0) == pytest.approx(md_drag(princen, 1.0) / 2, rel=1e-12)

@@ -84,12 +84,14 @@ def schedule_of(scene: Scene, p_hat: float | None, *, continuation: bool = True)
 
 def md_drag(scene: Scene, mean_radius_um: float) -> float:
     """Reduced Stokes drag of a droplet of radius ⟨R⟩: γ̂ = 6πη⟨R⟩ t₀/m₀ with m₀ = ρ 4/3 π ⟨R⟩³
-    and the time unit t₀ = √(m₀/σ) (mass m₀, force σ⟨R⟩, length ⟨R⟩). Water (1 mPa s) and
+    and the time unit t₀ = √(m₀/σ) (mass m₀, force σ⟨R⟩, length ⟨R⟩; the soft sphere's force
+    unit ε/⟨R⟩ in place of σ⟨R⟩). Water (1 mPa s) and
     1 µm oil droplets give γ̂ ≈ 2.9, near critical damping of a contact (2√π ≈ 3.5)."""
     m = scene.material
     r = mean_radius_um * 1e-6
     m0 = m.density_kg_per_m3 * 4.0 / 3.0 * math.pi * r**3
-    return 6.0 * math.pi * m.viscosity_Pa_s * r / math.sqrt(m0 * m.interfacial_tension_N_per_m)
+    tension = m.units(mean_radius_um).sigma_N_per_m   # σ, or a soft sphere's ε/⟨R⟩²
+    return 6.0 * math.pi * m.viscosity_Pa_s * r / math.sqrt(m0 * tension)
 
 
 def md_dt(alpha: float, pressure: float, r_min: float, law_name: str = "princen") -> float:
