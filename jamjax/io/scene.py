@@ -16,7 +16,6 @@ Example::
 from __future__ import annotations
 
 import dataclasses
-import math
 import tomllib
 from collections.abc import Mapping, Sequence
 from importlib import resources
@@ -25,6 +24,8 @@ from typing import Any
 
 from ..physics.law import LAWS
 from ..physics.units import Units
+from .fields import (SceneError, boolean, choice, display_name, integer, is_number, number,
+                     number_list, toml_value)
 
 __all__ = [
     "SceneError",
@@ -60,81 +61,6 @@ GSD_MODES = ("final", "none")
 PRESETS = ("bidisperse", "polydisperse", "experiment", "monodisperse", "centrifuge")
 
 
-class SceneError(ValueError):
-    """A scene value that is not allowed. The message is one line naming the field."""
-
-
-# --------------------------------------------------------------------------- value checks
-
-
-def _is_number(v: Any) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool)
-
-
-def _number(field: str, v: Any, *, lo: float | None = None, hi: float | None = None,
-            lo_open: bool = True, hi_open: bool = True, what: str = "") -> float:
-    """A finite real in (lo, hi) (open or closed ends); returns it as float."""
-    if not _is_number(v):
-        raise SceneError(f"{field} = {v!r}: expected a number{what}, got {type(v).__name__}")
-    try:
-        x = float(v)
-    except OverflowError:  # an int beyond float range
-        x = math.inf
-    if not math.isfinite(x):
-        raise SceneError(f"{field} = {v!r}: must be a finite number{what}")
-    lo_bad = lo is not None and (x <= lo if lo_open else x < lo)
-    hi_bad = hi is not None and (x >= hi if hi_open else x > hi)
-    if lo_bad or hi_bad:
-        left = "(" if lo_open or lo is None else "["
-        right = ")" if hi_open or hi is None else "]"
-        lo_text = "-inf" if lo is None else f"{lo:g}"
-        hi_text = "inf" if hi is None else f"{hi:g}"
-        rng = f"{left}{lo_text}, {hi_text}{right}"
-        raise SceneError(f"{field} = {v!r}: must be in {rng}{what}")
-    return x
-
-
-def _integer(field: str, v: Any, *, lo: int, hi: int | None = None, what: str = "") -> int:
-    given = v
-    if isinstance(v, bool) or not isinstance(v, int):
-        if isinstance(v, float) and v.is_integer():
-            v = int(v)
-        else:
-            raise SceneError(f"{field} = {v!r}: expected an integer{what}, got {type(v).__name__}")
-    if v < lo or (hi is not None and v > hi):
-        rng = f">= {lo}" if hi is None else f"in [{lo}, {hi}]"
-        raise SceneError(f"{field} = {given!r}: must be an integer {rng}{what}")
-    return int(v)
-
-
-def _choice(field: str, v: Any, choices: Sequence[Any]) -> Any:
-    if isinstance(v, bool) and not all(isinstance(c, bool) for c in choices):
-        raise SceneError(f"{field} = {v!r}: must be one of {', '.join(map(repr, choices))}")
-    if v not in choices:
-        raise SceneError(f"{field} = {v!r}: must be one of {', '.join(map(repr, choices))}")
-    return v
-
-
-def _boolean(field: str, v: Any) -> bool:
-    if not isinstance(v, bool):
-        raise SceneError(f"{field} = {v!r}: expected true or false, got {type(v).__name__}")
-    return v
-
-
-def _number_list(field: str, v: Any, *, length: int | None, lo: float | None,
-                 lo_open: bool = True, hi: float | None = None, what: str = "") -> tuple[float, ...]:
-    if _is_number(v):
-        v = [v]
-    if not isinstance(v, (list, tuple)):
-        raise SceneError(f"{field} = {v!r}: expected a list of numbers{what}, got {type(v).__name__}")
-    if length is not None and len(v) != length:
-        raise SceneError(f"{field} = {list(v)!r}: expected {length} value(s){what}, got {len(v)}")
-    if len(v) == 0:
-        raise SceneError(f"{field} = []: expected at least one value{what}")
-    return tuple(_number(f"{field}[{k}]", x, lo=lo, hi=hi, lo_open=lo_open, hi_open=False, what=what)
-                 for k, x in enumerate(v))
-
-
 # --------------------------------------------------------------------------- sections
 
 
@@ -161,8 +87,8 @@ class Particles:
     def __post_init__(self):
         s = "particles"
         set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731  (frozen dataclass)
-        set_("n", _integer(f"{s}.n", self.n, lo=2, hi=10_000_000, what=" (number of droplets)"))
-        d = _choice(f"{s}.distribution", self.distribution, DISTRIBUTIONS)
+        set_("n", integer(f"{s}.n", self.n, lo=2, hi=10_000_000, what=" (number of droplets)"))
+        d = choice(f"{s}.distribution", self.distribution, DISTRIBUTIONS)
         for key in _ALL_DISTRIBUTION_KEYS:
             if key not in _DISTRIBUTION_KEYS[d] and getattr(self, key) is not None:
                 users = [k for k, keys in _DISTRIBUTION_KEYS.items() if key in keys]
@@ -172,12 +98,12 @@ class Particles:
         pos = " (radius in µm, > 0)"
         if d == "monodisperse":
             self._require("radii_um")
-            set_("radii_um", _number_list(f"{s}.radii_um", self.radii_um, length=1, lo=0, what=pos))
+            set_("radii_um", number_list(f"{s}.radii_um", self.radii_um, length=1, lo=0, what=pos))
         elif d == "bidisperse":
             self._require("radii_um")
             self._require("fractions")
-            set_("radii_um", _number_list(f"{s}.radii_um", self.radii_um, length=2, lo=0, what=pos))
-            fr = _number_list(f"{s}.fractions", self.fractions, length=2, lo=0, lo_open=False, hi=1,
+            set_("radii_um", number_list(f"{s}.radii_um", self.radii_um, length=2, lo=0, what=pos))
+            fr = number_list(f"{s}.fractions", self.fractions, length=2, lo=0, lo_open=False, hi=1,
                               what=" (number fractions in [0, 1])")
             if abs(sum(fr) - 1.0) > 1e-9:
                 raise SceneError(f"{s}.fractions = {list(fr)!r}: must sum to 1 (sum is {sum(fr):g})")
@@ -185,12 +111,12 @@ class Particles:
         elif d == "gaussian":
             self._require("mean_um")
             self._require("sd_um")
-            mean = _number(f"{s}.mean_um", self.mean_um, lo=0, what=pos)
-            sd = _number(f"{s}.sd_um", self.sd_um, lo=0, lo_open=False, what=" (µm, >= 0)")
+            mean = number(f"{s}.mean_um", self.mean_um, lo=0, what=pos)
+            sd = number(f"{s}.sd_um", self.sd_um, lo=0, lo_open=False, what=" (µm, >= 0)")
             lo = self.min_um if self.min_um is not None else max(mean - 3 * sd, 0.1 * mean)
             hi = self.max_um if self.max_um is not None else mean + 3 * sd
-            lo = _number(f"{s}.min_um", lo, lo=0, what=pos)
-            hi = _number(f"{s}.max_um", hi, lo=0, what=pos)
+            lo = number(f"{s}.min_um", lo, lo=0, what=pos)
+            hi = number(f"{s}.max_um", hi, lo=0, what=pos)
             if not lo < mean < hi and not (sd == 0 and lo <= mean <= hi):
                 raise SceneError(f"{s}.min_um/max_um = [{lo:g}, {hi:g}]: must bracket "
                                  f"mean_um = {mean:g} with min_um < mean_um < max_um")
@@ -242,32 +168,32 @@ class Material:
     energy_J: float | None = None
 
     def __post_init__(self):
-        _choice("material.law", self.law, LAWS)
+        choice("material.law", self.law, LAWS)
         if self.law == "princen":
             for key in ("exponent", "energy_J"):
                 if getattr(self, key) is not None:
                     raise SceneError(f"material.{key} = {getattr(self, key)!r}: only used by "
                                      "material.law = 'soft_sphere'; remove it or set the law")
         else:
-            if _is_number(self.alpha) and float(self.alpha) != 1.0:
+            if is_number(self.alpha) and float(self.alpha) != 1.0:
                 raise SceneError(f"material.alpha = {self.alpha!r}: Princen's exponent; the "
                                  "soft_sphere law's is material.exponent (a in (1 − r/σ)^a)")
-            object.__setattr__(self, "exponent", _number(
+            object.__setattr__(self, "exponent", number(
                 "material.exponent", 2.0 if self.exponent is None else self.exponent, lo=1,
                 hi=11, what=" (a in U = (ε/a)(1 − r/σ_ij)^a; 2 harmonic, 2.5 Hertz)"))
             if self.energy_J is not None:
-                object.__setattr__(self, "energy_J", _number(
+                object.__setattr__(self, "energy_J", number(
                     "material.energy_J", self.energy_J, lo=0, what=" (ε of the soft-sphere law, J, > 0)"))
-        object.__setattr__(self, "interfacial_tension_N_per_m", _number(
+        object.__setattr__(self, "interfacial_tension_N_per_m", number(
             "material.interfacial_tension_N_per_m", self.interfacial_tension_N_per_m, lo=0,
             what=" (N/m, > 0)"))
-        object.__setattr__(self, "alpha", _number("material.alpha", self.alpha, lo=0, hi=10,
+        object.__setattr__(self, "alpha", number("material.alpha", self.alpha, lo=0, hi=10,
                                                   what=" (force-law exponent; Princen = 1)"))
-        object.__setattr__(self, "viscosity_Pa_s", _number(
+        object.__setattr__(self, "viscosity_Pa_s", number(
             "material.viscosity_Pa_s", self.viscosity_Pa_s, lo=0, what=" (continuous phase, Pa s, > 0)"))
-        object.__setattr__(self, "density_kg_per_m3", _number(
+        object.__setattr__(self, "density_kg_per_m3", number(
             "material.density_kg_per_m3", self.density_kg_per_m3, lo=0, what=" (droplets, kg/m³, > 0)"))
-        object.__setattr__(self, "density_difference_kg_per_m3", _number(
+        object.__setattr__(self, "density_difference_kg_per_m3", number(
             "material.density_difference_kg_per_m3", self.density_difference_kg_per_m3, lo=0,
             what=" (|ρ_continuous − ρ_droplet|, kg/m³, > 0)"))
 
@@ -327,7 +253,7 @@ class State:
             hi, what = 1e7, " (acceleration in units of g = 9.80665 m/s², > 0)"
             box_text = ("a column has a fixed box (square cross-section, walls along z); "
                         "remove state.box")
-        object.__setattr__(self, key, _number(f"state.{key}", getattr(self, key), lo=0, hi=hi,
+        object.__setattr__(self, key, number(f"state.{key}", getattr(self, key), lo=0, hi=hi,
                                               what=what))
         if box_text is not None and self.box != "isotropic":
             raise SceneError(f"state.box = {self.box!r}: {box_text}")
@@ -335,10 +261,10 @@ class State:
             if self.body_force_g is None:
                 raise SceneError(f"state.column_width_um = {self.column_width_um!r}: only used by a "
                                  "column (state.body_force_g); remove it")
-            object.__setattr__(self, "column_width_um", _number(
+            object.__setattr__(self, "column_width_um", number(
                 "state.column_width_um", self.column_width_um, lo=0,
                 what=" (periodic side of the column's cross-section, µm, > 0)"))
-        _choice("state.box", self.box, BOXES)
+        choice("state.box", self.box, BOXES)
 
     @property
     def fixed_pressure(self) -> bool:
@@ -369,9 +295,9 @@ class Run:
     def __post_init__(self):
         r = "run"
         set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731
-        set_("dimension", _integer(f"{r}.dimension", self.dimension, lo=2, hi=3, what=" (2 or 3)"))
-        _choice(f"{r}.precision", self.precision, PRECISIONS)
-        tol = _number(f"{r}.tolerance", self.tolerance, lo=0, hi=1,
+        set_("dimension", integer(f"{r}.dimension", self.dimension, lo=2, hi=3, what=" (2 or 3)"))
+        choice(f"{r}.precision", self.precision, PRECISIONS)
+        tol = number(f"{r}.tolerance", self.tolerance, lo=0, hi=1,
                       what=" (relative force and pressure residual)")
         floor = PRECISION_FLOOR[self.precision]
         if tol < floor:
@@ -379,14 +305,14 @@ class Run:
                              f"(about {floor:g}); use a tolerance >= {floor:g}"
                              + (" or precision = 'float64'" if self.precision == "float32" else ""))
         set_("tolerance", tol)
-        set_("seed", _integer(f"{r}.seed", self.seed, lo=0, hi=2**63 - 1))
-        set_("max_steps", _integer(f"{r}.max_steps", self.max_steps, lo=1, hi=10**9))
-        _choice(f"{r}.protocol", self.protocol, PROTOCOLS)
-        _choice(f"{r}.pairs", self.pairs, PAIR_METHODS)
-        set_("initial_volume_fraction", _number(
+        set_("seed", integer(f"{r}.seed", self.seed, lo=0, hi=2**63 - 1))
+        set_("max_steps", integer(f"{r}.max_steps", self.max_steps, lo=1, hi=10**9))
+        choice(f"{r}.protocol", self.protocol, PROTOCOLS)
+        choice(f"{r}.pairs", self.pairs, PAIR_METHODS)
+        set_("initial_volume_fraction", number(
             f"{r}.initial_volume_fraction", self.initial_volume_fraction, lo=0, hi=2.0,
             what=" (volume fraction of the random start)"))
-        _choice(f"{r}.backend", self.backend, BACKENDS)
+        choice(f"{r}.backend", self.backend, BACKENDS)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -399,11 +325,11 @@ class Output:
     mechanics: bool = False                 # moduli and modes (jamjax.mechanics), modes.png
 
     def __post_init__(self):
-        _boolean("output.plots", self.plots)
-        _boolean("output.mechanics", self.mechanics)
-        _choice("output.gsd", self.gsd, GSD_MODES)
+        boolean("output.plots", self.plots)
+        boolean("output.mechanics", self.mechanics)
+        choice("output.gsd", self.gsd, GSD_MODES)
         if self.slab_pressure_Pa is not None:
-            object.__setattr__(self, "slab_pressure_Pa", _number(
+            object.__setattr__(self, "slab_pressure_Pa", number(
                 "output.slab_pressure_Pa", self.slab_pressure_Pa, lo=0,
                 what=" (osmotic pressure of the column slab whose P(f) is reported, Pa)"))
 
@@ -452,14 +378,14 @@ class Scene:
         kwargs = {}
         for section, values in data.items():
             if section not in _SECTIONS:
-                raise SceneError(f"{_name(section)}: unknown section; allowed: "
+                raise SceneError(f"{display_name(section)}: unknown section; allowed: "
                                  f"{', '.join(_SECTIONS)}")
             if not isinstance(values, Mapping):
                 raise SceneError(f"{section} = {values!r}: expected a table [{section}]")
             fields = {f.name for f in dataclasses.fields(_SECTIONS[section])}
             for key in values:
                 if key not in fields:
-                    raise SceneError(f"{section}.{_name(key)}: unknown key; allowed: "
+                    raise SceneError(f"{section}.{display_name(key)}: unknown key; allowed: "
                                      f"{', '.join(sorted(fields))}")
             kwargs[section] = _SECTIONS[section](**values)
         if "state" not in kwargs:
@@ -520,7 +446,7 @@ class Scene:
         lines = [f"# jamjax scene {self.name!r}"]
         for section, values in self.to_dict().items():
             lines.append(f"\n[{section}]")
-            lines += [f"{k} = {_toml_value(v)}" for k, v in values.items()]
+            lines += [f"{k} = {toml_value(v)}" for k, v in values.items()]
         return "\n".join(lines) + "\n"
 
     # ---- derived
@@ -532,29 +458,6 @@ class Scene:
     def column(self) -> bool:
         """A column under a body force (state.body_force_g), with walls along z."""
         return self.state.column
-
-
-# TOML basic strings: escape the quote, the backslash and every control character
-_TOML_ESCAPES = {"\\": "\\\\", '"': '\\"',
-                 **{chr(c): f"\\u{c:04x}" for c in (*range(0x20), 0x7F)}}
-
-
-def _name(key: Any) -> str:
-    """A section or key name for a one-line message (quoted when it holds odd characters)."""
-    plain = isinstance(key, str) and key.isprintable() and key and key == key.strip()
-    return key if plain else repr(key)
-
-
-def _toml_value(v: Any) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, str):
-        return '"' + "".join(_TOML_ESCAPES.get(c, c) for c in v) + '"'
-    if isinstance(v, float):
-        return repr(v)
-    if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    return str(v)
 
 
 # --------------------------------------------------------------------------- overrides
@@ -589,9 +492,9 @@ def apply_overrides(data: Mapping[str, Mapping[str, Any]], overrides: Mapping[st
             raise SceneError(f"{dotted!r}: expected a 'section.key' string")
         section, _, key = dotted.partition(".")
         if not key or "." in key:
-            raise SceneError(f"{_name(dotted)}: expected section.key")
+            raise SceneError(f"{display_name(dotted)}: expected section.key")
         if section not in _SECTIONS:
-            raise SceneError(f"{_name(section)}: unknown section; allowed: {', '.join(_SECTIONS)}")
+            raise SceneError(f"{display_name(section)}: unknown section; allowed: {', '.join(_SECTIONS)}")
         pairs.append((section, key))
     for (section, key), value in zip(pairs, overrides.values()):
         if (section, key) in _STATE_KINDS:

@@ -10,7 +10,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from ..io.scene import SceneError, _boolean, _choice, _integer, _number, _number_list
+from ..io.fields import SceneError, boolean, choice, integer, number, number_list
 
 __all__ = ["Microscope", "MICROSCOPES", "FORCE_MODELS", "load_microscope"]
 
@@ -68,32 +68,32 @@ class Microscope:
         f = "microscope."
         check = object.__setattr__
         check(self, "volume_um", _volume(self.volume_um))
-        check(self, "voxel_um", _number_list(f + "voxel_um", list(self.voxel_um), length=None,
+        check(self, "voxel_um", number_list(f + "voxel_um", list(self.voxel_um), length=None,
                                              lo=0.0, what=" (µm)"))
-        check(self, "origin_um", _number_list(f + "origin_um", list(self.origin_um), length=None,
+        check(self, "origin_um", number_list(f + "origin_um", list(self.origin_um), length=None,
                                               lo=None, what=" (µm)"))
         for key, n in (("volume_um", self.volume_um), ("voxel_um", self.voxel_um),
                        ("origin_um", self.origin_um)):
             if len(n) not in (2, 3):
                 raise SceneError(f"{f}{key} = {list(n)}: expected 2 or 3 values (one per axis)")
-        check(self, "depth_um", _number(f + "depth_um", self.depth_um, lo=0.0, lo_open=False,
+        check(self, "depth_um", number(f + "depth_um", self.depth_um, lo=0.0, lo_open=False,
                                         what=" (µm below the free surface)"))
         check(self, "detection_limit_voxels",
-              _number(f + "detection_limit_voxels", self.detection_limit_voxels, lo=0.0,
+              number(f + "detection_limit_voxels", self.detection_limit_voxels, lo=0.0,
                       lo_open=False, what=" (voxels)"))
-        check(self, "area_error", _number(f + "area_error", self.area_error, lo=0.0,
+        check(self, "area_error", number(f + "area_error", self.area_error, lo=0.0,
                                           lo_open=False, what=" (1: the voxel grid's error)"))
         check(self, "area_relative_error",
-              _number(f + "area_relative_error", self.area_relative_error, lo=0.0,
+              number(f + "area_relative_error", self.area_relative_error, lo=0.0,
                       lo_open=False, hi=1.0))
-        check(self, "radius_error_um", _number(f + "radius_error_um", self.radius_error_um,
+        check(self, "radius_error_um", number(f + "radius_error_um", self.radius_error_um,
                                                lo=0.0, lo_open=False, what=" (µm)"))
-        _boolean(f + "cut_facets", self.cut_facets)
-        _boolean(f + "force_bearing_only", self.force_bearing_only)
-        _choice(f + "forces", self.forces, FORCE_MODELS)
-        check(self, "lsq_bins", _integer(f + "lsq_bins", self.lsq_bins, lo=3))
-        check(self, "lsq_range_fbar", _number(f + "lsq_range_fbar", self.lsq_range_fbar, lo=0.0))
-        check(self, "seed", _integer(f + "seed", self.seed, lo=0))
+        boolean(f + "cut_facets", self.cut_facets)
+        boolean(f + "force_bearing_only", self.force_bearing_only)
+        choice(f + "forces", self.forces, FORCE_MODELS)
+        check(self, "lsq_bins", integer(f + "lsq_bins", self.lsq_bins, lo=3))
+        check(self, "lsq_range_fbar", number(f + "lsq_range_fbar", self.lsq_range_fbar, lo=0.0))
+        check(self, "seed", integer(f + "seed", self.seed, lo=0))
         if not isinstance(self.name, str):
             raise SceneError(f"{f}name = {self.name!r}: expected a string")
 
