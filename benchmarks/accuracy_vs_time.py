@@ -18,11 +18,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import time
 from pathlib import Path
 
-from machine import describe
+from machine import describe, pin_to_core
 
 ROOT = Path(__file__).resolve().parents[1]
 TOLERANCES = [1e-2, 1e-4, 1e-6, 1e-8, 1e-10, 1e-12]
@@ -67,8 +66,7 @@ def main():
         out = json.loads((ROOT / "benchmarks" / "results" / "accuracy_vs_time.json").read_text())
         plot(out, sorted({r["pressure_Pa"] for r in out["runs"]}), out["n"], out["machine"])
         return
-    if hasattr(os, "sched_setaffinity"):
-        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
+    pin_to_core()
     import jamjax
 
     n = 500 if args.quick else 2000

@@ -15,12 +15,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import time
 from pathlib import Path
 
 import numpy as np
-from machine import describe
+from machine import describe, pin_to_core
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results" / "backends.json"
@@ -33,8 +32,7 @@ def main():
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--small-seeds", type=int, nargs="+", default=[0, 1, 2])
     args = ap.parse_args()
-    if hasattr(os, "sched_setaffinity"):
-        os.sched_setaffinity(0, {args.core})
+    pin_to_core(args.core)
     import jax
 
     import jamjax

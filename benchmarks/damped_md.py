@@ -14,12 +14,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import time
 from pathlib import Path
 
 import numpy as np
-from machine import describe
+from machine import describe, pin_to_core
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -30,8 +29,7 @@ def main():
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--pressure", type=float, default=10.0)
     args = ap.parse_args()
-    if hasattr(os, "sched_setaffinity"):
-        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
+    pin_to_core()
     import jamjax
     import jamjax.observables as obs
 

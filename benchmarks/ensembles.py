@@ -26,15 +26,14 @@ import sys
 import time
 from pathlib import Path
 
-from machine import describe
+from machine import describe, pin_to_core
 
 ROOT = Path(__file__).resolve().parents[1]
 PRESSURE = 100.0
 
 
 def _pin(core):
-    if hasattr(os, "sched_setaffinity"):
-        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[core % os.cpu_count()]})
+    pin_to_core(core)
 
 
 def _scene(n):

@@ -24,6 +24,14 @@ def describe(how: str = "") -> str:
     return f"{text}{', ' + how if how else ''}"
 
 
+def pin_to_core(core: int = 0) -> None:
+    """Run this process on the ``core``-th of the cores it may use (one XLA thread when done
+    before JAX starts). Benchmark scripts only: jamjax itself never pins."""
+    if hasattr(os, "sched_setaffinity"):
+        allowed = sorted(os.sched_getaffinity(0))
+        os.sched_setaffinity(0, {allowed[core % len(allowed)]})
+
+
 def save_figure(fig, path: Path, title: str) -> None:
     """Title (the machine), tight layout, write ``path`` at 150 dpi (its folder made)."""
     fig.suptitle(title, fontsize=9)

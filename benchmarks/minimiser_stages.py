@@ -39,7 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
-from machine import describe, save_figure
+from machine import describe, pin_to_core, save_figure
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results" / "minimiser_stages.json"
@@ -272,9 +272,7 @@ def main():
     if args.replot:
         plot(json.loads(RESULTS.read_text()))
         return
-    import os
-    if hasattr(os, "sched_setaffinity"):
-        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
+    pin_to_core()
     t0 = time.perf_counter()
     data = dict(machine=describe("one core"), part_b=part_b(args.seeds[0]), part_a=part_a(args.seeds))
     data["total_wall_s"] = time.perf_counter() - t0

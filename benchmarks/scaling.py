@@ -19,12 +19,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import time
 from pathlib import Path
 
 import numpy as np
-from machine import describe
+from machine import describe, pin_to_core
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -63,8 +62,7 @@ def main():
     ap.add_argument("--converge-max-n", type=int, default=8000,
                     help="largest N that is also run to convergence")
     args = ap.parse_args()
-    if hasattr(os, "sched_setaffinity"):
-        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
+    pin_to_core()
     import warnings
 
     import jamjax

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import platform
 import statistics
 import time
@@ -49,8 +48,9 @@ def main():
     if args.replot:
         plot(json.loads(RESULTS.read_text()))
         return
-    if hasattr(os, "sched_setaffinity"):
-        os.sched_setaffinity(0, {args.core})       # before JAX starts: one core, one thread
+    from machine import pin_to_core
+
+    pin_to_core(args.core)                 # before JAX starts: one core, one thread
     import jax
 
     import jamjax
