@@ -34,10 +34,8 @@ def find_contacts(positions, radii, box, alpha, law_name: str = "princen") -> Co
     keep = overlap > 0      # periodic_pairs' (i, j) order is kept
     i, j, branch, distance, overlap = i[keep], j[keep], branch[keep], distance[keep], overlap[keep]
     rt = contact_law.reduced_radius(radii[i], radii[j])
-    if law_name == "soft_sphere":
-        force = contact_law.soft_sphere_force(overlap, radii[i] + radii[j], float(alpha))
-    else:
-        force = contact_law.overlap_force(overlap, rt, float(alpha))
+    scale = contact_law.length_scale(rt, radii[i] + radii[j], law_name)
+    force = contact_law.law_force(overlap, scale, float(alpha), law_name)
     return Contacts(i, j, branch, distance, overlap, rt, force, contact_law.contact_area(overlap, rt))
 
 

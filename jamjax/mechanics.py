@@ -47,6 +47,7 @@ import numpy as np
 
 from . import observables as obs
 from ._x64 import x64
+from .physics import law
 from .physics.pairs import pair_energy, pair_geometry
 from .results import Packing
 
@@ -90,7 +91,7 @@ class Network(NamedTuple):
 def _law_scale(p: Packing, i, j):
     """Per-contact (contact distance σ_ij, the law's length scale)."""
     contact = p.radii[i] + p.radii[j]
-    return contact, (contact if p.law == "soft_sphere" else p.contacts.reduced_radius)
+    return contact, law.length_scale(p.contacts.reduced_radius, contact, p.law)
 
 
 @functools.partial(jax.jit, static_argnames="law_name")

@@ -25,7 +25,9 @@ centre at distance h), with half the mirror pair's energy. A column's droplets c
 buoyant weight w = Bo · v (Bo = Δρ g ⟨R⟩²/σ, v the droplet's volume), potential energy w z.
 At fixed pressure Π the enthalpy H = U + Π V adds the box term.
 
-Each function is a leaf (it calls no other), so that numba can compile it on its own.
+Each function is a leaf (it calls no other), so that numba can compile it on its own; the
+few that pick a law by its name (``length_scale``, ``law_force``, ``typical_overlap``) serve
+NumPy and JAX, and the numba kernels branch on ``law_code`` instead.
 """
 
 from __future__ import annotations
@@ -47,6 +49,8 @@ __all__ = [
     "princen_overlap",
     "soft_sphere_overlap",
     "typical_overlap",
+    "length_scale",
+    "law_force",
     "sphere_volume",
     "wall_overlaps",
     "wall_energy",
@@ -156,3 +160,15 @@ def typical_overlap(force, alpha, law="princen"):
     if law == "soft_sphere":
         return soft_sphere_overlap(force, 2.0, alpha)
     return princen_overlap(force, 1.0, alpha)
+
+
+def length_scale(rt, contact, law="princen"):
+    """A pair's length scale in the named law: R̃ (Princen) or σ_ij = R_i + R_j (soft sphere)."""
+    return contact if law == "soft_sphere" else rt
+
+
+def law_force(delta, scale, alpha, law="princen"):
+    """The force of an overlap δ > 0 in the named law, ``scale`` its ``length_scale``."""
+    if law == "soft_sphere":
+        return soft_sphere_force(delta, scale, alpha)
+    return overlap_force(delta, scale, alpha)

@@ -32,12 +32,6 @@ def check_law(law_name):
     return law_name
 
 
-def _force(delta, scale, alpha, law_name):
-    if law_name == "soft_sphere":
-        return law.soft_sphere_force(delta, scale, alpha)
-    return law.overlap_force(delta, scale, alpha)
-
-
 def _unit_force(delta, scale, law_name):
     if law_name == "soft_sphere":
         return law.harmonic_force(delta, scale)
@@ -54,10 +48,10 @@ def pair_force(delta, scale, alpha, unit_alpha=None, law_name="princen"):
     touching = delta > 0
     safe = jnp.where(touching, delta, 1.0)
     if unit_alpha is None:
-        f = _force(safe, scale, alpha, law_name)
+        f = law.law_force(safe, scale, alpha, law_name)
     else:
         f = jax.lax.cond(unit_alpha, lambda d: _unit_force(d, scale, law_name),
-                         lambda d: _force(d, scale, alpha, law_name), safe)
+                         lambda d: law.law_force(d, scale, alpha, law_name), safe)
     return jnp.where(touching, f, 0.0)
 
 
@@ -71,7 +65,7 @@ def pair_stiffness(delta, scale, alpha, law_name="princen"):
     """Contact stiffness k = df/dδ (``law.overlap_stiffness``) for δ > 0, else 0."""
     touching = delta > 0
     safe = jnp.where(touching, delta, 1.0)
-    k = law.overlap_stiffness(_force(safe, scale, alpha, law_name), safe, alpha)
+    k = law.overlap_stiffness(law.law_force(safe, scale, alpha, law_name), safe, alpha)
     return jnp.where(touching, k, 0.0)
 
 
@@ -92,7 +86,7 @@ class PairGeometry(NamedTuple):
 
     def scale(self, law_name="princen"):
         """The law's length scale: R̃ (Princen) or σ_ij (soft sphere)."""
-        return self.contact if law_name == "soft_sphere" else self.rt
+        return law.length_scale(self.rt, self.contact, law_name)
 
 
 def pair_geometry(s, box, radii, pairs) -> PairGeometry:
