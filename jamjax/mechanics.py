@@ -332,8 +332,8 @@ def _nonaffine(net: Network, xi, dense: bool):
 
 def _splu(A):
     """SuperLU of a symmetric positive definite sparse matrix: the minimum-degree ordering of
-    AᵀA + A and symmetric mode, no pivoting (at N = 16 000, 48 s and 2.5 GB against 178 s and
-    3.3 GB with the default COLAMD ordering; benchmarks/mechanics_scaling.py --timing)."""
+    AᵀA + A and symmetric mode, no pivoting (at N = 16 000, once, by hand: 48 s and 2.5 GB
+    against 178 s and 3.3 GB with the default COLAMD ordering)."""
     import scipy.sparse.linalg as sla
 
     return sla.splu(A.tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
