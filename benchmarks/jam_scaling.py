@@ -9,11 +9,20 @@ jam at N = 64 in the same process), steps per continuation stage, ns per droplet
 FIRE's restarts (steps with F·v ≤ 0, after which the velocities are zeroed) per stage: does
 the restart rate grow with N?
 
+With ``--lammps`` the same random start (``jamjax.random_start``, written with %.17g) is also
+jammed by LAMMPS' fixed-pressure reference of benchmarks/lammps_peer.py — the secant/Illinois
+loop on φ around fixed-volume CG (benchmarks/lammps_driver.py), serial, on the same core, capped
+at ``--lammps-time-cap`` s — to its criteria max_i |F_i| < 1e-10 σ⟨R⟩ and |P/Π − 1| < 1e-5
+(jamjax's default run.tolerance = 1e-8 is stricter on both: max|F| < 1e-8 ⟨f⟩ ≈ 3e-11 at
+p̂ = 1e-3). Its final state is re-checked by jamjax's own analysis; its peak memory is the
+LAMMPS worker process's. ``--no-jamjax`` runs only the LAMMPS leg (the jamjax rows stay).
+
     python benchmarks/jam_scaling.py --n 2000 4000 8000 16000 --pressure-pa 10 --restarts
+    python benchmarks/jam_scaling.py --n 2000 8000 16000 --pressure-pa 10 --lammps --no-jamjax
     python benchmarks/jam_scaling.py --replot
 
-Writes benchmarks/results/jam_scaling.json (merged by (N, Π, seed) with earlier runs) and
-docs/figures/jam_scaling.png.
+Writes benchmarks/results/jam_scaling.json (merged by (N, Π, seed) with earlier runs; a
+LAMMPS leg adds ``lammps`` to its row) and docs/figures/jam_scaling.png.
 """
 
 from __future__ import annotations
@@ -90,31 +99,135 @@ def child(n, pressure_pa, seed, restarts):
     print(json.dumps(row))
 
 
+def lammps_leg(n, pressure_pa, seed, core, time_cap):
+    """LAMMPS' secant-CG reference from jamjax's random start (module docstring)."""
+    import math
+    import shutil
+    import tempfile
+
+    import jamjax
+    from jamjax import observables as obs
+    from jamjax.protocols.schedule import dt_max
+    from lammps_driver import FTOL, PTOL, run_lammps, write_data_file
+    scene = _scene(n, pressure_pa, seed)
+    start = jamjax.random_start(scene)          # µm
+    ell = float(np.mean(start.radii_um))        # reduced lengths: units of ⟨R⟩
+    pos, box, radii = (np.asarray(a, np.float64) / ell
+                       for a in (start.positions_um, start.box_um, start.radii_um))
+    p_hat = scene.material.units(ell).reduced_pressure(pressure_pa)
+    work = Path(tempfile.mkdtemp(prefix="jam_scaling_lammps_"))
+    try:
+        types = write_data_file(work / "start.data", pos, float(box[0]), radii)
+        job = dict(task="secant", data=str(work / "start.data"), type_radii=types, core=core,
+                   timestep=dt_max(1.0, 1e-2) / 10.0, ftol=FTOL, skin=0.3, P_target=p_hat,
+                   ptol=PTOL, particle_volume=float(np.sum(4.0 / 3.0 * math.pi * radii**3)),
+                   maxiter=5_000_000, max_evals=60, time_cap=time_cap)
+        r = run_lammps(job, work, f"secant_n{n}", time_cap)
+        out = {k: r.get(k) for k in ("ok", "error", "converged", "wall_s", "iterations",
+                                     "evaluations", "n_minimisations", "process_wall_s",
+                                     "peak_rss_MiB", "version")}
+        out["minimisations"] = [dict(phi=e.get("phi"), iterations=e.get("iterations"),
+                                     evaluations=e.get("evaluations"), P=e.get("P"))
+                                for e in r.get("evals", [])]
+        if r.get("state"):
+            st = np.load(r["state"])
+            pk = jamjax.packing_from_positions(st["positions"], radii, st["box"])
+            P = obs.pressure(pk)
+            out.update(max_F=float(np.linalg.norm(obs.net_forces(pk), axis=-1).max()),
+                       pressure_residual=abs(P / p_hat - 1.0), phi=obs.volume_fraction(pk),
+                       Z=obs.coordination(pk))
+            out["criteria_met"] = bool(out["max_F"] < FTOL and out["pressure_residual"] < PTOL)
+        if out.get("iterations"):
+            out["ns_per_droplet_evaluation"] = 1e9 * out["wall_s"] / (max(out["evaluations"], 1) * n)
+        return out
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+
+
+def _fit(x, y):
+    x, y = np.asarray(x, float), np.asarray(y, float)
+    return float(np.polyfit(np.log(x), np.log(y), 1)[0]) if len(set(x)) > 1 else float("nan")
+
+
+def _median_by_n(points):
+    """(N, value) pairs -> sorted N, the median value per N."""
+    ns = sorted({n for n, _ in points})
+    return ns, [float(np.median([v for m, v in points if m == n])) for n in ns]
+
+
+def table(rows):
+    """Per pressure and N: medians (and ranges) over the seeds, jamjax beside LAMMPS, and the
+    exponents of least-squares fits of the medians against N."""
+    for p_pa in sorted({r["pressure_Pa"] for r in rows}):
+        sub = [r for r in rows if r["pressure_Pa"] == p_pa]
+        print(f"\nΠ = {p_pa:g} Pa (p̂ = {sub[0]['p_hat']:.2e}); medians over seeds [range]")
+        print(f"{'N':>6} {'seeds':>5} | {'jamjax steps':>24} {'time s':>8} {'ns/dr-step':>10} "
+              f"{'MiB':>5} | {'LAMMPS CG its':>14} {'evals':>8} {'time s':>8} {'MiB':>5} | "
+              f"{'jamjax/LAMMPS':>13}")
+        for n in sorted({r["n"] for r in sub}):
+            rs = [r for r in sub if r["n"] == n]
+            st = [r["steps"] for r in rs]
+            lam = [r["lammps"] for r in rs if r.get("lammps", {}).get("criteria_met")]
+            ratio = [r["wall_s"] / r["lammps"]["wall_s"] for r in rs
+                     if r.get("lammps", {}).get("criteria_met")]
+            lam_txt = (f"{np.median([x['iterations'] for x in lam]):14.0f} "
+                       f"{np.median([x['evaluations'] for x in lam]):8.0f} "
+                       f"{np.median([x['wall_s'] for x in lam]):8.1f} "
+                       f"{np.median([x['peak_rss_MiB'] for x in lam]):5.0f}" if lam
+                       else f"{'—':>14} {'':>8} {'':>8} {'':>5}")
+            print(f"{n:6d} {len(rs):5d} | {np.median(st):9.0f} [{min(st)}–{max(st)}] "
+                  f"{np.median([r['wall_s'] for r in rs]):8.1f} "
+                  f"{np.median([r['ns_per_droplet_step'] for r in rs]):10.1f} "
+                  f"{np.median([r['peak_rss_MiB'] for r in rs]):5.0f} | {lam_txt} | "
+                  + (f"{np.median(ratio):6.2f} ({len(ratio)})" if ratio else "—"))
+        for label, pts in (
+                ("jamjax time", [(r["n"], r["wall_s"]) for r in sub]),
+                ("jamjax steps", [(r["n"], r["steps"]) for r in sub]),
+                ("LAMMPS time", [(r["n"], r["lammps"]["wall_s"]) for r in sub
+                                 if r.get("lammps", {}).get("criteria_met")]),
+                ("LAMMPS evaluations", [(r["n"], r["lammps"]["evaluations"]) for r in sub
+                                        if r.get("lammps", {}).get("criteria_met")])):
+            ns, med = _median_by_n(pts)
+            if len(ns) > 1:
+                print(f"  {label} ∝ N^{_fit(ns, med):.2f} (medians, N = {ns[0]}–{ns[-1]})")
+
+
 def plot(rows):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    fig, axes = plt.subplots(1, 3, figsize=(14, 4.2))
+    fig, axes = plt.subplots(1, 3, figsize=(14, 4.4))
     for p_pa in sorted({r["pressure_Pa"] for r in rows}):
-        sub = sorted((r for r in rows if r["pressure_Pa"] == p_pa), key=lambda r: r["n"])
-        n = np.array([r["n"] for r in sub])
-        lab = f"p̂ = {sub[0]['p_hat']:.1e}"
-        axes[0].loglog(n, [r["wall_s"] for r in sub], "o-", label=lab)
-        axes[1].loglog(n, [r["steps"] for r in sub], "o-", label=f"{lab}: all stages")
-        first = [r["stages"][0]["steps"] for r in sub]
-        axes[1].loglog(n, first, "s--", label=f"{lab}: first stage (p̂ = 1e-2)")
-        if all("restart_stages" in r for r in sub):
-            rate = [sum(s["restarts"] for s in r["restart_stages"])
-                    / sum(s["steps"] for s in r["restart_stages"]) for r in sub]
-            axes[2].semilogx(n, rate, "o-", label=lab)
-        if len(n) > 1:
-            slope = np.polyfit(np.log(n), np.log([r["wall_s"] for r in sub]), 1)[0]
-            axes[0].text(n[0], sub[0]["wall_s"] * 3, f"~N^{slope:.2f}")
-    axes[0].set(xlabel="N", ylabel="time to jam (s)", title="time to the jammed state")
-    axes[1].set(xlabel="N", ylabel="FIRE steps", title="steps per jam")
-    axes[2].set(xlabel="N", ylabel="FIRE restarts per step", title="restart rate", ylim=(0, None))
+        sub = [r for r in rows if r["pressure_Pa"] == p_pa]
+        tag = f"p̂ = {sub[0]['p_hat']:.0e}"
+        lam = [r for r in sub if r.get("lammps", {}).get("criteria_met")]
+        series = [
+            (0, f"jamjax, {tag}", "o-", [(r["n"], r["wall_s"]) for r in sub]),
+            (0, f"LAMMPS secant-CG, {tag}", "s--", [(r["n"], r["lammps"]["wall_s"]) for r in lam]),
+            (1, f"jamjax FIRE steps, {tag}", "o-", [(r["n"], r["steps"]) for r in sub]),
+            (1, f"LAMMPS force evaluations, {tag}", "s--",
+             [(r["n"], r["lammps"]["evaluations"]) for r in lam]),
+            (2, f"jamjax, {tag}", "o-", [(r["n"], r["ns_per_droplet_step"]) for r in sub]),
+            (2, f"LAMMPS, {tag}", "s--",
+             [(r["n"], r["lammps"]["ns_per_droplet_evaluation"]) for r in lam])]
+        for k, label, style, pts in series:
+            if not pts:
+                continue
+            ns, med = _median_by_n(pts)
+            fit = f" (∝ N^{_fit(ns, med):.2f})" if k < 2 and len(ns) > 1 else ""
+            line, = axes[k].plot(ns, med, style, label=label + fit)
+            axes[k].plot(*zip(*pts), ".", color=line.get_color(), alpha=0.5)
+    for ax in axes[:2]:
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+    axes[2].set_xscale("log")
+    axes[0].set(xlabel="N", ylabel="time to the jammed state (s, one core)",
+                title="time to jam (medians; dots: seeds)")
+    axes[1].set(xlabel="N", ylabel="force evaluations", title="force evaluations per jam")
+    axes[2].set(xlabel="N", ylabel="ns per droplet per force evaluation",
+                title="cost of a step", ylim=(0, None))
     for ax in axes:
-        ax.legend(fontsize=8)
+        ax.legend(fontsize=7)
     save_figure(fig, FIGURE, rows[0]["machine"])
 
 
@@ -125,6 +238,9 @@ def main():
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--restarts", action="store_true")
     ap.add_argument("--core", type=int, default=0, help="the core the subprocesses run on")
+    ap.add_argument("--lammps", action="store_true", help="also LAMMPS' secant-CG reference")
+    ap.add_argument("--lammps-time-cap", type=float, default=1800.0)
+    ap.add_argument("--no-jamjax", action="store_true", help="the LAMMPS leg only")
     ap.add_argument("--replot", action="store_true")
     ap.add_argument("--child", nargs=2, help=argparse.SUPPRESS)
     args = ap.parse_args()
@@ -134,23 +250,44 @@ def main():
     if not args.replot:
         for p_pa in args.pressure_pa:
             for n in args.n:
-                cmd = [sys.executable, __file__, "--child", str(n), str(p_pa), "--seed",
-                       str(args.seed)] + (["--restarts"] if args.restarts else [])
-                if sys.platform.startswith("linux"):
-                    cmd = ["taskset", "-c", str(args.core)] + cmd
-                out = subprocess.run(cmd, capture_output=True, text=True, check=True)
-                row = json.loads(out.stdout.strip().splitlines()[-1])
-                row["machine"] = describe("one core")
-                rows = [r for r in rows if (r["n"], r["pressure_Pa"], r["seed"])
-                        != (n, p_pa, args.seed)] + [row]
-                print(f"N = {n:7d}  p̂ = {row['p_hat']:.2e}: {row['steps']:8d} steps "
-                      f"{[s['steps'] for s in row['stages']]}  {row['wall_s']:8.1f} s  "
-                      f"{row['ns_per_droplet_step']:5.1f} ns/droplet-step  "
-                      f"{row['peak_rss_MiB']:6.0f} MiB", flush=True)
-                if "restart_stages" in row:
-                    print("          restarts per stage:",
-                          [(s["steps"], s["restarts"]) for s in row["restart_stages"]])
+                key = (n, p_pa, args.seed)
+                old = [r for r in rows if (r["n"], r["pressure_Pa"], r["seed"]) == key]
+                if args.no_jamjax:
+                    if not old:
+                        raise SystemExit(f"--no-jamjax: no jamjax row for N = {n}, {p_pa} Pa yet")
+                    row = old[0]
+                else:
+                    cmd = [sys.executable, __file__, "--child", str(n), str(p_pa), "--seed",
+                           str(args.seed)] + (["--restarts"] if args.restarts else [])
+                    if sys.platform.startswith("linux"):
+                        cmd = ["taskset", "-c", str(args.core)] + cmd
+                    out = subprocess.run(cmd, capture_output=True, text=True, check=True)
+                    row = json.loads(out.stdout.strip().splitlines()[-1])
+                    row["machine"] = describe("one core")
+                    if old and "lammps" in old[0] and not args.lammps:
+                        row["lammps"] = old[0]["lammps"]
+                    print(f"N = {n:7d}  p̂ = {row['p_hat']:.2e}: {row['steps']:8d} steps "
+                          f"{[s['steps'] for s in row['stages']]}  {row['wall_s']:8.1f} s  "
+                          f"{row['ns_per_droplet_step']:5.1f} ns/droplet-step  "
+                          f"{row['peak_rss_MiB']:6.0f} MiB", flush=True)
+                    if "restart_stages" in row:
+                        print("          restarts per stage:",
+                              [(s["steps"], s["restarts"]) for s in row["restart_stages"]])
+                if args.lammps:
+                    lam = lammps_leg(n, p_pa, args.seed, args.core, args.lammps_time_cap)
+                    lam["machine"] = describe("one core")
+                    row["lammps"] = lam
+                    print(f"          LAMMPS secant-CG: {lam.get('iterations')} CG iterations, "
+                          f"{lam.get('evaluations')} force evaluations, "
+                          f"{lam.get('wall_s') or float('nan'):8.1f} s, criteria met: "
+                          f"{lam.get('criteria_met')}, {lam.get('peak_rss_MiB') or 0:.0f} MiB"
+                          + (f" ({lam['error']})" if lam.get("error") else ""), flush=True)
+                # merged into the file as it is now: two runs (one per core) may share it
+                rows = json.loads(RESULTS.read_text())["runs"] if RESULTS.exists() else []
+                rows = [r for r in rows if (r["n"], r["pressure_Pa"], r["seed"]) != key] + [row]
                 RESULTS.write_text(json.dumps(dict(runs=rows), indent=1))
+    rows = json.loads(RESULTS.read_text())["runs"]
+    table(rows)
     plot(rows)
 
 
