@@ -226,7 +226,10 @@ def plot(rows):
     axes[1].set(xlabel="N", ylabel="force evaluations", title="force evaluations per jam")
     axes[2].set(xlabel="N", ylabel="ns per droplet per force evaluation",
                 title="cost of a step", ylim=(0, None))
+    ticks = sorted({r["n"] for r in rows})
     for ax in axes:
+        ax.set_xticks(ticks, [f"{t:,}" for t in ticks], minor=False)
+        ax.set_xticks([], minor=True)
         ax.legend(fontsize=7)
     save_figure(fig, FIGURE, rows[0]["machine"])
 

@@ -142,7 +142,10 @@ def plot(rows):
         axes[1].loglog(n, wt, ".", color=line.get_color(), alpha=0.5)
     axes[0].set(xlabel="N", ylabel="force evaluations", title=f"quench at φ = {PHI} to max|F| < 1e-10")
     axes[1].set(xlabel="N", ylabel="time (s, one core)", title="time to the minimum")
+    ticks = sorted({r["n"] for r in rows})
     for ax in axes:
+        ax.set_xticks(ticks, [f"{t:,}" for t in ticks], minor=False)
+        ax.set_xticks([], minor=True)
         ax.legend(fontsize=8)
     save_figure(fig, FIGURE, rows[0]["machine"])
 
