@@ -36,7 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
-from machine import describe, save_figure
+from machine import describe, merge_row, n_ticks, power_exponent as _fit, save_figure
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results" / "jam_scaling.json"
@@ -144,11 +144,6 @@ def lammps_leg(n, pressure_pa, seed, core, time_cap):
         shutil.rmtree(work, ignore_errors=True)
 
 
-def _fit(x, y):
-    x, y = np.asarray(x, float), np.asarray(y, float)
-    return float(np.polyfit(np.log(x), np.log(y), 1)[0]) if len(set(x)) > 1 else float("nan")
-
-
 def _median_by_n(points):
     """(N, value) pairs -> sorted N, the median value per N."""
     ns = sorted({n for n, _ in points})
@@ -226,11 +221,7 @@ def plot(rows):
     axes[1].set(xlabel="N", ylabel="force evaluations", title="force evaluations per jam")
     axes[2].set(xlabel="N", ylabel="ns per droplet per force evaluation",
                 title="cost of a step", ylim=(0, None))
-    ticks = sorted({r["n"] for r in rows})
-    for ax in axes:
-        ax.set_xticks(ticks, [f"{t:,}" for t in ticks], minor=False)
-        ax.set_xticks([], minor=True)
-        ax.legend(fontsize=7)
+    n_ticks(axes, [r["n"] for r in rows], 7)
     save_figure(fig, FIGURE, rows[0]["machine"])
 
 
@@ -285,10 +276,7 @@ def main():
                           f"{lam.get('wall_s') or float('nan'):8.1f} s, criteria met: "
                           f"{lam.get('criteria_met')}, {lam.get('peak_rss_MiB') or 0:.0f} MiB"
                           + (f" ({lam['error']})" if lam.get("error") else ""), flush=True)
-                # merged into the file as it is now: two runs (one per core) may share it
-                rows = json.loads(RESULTS.read_text())["runs"] if RESULTS.exists() else []
-                rows = [r for r in rows if (r["n"], r["pressure_Pa"], r["seed"]) != key] + [row]
-                RESULTS.write_text(json.dumps(dict(runs=rows), indent=1))
+                merge_row(RESULTS, row, lambda r: (r["n"], r["pressure_Pa"], r["seed"]))
     rows = json.loads(RESULTS.read_text())["runs"]
     table(rows)
     plot(rows)

@@ -39,3 +39,31 @@ def save_figure(fig, path: Path, title: str) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=150)
     print(f"wrote {path}")
+
+
+def power_exponent(x, y) -> float:
+    """The exponent b of y ∝ x^b, least squares in log-log (nan with fewer than two x)."""
+    import numpy as np
+    x, y = np.asarray(x, float), np.asarray(y, float)
+    return float(np.polyfit(np.log(x), np.log(y), 1)[0]) if len(set(x)) > 1 else float("nan")
+
+
+def n_ticks(axes, ns, legend_size: float = 8) -> None:
+    """Log-N axes labelled at the measured sizes (2,000 4,000 …) instead of matplotlib's
+    overlapping minor labels, and their legends."""
+    ticks = sorted(set(ns))
+    for ax in axes:
+        ax.set_xticks(ticks, [f"{t:,}" for t in ticks], minor=False)
+        ax.set_xticks([], minor=True)
+        ax.legend(fontsize=legend_size)
+
+
+def merge_row(path: Path, row: dict, key) -> list:
+    """Put ``row`` into the JSON results file ``path`` ({"runs": [...]}), replacing the row with
+    the same ``key(row)``, re-reading the file first (two runs, one per core, may share it);
+    returns the rows."""
+    import json
+    rows = json.loads(path.read_text())["runs"] if path.exists() else []
+    rows = [r for r in rows if key(r) != key(row)] + [row]
+    path.write_text(json.dumps(dict(runs=rows), indent=1))
+    return rows

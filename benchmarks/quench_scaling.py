@@ -37,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-from machine import describe, pin_to_core, save_figure
+from machine import describe, merge_row, n_ticks, pin_to_core, power_exponent as _fit, save_figure
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results" / "quench_scaling.json"
@@ -85,13 +85,6 @@ def lammps_leg(n, seed, style, core, time_cap):
                                       "force_criterion_met", "stop")}
     finally:
         shutil.rmtree(work, ignore_errors=True)
-
-
-def _fit(ns, ys):
-    ns, ys = np.asarray(ns, float), np.asarray(ys, float)
-    if len(set(ns)) < 2:
-        return float("nan")
-    return float(np.polyfit(np.log(ns), np.log(ys), 1)[0])
 
 
 LEGS = (("jamjax", "jamjax FIRE", "o-"), ("lammps_fire", "LAMMPS FIRE", "s--"),
@@ -142,11 +135,7 @@ def plot(rows):
         axes[1].loglog(n, wt, ".", color=line.get_color(), alpha=0.5)
     axes[0].set(xlabel="N", ylabel="force evaluations", title=f"quench at φ = {PHI} to max|F| < 1e-10")
     axes[1].set(xlabel="N", ylabel="time (s, one core)", title="time to the minimum")
-    ticks = sorted({r["n"] for r in rows})
-    for ax in axes:
-        ax.set_xticks(ticks, [f"{t:,}" for t in ticks], minor=False)
-        ax.set_xticks([], minor=True)
-        ax.legend(fontsize=8)
+    n_ticks(axes, [r["n"] for r in rows], 8)
     save_figure(fig, FIGURE, rows[0]["machine"])
 
 
@@ -187,9 +176,7 @@ def main():
                 print(f"N = {n:6d} seed {seed}: " + ", ".join(
                     f"{lab} {row[k].get('evaluations')} evaluations {row[k].get('wall_s', 0):.1f} s"
                     for k, lab, _ in LEGS if k in row), flush=True)
-                rows = json.loads(RESULTS.read_text())["runs"] if RESULTS.exists() else []
-                rows = [r for r in rows if (r["n"], r["seed"]) != (n, seed)] + [row]
-                RESULTS.write_text(json.dumps(dict(runs=rows), indent=1))
+                merge_row(RESULTS, row, lambda r: (r["n"], r["seed"]))
     rows = json.loads(RESULTS.read_text())["runs"]
     table(rows)
     plot(rows)
