@@ -106,9 +106,7 @@ def lammps_leg(n, pressure_pa, seed, core, time_cap):
     import tempfile
 
     import jamjax
-    from jamjax import observables as obs
-    from jamjax.protocols.schedule import dt_max
-    from lammps_driver import FTOL, PTOL, run_lammps, write_data_file
+    from lammps_driver import FTOL, PTOL, check_state, lammps_job, run_lammps, write_data_file
     scene = _scene(n, pressure_pa, seed)
     start = jamjax.random_start(scene)          # µm
     ell = float(np.mean(start.radii_um))        # reduced lengths: units of ⟨R⟩
@@ -118,10 +116,9 @@ def lammps_leg(n, pressure_pa, seed, core, time_cap):
     work = Path(tempfile.mkdtemp(prefix="jam_scaling_lammps_"))
     try:
         types = write_data_file(work / "start.data", pos, float(box[0]), radii)
-        job = dict(task="secant", data=str(work / "start.data"), type_radii=types, core=core,
-                   timestep=dt_max(1.0, 1e-2) / 10.0, ftol=FTOL, skin=0.3, P_target=p_hat,
-                   ptol=PTOL, particle_volume=float(np.sum(4.0 / 3.0 * math.pi * radii**3)),
-                   maxiter=5_000_000, max_evals=60, time_cap=time_cap)
+        job = lammps_job("secant", work / "start.data", types, core, P_target=p_hat, ptol=PTOL,
+                         particle_volume=float(np.sum(4.0 / 3.0 * math.pi * radii**3)),
+                         maxiter=5_000_000, max_evals=60, time_cap=time_cap)
         r = run_lammps(job, work, f"secant_n{n}", time_cap)
         out = {k: r.get(k) for k in ("ok", "error", "converged", "wall_s", "iterations",
                                      "evaluations", "n_minimisations", "process_wall_s",
@@ -131,11 +128,7 @@ def lammps_leg(n, pressure_pa, seed, core, time_cap):
                                 for e in r.get("evals", [])]
         if r.get("state"):
             st = np.load(r["state"])
-            pk = jamjax.packing_from_positions(st["positions"], radii, st["box"])
-            P = obs.pressure(pk)
-            out.update(max_F=float(np.linalg.norm(obs.net_forces(pk), axis=-1).max()),
-                       pressure_residual=abs(P / p_hat - 1.0), phi=obs.volume_fraction(pk),
-                       Z=obs.coordination(pk))
+            out.update(check_state(st["positions"], radii, st["box"], p_hat))
             out["criteria_met"] = bool(out["max_F"] < FTOL and out["pressure_residual"] < PTOL)
         if out.get("iterations"):
             out["ns_per_droplet_evaluation"] = 1e9 * out["wall_s"] / (max(out["evaluations"], 1) * n)

@@ -347,6 +347,32 @@ def run_lammps(job: dict, workdir: Path, name: str, timeout: float) -> dict:
     return out
 
 
+def lammps_job(task: str, data, types: list, core, *, skin: float = 0.3, **kw) -> dict:
+    """A worker job with the settings every comparison shares: the data file and its type radii,
+    the core, ``timestep`` = jamjax's dt_max / 10 (LAMMPS FIRE's tmax = 10 gives jamjax's dt_max),
+    ftol = FTOL, the neighbour skin; ``kw`` adds the task's own (maxiter, P_target, ...)."""
+    from jamjax.protocols.schedule import dt_max
+    return dict(task=task, data=str(data), type_radii=types, core=core,
+                timestep=float(dt_max(1.0, 1e-2)) / 10.0, ftol=FTOL, skin=skin, **kw)
+
+
+def check_state(positions, radii, box, p_target=None) -> dict:
+    """jamjax's own analysis of a final state (either code's): φ, Z, rattlers, the largest net
+    force, the virial pressure (and P* = 4P/π), ⟨f⟩, and |P/P_t − 1| when a target is given."""
+    import jamjax
+    from jamjax import observables as obs
+    pk = jamjax.packing_from_positions(positions, radii, box)
+    f = np.linalg.norm(obs.net_forces(pk), axis=-1)
+    P = obs.pressure(pk)
+    out = {"phi": obs.volume_fraction(pk), "Z": obs.coordination(pk),
+           "rattlers": int(np.sum(obs.rattlers(pk))), "max_F": float(f.max()),
+           "P": P, "P_star": 4.0 * P / math.pi,
+           "mean_f": float(np.mean(pk.contacts.force)) if pk.contacts.n else 0.0}
+    if p_target is not None:
+        out["pressure_residual"] = abs(P / p_target - 1.0)
+    return out
+
+
 def write_data_file(path: Path, positions: np.ndarray, box: float, radii: np.ndarray) -> list:
     """LAMMPS data file (atom_style atomic, one type per distinct radius); returns the radius of
     each type."""

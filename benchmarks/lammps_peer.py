@@ -81,8 +81,8 @@ from pathlib import Path
 import numpy as np
 
 from lammps_driver import (FIGURE, FTOL, K_SPRING, MEAN_FORCE_PER_P, PA_PER_PHAT, PHI_FIXED, PTOL,
-                           R_MEAN_UM, RESULTS, ROOT, WARMUP_STEPS, _steady_slope, run_lammps,
-                           worker, write_data_file)
+                           R_MEAN_UM, RESULTS, ROOT, WARMUP_STEPS, _steady_slope, check_state,
+                           lammps_job, run_lammps, worker, write_data_file)
 from lammps_report import _print_fp, _print_fv, plot, print_report, summarise
 
 
@@ -156,16 +156,7 @@ class Bench:
 
     # ---------------------------------------------------------------- observables
     def check(self, positions, radii, box, p_target=None) -> dict:
-        pk = self.jamjax.packing_from_positions(positions, radii, box)
-        f = np.linalg.norm(self.obs.net_forces(pk), axis=-1)
-        P = self.obs.pressure(pk)
-        out = {"phi": self.obs.volume_fraction(pk), "Z": self.obs.coordination(pk),
-               "rattlers": int(np.sum(self.obs.rattlers(pk))), "max_F": float(f.max()),
-               "P": P, "P_star": 4.0 * P / math.pi,
-               "mean_f": float(np.mean(pk.contacts.force)) if pk.contacts.n else 0.0}
-        if p_target is not None:
-            out["pressure_residual"] = abs(P / p_target - 1.0)
-        return out
+        return check_state(positions, radii, box, p_target)
 
     def jamjax_run(self, label, call, radii, p_target=None) -> dict:
         """Time ``call``; if it compiled for longer than --rerun-threshold s (new pair-list
@@ -239,8 +230,7 @@ class Bench:
         return r
 
     def lammps_job(self, task, data, types, **kw):
-        return dict(task=task, data=str(data), type_radii=types, core=self.args.core_id,
-                    timestep=self.dt_max / 10.0, ftol=FTOL, skin=self.args.skin, **kw)
+        return lammps_job(task, data, types, self.args.core_id, skin=self.args.skin, **kw)
 
     @property
     def dt_max(self):

@@ -37,13 +37,13 @@ from pathlib import Path
 
 import numpy as np
 
+from lammps_driver import FTOL      # max|F| < 1e-10, lammps_peer.py's criterion
 from machine import describe, merge_row, n_ticks, pin_to_core, power_exponent as _fit, save_figure
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results" / "quench_scaling.json"
 FIGURE = ROOT / "docs" / "figures" / "quench_scaling.png"
 PHI = 0.66
-FTOL = 1e-10
 
 
 def _scene(n, seed):
@@ -69,17 +69,15 @@ def jamjax_leg(n, seed):
 
 def lammps_leg(n, seed, style, core, time_cap):
     import jamjax
-    from jamjax.protocols.schedule import dt_max
-    from lammps_driver import run_lammps, write_data_file
+    from lammps_driver import lammps_job, run_lammps, write_data_file
     start = jamjax.random_start(_scene(n, seed))
     ell = float(np.mean(start.radii_um))
     work = Path(tempfile.mkdtemp(prefix="quench_scaling_"))
     try:
         types = write_data_file(work / "start.data", start.positions_um / ell,
                                 float(start.box_um[0] / ell), start.radii_um / ell)
-        job = dict(task=style, data=str(work / "start.data"), type_radii=types, core=core,
-                   timestep=dt_max(1.0, 1e-2) / 10.0, ftol=FTOL, skin=0.3, maxiter=5_000_000,
-                   time_cap=time_cap)
+        job = lammps_job(style, work / "start.data", types, core, maxiter=5_000_000,
+                         time_cap=time_cap)
         r = run_lammps(job, work, f"{style}_n{n}_s{seed}", time_cap)
         return {k: r.get(k) for k in ("ok", "error", "iterations", "evaluations", "wall_s",
                                       "force_criterion_met", "stop")}
