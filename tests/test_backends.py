@@ -104,13 +104,23 @@ def test_walls_and_body_force_agree_to_1e_12(alpha, x64):
 def test_prune_selects_the_same_inner_list(dim, equal, x64):
     """The numba prune and the JAX prune (``neighbors.device``) keep the same pairs, in the same
     order, from an outer list with padding, a self pair and a pair across the boundary; both
-    flag an overflow when the capacity is too small."""
+    flag an overflow when the capacity is too small. The numba prune's periodic images make
+    the listed forces those of the minimum image to the bit, also after the droplets moved."""
     s, box, radii, pairs = _stored(dim, equal)
     n = s.shape[0]
     spec = ListSpec("cell_list", n, dim, 2.1, skin=0.3)
     for capacity in (pairs.shape[1], 50):
         idx = np.zeros((2, capacity), np.int32)
-        count = kernels.prune(s, box, np.asarray(radii, np.float64), pairs, spec.skin, idx)
+        shift = np.full((dim, capacity), np.nan)
+        count = kernels.prune(s, box, np.asarray(radii, np.float64), pairs, spec.skin, idx,
+                              shift)
+        kept = min(count, capacity)
+        ds = s[idx[0, :kept]] - s[idx[1, :kept]]
+        np.testing.assert_array_equal(shift[:, :kept], -np.rint(ds).T)
+        np.testing.assert_array_equal(shift[:, kept:], 0.0)
+        assert np.any(shift != 0.0)                   # a pair across the boundary is listed
+        if capacity >= count:
+            _assert_listed_forces_exact(s, box, radii, idx, shift)
 
         class Outer:      # the only field of a jax-md list that the prune reads
             idx = jnp.asarray(pairs)
@@ -122,6 +132,23 @@ def test_prune_selects_the_same_inner_list(dim, equal, x64):
         assert int(ref.count) > 100 and count == int(ref.count)
         assert int(ref.error) == (0 if capacity >= count else 2)
         np.testing.assert_array_equal(idx, np.asarray(ref.inner))
+
+
+def _assert_listed_forces_exact(s, box, radii, idx, shift):
+    """``pair_forces`` through the stored images = through the minimum image, to the bit, at
+    the pruned positions and after a random move of up to 0.05 (well inside the skin) and a
+    box 1 % smaller."""
+    rng = np.random.default_rng(7)
+    radii = np.asarray(radii, np.float64)
+    dims = (0,) * s.shape[1]
+    for s1, box1 in ((s, box), (s + rng.uniform(-0.05, 0.05, s.shape) / box, 0.99 * box)):
+        got = [np.zeros_like(s), np.zeros(s.shape[1] + 3)]
+        ref = [np.zeros_like(s), np.zeros(s.shape[1] + 3)]
+        kernels.pair_forces(s1, box1, radii, 1.0, True, False, idx, shift, *got, dims)
+        kernels.pair_forces(s1, box1, radii, 1.0, True, False, idx, np.zeros(0), *ref, dims)
+        assert ref[1][-1] > 100                             # contacts: the test bites
+        np.testing.assert_array_equal(got[0], ref[0])
+        np.testing.assert_array_equal(got[1], ref[1])
 
 
 @pytest.mark.parametrize("dim, n, side", [(3, 700, 17.0), (2, 900, 60.0), (3, 300, 8.5)])

@@ -61,18 +61,23 @@ def _empty_slot(i, j, n):
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
-def pair_forces(s, box, radii, alpha, unit, soft, pairs, force, stats, dims):
+def pair_forces(s, box, radii, alpha, unit, soft, pairs, shift, force, stats, dims):
     """Contact forces of the listed pairs (``physics.pairs.forces_and_virial``): ``force``
     (N, d) is overwritten; ``stats`` = (W_00 … W_dd, U, Σ f, contacts). ``radii`` is a 0-d
     array (equal droplets) or (N,), and ``dims`` a tuple of d entries: their types make the
     two cases and the dimension compile-time constants, which the pair loop needs to run at
     full speed (12 % at N = 2000). ``unit``: α = 1, the law without the power; ``soft``: the
-    soft-sphere law (length scale σ_ij) instead of Princen's (R̃). Empty slots
-    (an index ≥ N), self pairs and non-touching pairs are skipped; two droplets at the same
-    point are pushed apart along +x."""
+    soft-sphere law (length scale σ_ij) instead of Princen's (R̃). ``shift`` (d, P) is each
+    listed pair's periodic image, −rint(s_i − s_j) when ``prune`` listed it (fixed while the
+    list holds: no pair in it moves by half a box): x_ij = (s_i − s_j + shift) L, the same
+    numbers as the minimum image (s_i − s_j − rint(s_i − s_j)) L, to the bit, without three
+    ``rint`` per pair (a jam at N = 2000 3–5 % faster). A 1-d ``shift`` (the dense list, whose
+    images change): the minimum image per pair. Empty slots (an index ≥ N), self pairs and
+    non-touching pairs are skipped; two droplets at the same point are pushed apart along +x."""
     n = s.shape[0]
     dim = len(dims)
     equal = radii.ndim == 0
+    listed = shift.ndim == 2
     force[:, :] = 0.0
     fdsum = 0.0     # Σ f δ: U = Σ f δ / (α + 1), one division for all pairs
     fsum = 0.0
@@ -86,14 +91,22 @@ def pair_forces(s, box, radii, alpha, unit, soft, pairs, force, stats, dims):
         if _empty_slot(i, j, n):
             continue
         x0 = s[i, 0] - s[j, 0]
-        x0 = (x0 - np.rint(x0)) * box[0]
         x1 = s[i, 1] - s[j, 1]
-        x1 = (x1 - np.rint(x1)) * box[1]
-        r2 = x0 * x0 + x1 * x1
         x2 = 0.0
         if dim == 3:
             x2 = s[i, 2] - s[j, 2]
-            x2 = (x2 - np.rint(x2)) * box[2]
+        if listed:
+            x0 = (x0 + shift[0, k]) * box[0]
+            x1 = (x1 + shift[1, k]) * box[1]
+            if dim == 3:
+                x2 = (x2 + shift[2, k]) * box[2]
+        else:
+            x0 = (x0 - np.rint(x0)) * box[0]
+            x1 = (x1 - np.rint(x1)) * box[1]
+            if dim == 3:
+                x2 = (x2 - np.rint(x2)) * box[2]
+        r2 = x0 * x0 + x1 * x1
+        if dim == 3:
             r2 += x2 * x2
         if equal:
             rt = radii[()]
@@ -189,16 +202,16 @@ def _box_of(bdof, box_ref, mass, n_box, box, dims):
 
 
 @numba.njit(inline="always", cache=True, error_model="numpy")
-def _force_pass(v, fpos, bdof, fs, s, raw, stats, box, box_ref, radii, prm, iprm, pairs, mass,
-                dims):
+def _force_pass(v, fpos, bdof, fs, s, raw, stats, box, box_ref, radii, prm, iprm, pairs, shift,
+                mass, dims):
     """Forces at (s, box): the generalised forces (droplets: F L/L_ref; box: −∂H/∂ coordinate),
     the Aux (P, ⟨f⟩, max |F|, U, contacts) and FIRE's F·v, v·v, F·F (the box's first, as in
     jax's tree order) into ``fs``; returns the three products."""
     n = s.shape[0]
     dim = len(dims)
     n_box = iprm[I_N_BOX]
-    pair_forces(s, box, radii, prm[P_ALPHA], iprm[I_UNIT] != 0, iprm[I_LAW] != 0, pairs, raw,
-                stats, dims)
+    pair_forces(s, box, radii, prm[P_ALPHA], iprm[I_UNIT] != 0, iprm[I_LAW] != 0, pairs, shift,
+                raw, stats, dims)
     if iprm[I_COLUMN] != 0:
         column_terms(s, box, radii, prm[P_ALPHA], iprm[I_UNIT] != 0, prm[P_HEIGHT], prm[P_BOND],
                      raw, stats, dims)
@@ -276,7 +289,7 @@ def _status(fs, step, status, prm, iprm):
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def refresh(x, v, fpos, bdof, fs, st, s, raw, stats, box, box_ref, radii, prm, iprm, pairs,
-            dims):
+            shift, dims):
     """Forces, Aux and status at the current coordinates (a fresh replica, a new list)."""
     n = x.shape[0]
     dim = len(dims)
@@ -288,8 +301,8 @@ def refresh(x, v, fpos, bdof, fs, st, s, raw, stats, box, box_ref, radii, prm, i
     for i in range(n):
         for a in range(dim):
             s[i, a] = x[i, a] / box_ref[a]
-    _force_pass(v, fpos, bdof, fs, s, raw, stats, box, box_ref, radii, prm, iprm, pairs, mass,
-                dims)
+    _force_pass(v, fpos, bdof, fs, s, raw, stats, box, box_ref, radii, prm, iprm, pairs, shift,
+                mass, dims)
     st[S_STATUS] = _status(fs, st[S_STEP], st[S_STATUS], prm, iprm)
 
 
@@ -353,7 +366,7 @@ def _move(x, v, fpos, s, ref_s, box, box_ref, c_v, c_f, dt, back, max_step, dims
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def fire_run(x, v, fpos, bdof, fs, st, s, raw, stats, box, box_ref, ref_s, ref_box, radii, prm,
-             iprm, pairs, dims):
+             iprm, pairs, shift, dims):
     """Up to ``iprm[I_BUDGET]`` FIRE 2.0 steps of one replica in place (``minimize.fire``'s
     ``fire_step`` with ``Problem``'s generalised forces, step limits and status), stopping when
     the replica stops or its inner list may no longer hold every touching pair
@@ -361,8 +374,8 @@ def fire_run(x, v, fpos, bdof, fs, st, s, raw, stats, box, box_ref, ref_s, ref_b
 
     Degrees of freedom: x = s·L_ref (N, d), and the box coordinates M ln(L/L_ref) in
     ``bdof`` = (x, v, F) × max(n_box, 1). Two passes over the droplets per step besides the
-    pair kernel: the update (``_move``) and the force pass (``_force_pass``). ``radii`` and
-    ``dims`` as in ``pair_forces``."""
+    pair kernel: the update (``_move``) and the force pass (``_force_pass``). ``radii``,
+    ``shift`` and ``dims`` as in ``pair_forces``."""
     dt = fs[F_DT]
     a_mix = fs[F_A]
     n_pos = st[S_NPOS]
@@ -387,7 +400,7 @@ def fire_run(x, v, fpos, bdof, fs, st, s, raw, stats, box, box_ref, ref_s, ref_b
         _box_of(bdof, box_ref, mass, n_box, box, dims)
         m2 = _move(x, v, fpos, s, ref_s, box, box_ref, c_v, c_f, dt, back, prm[P_MAX_STEP], dims)
         fv, vv, ff = _force_pass(v, fpos, bdof, fs, s, raw, stats, box, box_ref, radii, prm,
-                                 iprm, pairs, mass, dims)
+                                 iprm, pairs, shift, mass, dims)
         step += 1
         taken += 1
         if iprm[I_DENSE] == 0:       # the list must still hold every pair that can touch
@@ -408,9 +421,11 @@ def fire_run(x, v, fpos, bdof, fs, st, s, raw, stats, box, box_ref, ref_s, ref_b
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
-def prune(s, box, radii, outer, skin, idx):
+def prune(s, box, radii, outer, skin, idx, shift):
     """The pairs of ``outer`` (2, P) closer than R_i + R_j + ``skin``, in order, into the first
-    slots of ``idx`` (2, cap), the rest N. Returns their number (> cap: the list overflowed)."""
+    slots of ``idx`` (2, cap), the rest N, and their periodic images −rint(s_i − s_j) into
+    ``shift`` (d, cap; ``pair_forces``), the rest 0. Returns their number (> cap: the list
+    overflowed)."""
     n, dim = s.shape
     equal = radii.ndim == 0
     cap = idx.shape[1]
@@ -431,10 +446,14 @@ def prune(s, box, radii, outer, skin, idx):
             if count < cap:
                 idx[0, count] = i
                 idx[1, count] = j
+                for a in range(dim):
+                    shift[a, count] = -np.rint(s[i, a] - s[j, a])
             count += 1
     for k in range(min(count, cap), cap):
         idx[0, k] = n
         idx[1, k] = n
+        for a in range(dim):
+            shift[a, k] = 0.0
     return count
 
 

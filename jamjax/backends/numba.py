@@ -49,6 +49,7 @@ class _Replica:
     prm: np.ndarray        # (N_FLOAT,)
     iprm: np.ndarray       # (N_INT,)
     inner: np.ndarray      # (2, cap) int32
+    shift: np.ndarray      # (d, cap) each listed pair's periodic image; (0,) for the dense list
     ref_s: np.ndarray      # (N, d) positions at the last inner build
     ref_box: np.ndarray
     outer: np.ndarray      # (2, P) int32
@@ -141,7 +142,8 @@ class NumbaEngine:
                            bdof=np.zeros((3, max(pb.n_box, 1))), fs=np.zeros(K.N_FS),
                            st=np.zeros(5, np.int64), box_ref=box[b].copy(), radii=rb,
                            prm=np.zeros(K.N_FLOAT), iprm=np.zeros(K.N_INT, np.int64),
-                           inner=np.zeros((2, 0), np.int32), ref_s=sb.copy(),
+                           inner=np.zeros((2, 0), np.int32), shift=np.zeros(0),
+                           ref_s=sb.copy(),
                            ref_box=box[b].copy(), outer=np.zeros((2, 0), np.int32),
                            outer_s=sb.copy(), outer_box=box[b].copy(), order=order,
                            scratch=scratch)
@@ -169,12 +171,15 @@ class NumbaEngine:
     def _prune(self, rep: _Replica, s, box) -> None:
         spec = self.problem.pairs
         if spec.method == "dense":
-            rep.inner = rep.outer
+            rep.inner, rep.shift = rep.outer, np.zeros(0)   # the minimum image per pair
         else:
-            count = K.prune(s, box, rep.radii, rep.outer, spec.skin, rep.inner)
+            if rep.shift.shape != (s.shape[1], rep.inner.shape[1]):
+                rep.shift = np.zeros((s.shape[1], rep.inner.shape[1]))
+            count = K.prune(s, box, rep.radii, rep.outer, spec.skin, rep.inner, rep.shift)
             if count > rep.inner.shape[1]:
-                rep.inner = np.zeros((2, bucket(spec.capacity_factor * count + 16)), np.int32)
-                K.prune(s, box, rep.radii, rep.outer, spec.skin, rep.inner)
+                cap = bucket(spec.capacity_factor * count + 16)
+                rep.inner, rep.shift = np.zeros((2, cap), np.int32), np.zeros((s.shape[1], cap))
+                K.prune(s, box, rep.radii, rep.outer, spec.skin, rep.inner, rep.shift)
         rep.ref_s, rep.ref_box = s.copy(), box.copy()
 
     def _margin(self, rep: _Replica, s, box, ref_s, ref_box, skin) -> float:
@@ -198,7 +203,7 @@ class NumbaEngine:
     def _refresh(self, rep: _Replica) -> None:
         s, raw, stats, box = rep.scratch
         K.refresh(rep.x, rep.v, rep.fpos, rep.bdof, rep.fs, rep.st, s, raw, stats, box,
-                  rep.box_ref, rep.radii, rep.prm, rep.iprm, rep.inner, self.dims)
+                  rep.box_ref, rep.radii, rep.prm, rep.iprm, rep.inner, rep.shift, self.dims)
 
     # ------------------------------------------------------------------ stepping
     def run(self, state: list[_Replica], n_steps: int) -> list[_Replica]:
@@ -209,7 +214,7 @@ class NumbaEngine:
                 s, raw, stats, box = rep.scratch
                 K.fire_run(rep.x, rep.v, rep.fpos, rep.bdof, rep.fs, rep.st, s, raw, stats, box,
                            rep.box_ref, rep.ref_s, rep.ref_box, rep.radii, rep.prm, rep.iprm,
-                           rep.inner, self.dims)
+                           rep.inner, rep.shift, self.dims)
                 left -= int(rep.st[K.S_TAKEN])
                 if not rep.st[K.S_COMPLETE]:
                     # the last forces may miss a pair: new lists, then forces and status again
@@ -256,7 +261,7 @@ def forces_and_virial(s, box, radii, alpha, pairs, column=None, law_name="prince
     unit = float(alpha) == 1.0
     dims = (0,) * d
     K.pair_forces(s, box, radii, float(alpha), unit, law_code(law_name) != 0,
-                  np.ascontiguousarray(pairs, np.int32), force, stats, dims)
+                  np.ascontiguousarray(pairs, np.int32), np.zeros(0), force, stats, dims)
     if column is not None:
         K.column_terms(s, box, radii, float(alpha), unit, float(column.height),
                        float(column.bond), force, stats, dims)
