@@ -14,6 +14,7 @@ import pytest
 import jamjax
 import jamjax.observables as obs
 from jamjax.backends import kernels, resolve_backend
+from jamjax.backends import numba as numba_backend
 from jamjax.backends.jax import JaxEngine
 from jamjax.backends.numba import NumbaEngine, forces_and_virial as numba_forces
 from jamjax.contacts import packing_from_positions
@@ -224,6 +225,31 @@ def test_the_same_600_step_trajectory(case):
     assert float(np.max(np.abs(b_n - box0))) > 1e-3
     if over.get("state.box") == "orthorhombic":
         assert float(np.ptp(b_n[0])) > 1e-6                      # and not isotropically
+
+
+def test_the_tuned_skin_leaves_the_trajectory_to_the_bit(monkeypatch):
+    """The numba engine narrows its inner list's skin as the droplets slow down (re-pruning
+    early, between ``run`` calls): 4 000 FIRE steps of the N = 128 packing, in chunks, give
+    the same positions and box to the bit as with the skin held at ``ListSpec.skin``, and the
+    tuned list ends narrower and shorter."""
+    scene = jamjax.Scene.preset("bidisperse").updated(
+        {"particles.n": 128, "state.pressure_Pa": 100.0, "run.pairs": "cell_list"})
+    problem, s0, box0, params = _start(scene, [0])
+    out = {}
+    for tuned in (True, False):
+        if not tuned:
+            monkeypatch.setattr(numba_backend, "MIN_SKIN", problem.pairs.skin)
+        engine = NumbaEngine(problem)
+        state = engine.start(s0, box0, params.radii, params)
+        for _ in range(8):
+            state = engine.run(state, 500)
+        assert list(engine.report(state).steps) == [4000]
+        n_pairs = int(np.sum(state[0].inner[0] < problem.n))
+        out[tuned] = (*engine.positions(state), state[0].skin, n_pairs)
+    (s_t, b_t, skin_t, pairs_t), (s_f, b_f, skin_f, pairs_f) = out[True], out[False]
+    np.testing.assert_array_equal(s_t, s_f)
+    np.testing.assert_array_equal(b_t, b_f)
+    assert skin_f == problem.pairs.skin and skin_t <= 0.5 * skin_f and pairs_t < pairs_f
 
 
 def test_the_same_column_trajectory():
