@@ -80,13 +80,13 @@ def _restarts(n, pressure_pa, seed):
     return out
 
 
-def child(n, pressure_pa, seed, restarts):
+def child(n, pressure_pa, seed, restarts, progress=False):
     import resource
 
     import jamjax
     jamjax.jam(_scene(64, pressure_pa, seed), progress=False)      # compile
     t0 = time.perf_counter()
-    p = jamjax.jam(_scene(n, pressure_pa, seed), progress=False)
+    p = jamjax.jam(_scene(n, pressure_pa, seed), progress=progress)
     wall = time.perf_counter() - t0
     row = dict(n=n, pressure_Pa=pressure_pa, p_hat=p.pressure_target, seed=seed,
                steps=p.steps, wall_s=wall, converged=p.converged,
@@ -228,11 +228,14 @@ def main():
     ap.add_argument("--lammps", action="store_true", help="also LAMMPS' secant-CG reference")
     ap.add_argument("--lammps-time-cap", type=float, default=1800.0)
     ap.add_argument("--no-jamjax", action="store_true", help="the LAMMPS leg only")
+    ap.add_argument("--progress", action="store_true",
+                    help="jamjax's progress bar on stderr (for the long runs)")
     ap.add_argument("--replot", action="store_true")
     ap.add_argument("--child", nargs=2, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:
-        return child(int(args.child[0]), float(args.child[1]), args.seed, args.restarts)
+        return child(int(args.child[0]), float(args.child[1]), args.seed, args.restarts,
+                     args.progress)
     rows = json.loads(RESULTS.read_text())["runs"] if RESULTS.exists() else []
     if not args.replot:
         for p_pa in args.pressure_pa:
@@ -246,9 +249,11 @@ def main():
                 else:
                     cmd = [sys.executable, __file__, "--child", str(n), str(p_pa), "--seed",
                            str(args.seed)] + (["--restarts"] if args.restarts else [])
+                    cmd += ["--progress"] if args.progress else []
                     if sys.platform.startswith("linux"):
                         cmd = ["taskset", "-c", str(args.core)] + cmd
-                    out = subprocess.run(cmd, capture_output=True, text=True, check=True)
+                    out = subprocess.run(cmd, stdout=subprocess.PIPE, text=True, check=True,
+                                         stderr=None if args.progress else subprocess.PIPE)
                     row = json.loads(out.stdout.strip().splitlines()[-1])
                     row["machine"] = describe("one core")
                     if old and "lammps" in old[0] and not args.lammps:

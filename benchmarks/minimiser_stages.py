@@ -62,11 +62,11 @@ VARIANTS = [
 ]
 
 
-def _scene(seed):
+def _scene(seed, n=2000, pressure_pa=PRESSURE_PA, tol=TOL):
     from jamjax.io.scene import load_scene
-    return load_scene("bidisperse", overrides={"state.pressure_Pa": PRESSURE_PA,
-                                               "run.tolerance": TOL, "run.seed": seed,
-                                               "run.backend": "numba"})
+    return load_scene("bidisperse", overrides={"state.pressure_Pa": pressure_pa,
+                                               "run.tolerance": tol, "run.seed": seed,
+                                               "particles.n": n, "run.backend": "numba"})
 
 
 def _stages(p_hat, factor, stage_tol, tol):
@@ -75,18 +75,19 @@ def _stages(p_hat, factor, stage_tol, tol):
     return tuple((float(p), stage_tol) for p in ps[:-1]) + ((p_hat, tol),)
 
 
-def _jam(seed, factor, stage_tol, fire, box_factor, dt_factor, tol=TOL, cap=CAP):
+def _jam(seed, factor, stage_tol, fire, box_factor, dt_factor, tol=TOL, cap=CAP, *, n=2000,
+         pressure_pa=PRESSURE_PA):
     """One packing with the given schedule and constants; (BatchResult, wall s, setup)."""
     from jamjax.protocols import schedule as sch
     from jamjax.protocols.driver import Schedule, minimise
     from jamjax.protocols.jam import batch_radii
     from jamjax.protocols.setup import dtype_of, engine_of, problem_of, setup
-    scene = _scene(seed)
+    scene = _scene(seed, n, pressure_pa, tol)
     st = setup(scene)
     problem = problem_of(scene, st)
     problem = dataclasses.replace(problem, fire=problem.fire._replace(**fire),
                                   box_mass=problem.box_mass * box_factor)
-    p_hat = st.units.reduced_pressure(PRESSURE_PA)
+    p_hat = st.units.reduced_pressure(pressure_pa)
     stages = _stages(p_hat, factor, stage_tol, tol)
     dt = tuple(dt_factor * sch.dt_max(1.0, p) for p, _ in stages)
     schedule = Schedule(stages, 1.0, cap, dt)
