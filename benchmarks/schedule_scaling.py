@@ -1,0 +1,88 @@
+"""Continuation schedules and FIRE's constants at large N (issue 18, item 2).
+
+benchmarks/minimiser_stages.py compared schedules and FIRE constants at N = 2000 only; the
+steps that grow with N are in the last continuation stage (docs/performance.md §9). This runs the
+same variants (``minimiser_stages._jam``: the driver's public pieces, no patching) at larger N
+and the pressure of §9 (bidisperse, 10 Pa: p̂ = 1.02e-3, run.tolerance 1e-8), numba engine, one
+core. The default variant reproduces §9's steps to the step.
+
+    python benchmarks/schedule_scaling.py --n 8000 16000 --seeds 0 1 --core 0
+    python benchmarks/schedule_scaling.py --n 8000 --variants "stage factor 3" --seeds 2 3
+
+Writes benchmarks/results/schedule_scaling.json (merged by N, Π, variant and seed).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from machine import describe  # noqa: E402
+from minimiser_stages import _jam  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "benchmarks" / "results" / "schedule_scaling.json"
+
+# label: (stage factor, intermediate tolerance, FIRE constants)
+VARIANTS = {
+    "default (factor 10, stages to 1e-3)": (10.0, 1e-3, {}),
+    "stage factor 3": (3.0, 1e-3, {}),
+    "stage factor 1.5": (1.5, 1e-3, {}),
+    "stages to 1e-2": (10.0, 1e-2, {}),
+    "FIRE a_start 0.1": (10.0, 1e-3, {"a_start": 0.1}),
+}
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--n", type=int, nargs="+", default=[8000])
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
+    ap.add_argument("--pressure-pa", type=float, default=10.0)
+    ap.add_argument("--tol", type=float, default=1e-8)
+    ap.add_argument("--variants", nargs="+", default=list(VARIANTS))
+    ap.add_argument("--cap", type=int, default=2_000_000)
+    ap.add_argument("--core", type=int, default=None)
+    a = ap.parse_args()
+    if a.core is not None and hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, {a.core})
+    _jam(0, 10.0, 1e-3, {}, 1.0, 1.0, tol=a.tol, n=64, pressure_pa=a.pressure_pa)   # compile
+    runs = json.loads(RESULTS.read_text())["runs"] if RESULTS.exists() else []
+    for n in a.n:
+        for label in a.variants:
+            factor, stol, fire = VARIANTS[label]
+            for seed in a.seeds:
+                r, wall, _ = _jam(seed, factor, stol, fire, 1.0, 1.0, tol=a.tol, cap=a.cap, n=n,
+                                  pressure_pa=a.pressure_pa)
+                row = dict(n=n, pressure_Pa=a.pressure_pa, tol=a.tol, variant=label, seed=seed,
+                           steps=int(r.steps[0]), wall_s=wall,
+                           stages=[h["steps"] for h in r.history[0]],
+                           status=r.history[0][-1]["status"], machine=describe("one core"))
+                key = (n, a.pressure_pa, a.tol, label, seed)
+                runs = [x for x in runs
+                        if (x["n"], x["pressure_Pa"], x["tol"], x["variant"], x["seed"]) != key]
+                runs.append(row)
+                RESULTS.write_text(json.dumps({"runs": runs}, indent=1) + "\n")
+                print(f"N={n} {label:36s} seed {seed}: {row['steps']:8d} steps {row['stages']} "
+                      f"{wall:7.1f} s {row['status']}", flush=True)
+    print(f"\n{'N':>6} {'variant':36s} {'seeds':>5} {'median steps':>12} {'paired ratio':>12}")
+    for n in sorted({x["n"] for x in runs}):
+        base = {x["seed"]: x["steps"] for x in runs
+                if x["n"] == n and x["variant"].startswith("default")}
+        for label in VARIANTS:
+            sub = [x for x in runs if x["n"] == n and x["variant"] == label]
+            if not sub:
+                continue
+            paired = [x["steps"] / base[x["seed"]] for x in sub if x["seed"] in base]
+            print(f"{n:>6} {label:36s} {len(sub):>5} {np.median([x['steps'] for x in sub]):>12.0f} "
+                  f"{np.median(paired) if paired else float('nan'):>12.2f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
