@@ -31,6 +31,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--core", type=int, default=0)
     ap.add_argument("--reps", type=int, default=3000)
+    ap.add_argument("--results", type=Path, default=RESULTS)
     args = ap.parse_args(argv)
     pin_to_core(args.core)
     import jamjax
@@ -75,9 +76,9 @@ def main(argv=None) -> int:
         rows.append(row)
         print(f"{skin:5g} {n:7d} {row['contacts']:9d} {row['images_us']:10.1f} "
               f"{row['rint_us']:8.1f} {row['padded_us']:10.1f}", flush=True)
-    RESULTS.write_text(json.dumps(dict(machine=describe("one core"), capacity=cap, runs=rows),
+    args.results.write_text(json.dumps(dict(machine=describe("one core"), capacity=cap, runs=rows),
                                   indent=1))
-    print(f"wrote {RESULTS}")
+    print(f"wrote {args.results}")
     return 0
 
 
