@@ -196,9 +196,11 @@ TRAJECTORIES = {     # overrides, seeds, tolerance on positions (reduced lengths
     # α ≠ 1: XLA's pow and libm's round differently, and FIRE amplifies it (measured: 2e-9)
     "alpha 1.5": ({"material.alpha": 1.5}, [1], 1e-8),
     # the soft sphere's FIRE steps at dt_max = 1 (its contacts are ~12x softer than Princen's):
-    # rounding differences grow ~10x per 50 steps (measured: 2e-14 at 50, 7e-10 at 400), so 300
-    "soft sphere": ({"material.law": "soft_sphere"}, [0], 1e-9, 300),
-    "hertz": ({"material.law": "soft_sphere", "material.exponent": 2.5}, [2], 1e-9, 300),
+    # rounding differences grow ~10x per 50 steps and depend on the CPU XLA compiles for
+    # (measured, largest |Δx| at 200 / 300 steps: AMD EPYC 7e-10 at 400; Intel Xeon soft
+    # sphere 9.6e-12 / 4.3e-10, Hertz 3.5e-12 / 1.7e-9), so 200: ~100x inside the tolerance
+    "soft sphere": ({"material.law": "soft_sphere"}, [0], 1e-9, 200),
+    "hertz": ({"material.law": "soft_sphere", "material.exponent": 2.5}, [2], 1e-9, 200),
 }
 
 
