@@ -215,7 +215,14 @@ def plot(rows):
     axes[2].set(xlabel="N", ylabel="ns per droplet per force evaluation",
                 title="cost of a step", ylim=(0, None))
     n_ticks(axes, [r["n"] for r in rows], 7)
-    save_figure(fig, FIGURE, rows[0]["machine"])
+    machines = {}
+    for r in rows:
+        machines.setdefault(r["machine"], set()).add(r["n"])
+    title = "; ".join(m if len(machines) == 1 else
+                      f"{m}: N = {', '.join(f'{n:,}' for n in sorted(ns))}"
+                      for m, ns in machines.items())
+    save_figure(fig, FIGURE, title + ("\n(jamjax's times from different machines: compare "
+                                      "ratios within one N)" if len(machines) > 1 else ""))
 
 
 def main():
