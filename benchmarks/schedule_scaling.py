@@ -39,6 +39,24 @@ VARIANTS = {
 }
 
 
+def table(runs) -> None:
+    """Per (N, Π, tol) and variant: median steps and the median of the per-seed ratio to the
+    default variant's steps."""
+    print(f"\n{'N':>6} {'Pa':>7} {'tol':>7} {'variant':36s} {'seeds':>5} {'median steps':>12} "
+          f"{'paired ratio':>12}")
+    for case in sorted({(x["n"], x["pressure_Pa"], x["tol"]) for x in runs}):
+        at = [x for x in runs if (x["n"], x["pressure_Pa"], x["tol"]) == case]
+        base = {x["seed"]: x["steps"] for x in at if x["variant"].startswith("default")}
+        for label in VARIANTS:
+            sub = [x for x in at if x["variant"] == label]
+            if not sub:
+                continue
+            paired = [x["steps"] / base[x["seed"]] for x in sub if x["seed"] in base]
+            print(f"{case[0]:>6} {case[1]:>7g} {case[2]:>7g} {label:36s} {len(sub):>5} "
+                  f"{np.median([x['steps'] for x in sub]):>12.0f} "
+                  f"{np.median(paired) if paired else float('nan'):>12.2f}")
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, nargs="+", default=[8000])
@@ -48,7 +66,11 @@ def main() -> int:
     ap.add_argument("--variants", nargs="+", default=list(VARIANTS))
     ap.add_argument("--cap", type=int, default=2_000_000)
     ap.add_argument("--core", type=int, default=None)
+    ap.add_argument("--table", action="store_true", help="print the table of the JSON only")
     a = ap.parse_args()
+    if a.table:
+        table(json.loads(RESULTS.read_text())["runs"])
+        return 0
     if a.core is not None and hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {a.core})
     _jam(0, 10.0, 1e-3, {}, 1.0, 1.0, tol=a.tol, n=64, pressure_pa=a.pressure_pa)   # compile
@@ -70,17 +92,7 @@ def main() -> int:
                 RESULTS.write_text(json.dumps({"runs": runs}, indent=1) + "\n")
                 print(f"N={n} {label:36s} seed {seed}: {row['steps']:8d} steps {row['stages']} "
                       f"{wall:7.1f} s {row['status']}", flush=True)
-    print(f"\n{'N':>6} {'variant':36s} {'seeds':>5} {'median steps':>12} {'paired ratio':>12}")
-    for n in sorted({x["n"] for x in runs}):
-        base = {x["seed"]: x["steps"] for x in runs
-                if x["n"] == n and x["variant"].startswith("default")}
-        for label in VARIANTS:
-            sub = [x for x in runs if x["n"] == n and x["variant"] == label]
-            if not sub:
-                continue
-            paired = [x["steps"] / base[x["seed"]] for x in sub if x["seed"] in base]
-            print(f"{n:>6} {label:36s} {len(sub):>5} {np.median([x['steps'] for x in sub]):>12.0f} "
-                  f"{np.median(paired) if paired else float('nan'):>12.2f}")
+    table(runs)
     return 0
 
 
