@@ -9,7 +9,8 @@ core. The default variant reproduces §9's steps to the step.
     python benchmarks/schedule_scaling.py --n 8000 16000 --seeds 0 1 --core 0
     python benchmarks/schedule_scaling.py --n 8000 --variants "stage factor 3" --seeds 2 3
 
-Writes benchmarks/results/schedule_scaling.json (merged by N, Π, variant and seed).
+Writes benchmarks/results/schedule_scaling.json (merged by N, Π, variant and seed; read at the
+start and rewritten after each jam, so run one at a time). ``--table`` prints its paired table.
 """
 
 from __future__ import annotations
