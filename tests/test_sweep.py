@@ -76,7 +76,14 @@ def test_grid_times_seeds_in_batches(reference, sweep_file):
                                                              "packing.gsd", "scene.toml"}
 
 
-def test_sigkill_then_restart_equals_an_uninterrupted_run(reference, sweep_file, tmp_path):
+def test_sigkill_then_restart_equals_an_uninterrupted_run(tmp_path):
+    # N = 32 points take milliseconds on a fast CPU: the sweep could finish (results.csv
+    # written, the interpreter still exiting) between the poll and the kill. N = 400 makes
+    # each point a few hundred ms, so the kill lands between points.
+    sweep_file = tmp_path / "kill.toml"
+    sweep_file.write_text(SWEEP.replace('"particles.n" = 32', '"particles.n" = 400'))
+    ref_out = tmp_path / "ref"
+    run_sweep(load_sweep(sweep_file), ref_out, progress=False)      # uninterrupted, in-process
     out = tmp_path / "out"
     cmd = [sys.executable, "-m", "jamjax", "sweep", str(sweep_file), "--out", str(out), "--quiet"]
     proc = subprocess.Popen(cmd, env=env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -85,7 +92,7 @@ def test_sigkill_then_restart_equals_an_uninterrupted_run(reference, sweep_file,
         done = [p for p in (out / "points").glob("p*")] if (out / "points").exists() else []
         if len(done) >= 1:
             break
-        time.sleep(0.05)
+        time.sleep(0.005)
     assert proc.poll() is None, "the sweep finished before it could be killed"
     proc.send_signal(signal.SIGKILL)
     proc.wait()
@@ -93,7 +100,7 @@ def test_sigkill_then_restart_equals_an_uninterrupted_run(reference, sweep_file,
     finished = sorted(p.name for p in (out / "points").glob("p*"))
     assert 1 <= len(finished) < 3
     assert subprocess.run(cmd, env=env()).returncode == 0
-    assert rows_of(out / "results.csv") == rows_of(reference[0] / "results.csv")
+    assert rows_of(out / "results.csv") == rows_of(ref_out / "results.csv")
     assert not list((out / "points").glob(".*"))  # no temporary leftovers
 
 
