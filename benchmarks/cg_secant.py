@@ -34,6 +34,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from jam_scaling import _scene  # noqa: E402  (the same bidisperse scene as §9)
 from machine import describe  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -186,13 +187,6 @@ class KernelCG:
             if alpha <= 0.0 or de_ideal >= -EMACH:
                 x, e, f = step(0.0)
                 return x, e, f, "linesearch alpha is zero"
-
-
-def _scene(n, pressure_pa, seed):
-    from jamjax.io.scene import load_scene
-    return load_scene("bidisperse", overrides={"particles.n": n, "state.pressure_Pa": pressure_pa,
-                                               "run.seed": seed, "run.backend": "numba",
-                                               "run.max_steps": 5_000_000})
 
 
 def case(n, pressure_pa, seed, ptol, do_all, time_cap):
