@@ -201,6 +201,7 @@ TRAJECTORIES = {     # overrides, seeds, tolerance on positions (reduced lengths
     # sphere 9.6e-12 / 4.3e-10, Hertz 3.5e-12 / 1.7e-9), so 200: ~100x inside the tolerance
     "soft sphere": ({"material.law": "soft_sphere"}, [0], 1e-9, 200),
     "hertz": ({"material.law": "soft_sphere", "material.exponent": 2.5}, [2], 1e-9, 200),
+    "fire alpha_start 0.1": ({"run.fire_alpha_start": 0.1}, [0], 1e-9),
 }
 
 
@@ -227,6 +228,25 @@ def test_the_same_600_step_trajectory(case):
     assert float(np.max(np.abs(b_n - box0))) > 1e-3
     if over.get("state.box") == "orthorhombic":
         assert float(np.ptp(b_n[0])) > 1e-6                      # and not isotropically
+
+
+def test_fire_alpha_start_reaches_both_engines():
+    """run.fire_alpha_start is FIRE's mixing after a restart on both engines (the trajectory
+    case above ties them to each other): 600 steps with 0.1 leave the packing elsewhere than
+    with the default 0.25, on each engine."""
+    scene = jamjax.Scene.preset("bidisperse").updated(
+        {"particles.n": 128, "state.pressure_Pa": 100.0, "run.pairs": "cell_list"})
+    for cls in (JaxEngine, NumbaEngine):
+        out = []
+        for a0 in (0.25, 0.1):
+            problem, s0, box0, params = _start(scene.updated({"run.fire_alpha_start": a0}), [0])
+            assert problem.fire.a_start == a0
+            engine = cls(problem)
+            out.append(engine.positions(engine.run(engine.start(s0, box0, params.radii, params),
+                                                   600)))
+        (s_a, b_a), (s_b, b_b) = out
+        d = np.mod(s_b - s_a + 0.5, 1.0) - 0.5
+        assert float(np.max(np.abs(d * b_a[:, None, :]))) > 1e-3, cls.__name__
 
 
 def test_the_tuned_skin_leaves_the_trajectory_to_the_bit(monkeypatch):

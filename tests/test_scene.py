@@ -108,6 +108,8 @@ BAD_UPDATES = [
     (BI, {"run.seed": -1}, ["run.seed", "-1", "[0, "]),
     (BI, {"run.max_steps": 1e300}, ["run.max_steps", "1e+300", "[1, "]),
     (BI, {"run.protocol": "langevin"}, ["run.protocol", "'langevin'", "'fire'", "'damped_md'"]),
+    (BI, {"run.fire_alpha_start": 1.0}, ["run.fire_alpha_start", "1.0", "(0, 1)", "mixing"]),
+    (BI, {"run.fire_alpha_start": 0}, ["run.fire_alpha_start", "= 0", "(0, 1)"]),
     (BI, {"material.viscosity_Pa_s": 0}, ["material.viscosity_Pa_s", "= 0", "(0, inf)"]),
     (BI, {"material.density_kg_per_m3": -1}, ["material.density_kg_per_m3", "-1", "(0, inf)"]),
     (BI, {"output.plots": "yes"}, ["output.plots", "'yes'", "true or false"]),

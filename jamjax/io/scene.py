@@ -278,9 +278,11 @@ class State:
 @dataclasses.dataclass(frozen=True)
 class Run:
     """How to run: dimension, precision, convergence tolerance, seed, step cap, protocol, pair
-    search, the random start's volume fraction and the engine (``backend``: ``jax``, the
+    search, the random start's volume fraction, the engine (``backend``: ``jax``, the
     reference, any device; ``numba``, the fast CPU engine, float64, FIRE; ``auto``, numba on
-    CPU where the scene allows it, else jax)."""
+    CPU where the scene allows it, else jax) and FIRE's mixing after a restart
+    (``fire_alpha_start``: HOOMD's and jax-md's ``alpha_start``, LAMMPS' ``alpha0``; the
+    default 0.25 is FIRE 2.0's, 0.1 Bitzek's, fewer steps at large N: docs/performance.md §13)."""
 
     dimension: int = 3
     precision: str = "float64"
@@ -291,6 +293,7 @@ class Run:
     pairs: str = "auto"
     initial_volume_fraction: float = 0.45
     backend: str = "auto"
+    fire_alpha_start: float = 0.25
 
     def __post_init__(self):
         r = "run"
@@ -313,6 +316,9 @@ class Run:
             f"{r}.initial_volume_fraction", self.initial_volume_fraction, lo=0, hi=2.0,
             what=" (volume fraction of the random start)"))
         choice(f"{r}.backend", self.backend, BACKENDS)
+        a0 = number(f"{r}.fire_alpha_start", self.fire_alpha_start, lo=0, hi=1,
+                    what=" (FIRE's mixing v <- (1 - a) v + a |v| F/|F| after a restart)")
+        set_("fire_alpha_start", a0)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -18,6 +18,7 @@ import numpy as np
 
 from ..backends import make_engine, resolve_backend
 from ..io.scene import Particles, Scene, SceneError
+from ..minimize.fire import FireConfig
 from ..minimize.problem import Problem
 from ..neighbors.lists import ListSpec
 from ..physics import law
@@ -244,8 +245,9 @@ def problem_of(scene: Scene, *setups: Setup) -> Problem:
             raise SceneError("state.body_force_g: a column is jammed one replica at a time "
                              "(jamjax.jam); ensembles and sweeps of columns are not supported")
         column = setups[0].column
+    fire = FireConfig()._replace(a_start=scene.run.fire_alpha_start)
     return Problem(n, dim, box_dof, ListSpec(method, n, dim, contact_max), column=column,
-                   law=scene.material.law)
+                   law=scene.material.law, fire=fire)
 
 
 def engine_of(scene: Scene, problem: Problem, backend: str | None = None, **options):
