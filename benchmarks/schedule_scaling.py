@@ -37,14 +37,16 @@ VARIANTS = {
     "stage factor 1.5": (1.5, 1e-3, {}),
     "stages to 1e-2": (10.0, 1e-2, {}),
     "FIRE a_start 0.1": (10.0, 1e-3, {"a_start": 0.1}),
+    "a_start 0.1 and stages to 1e-2": (10.0, 1e-2, {"a_start": 0.1}),
+    "FIRE a_start 0.05": (10.0, 1e-3, {"a_start": 0.05}),
 }
 
 
 def table(runs) -> None:
-    """Per (N, Π, tol) and variant: median steps and the median of the per-seed ratio to the
-    default variant's steps."""
+    """Per (N, Π, tol) and variant: median and range of the steps, the median of the per-seed
+    ratio to the default variant's steps, and how many runs converged."""
     print(f"\n{'N':>6} {'Pa':>7} {'tol':>7} {'variant':36s} {'seeds':>5} {'median steps':>12} "
-          f"{'paired ratio':>12}")
+          f"{'range':>17} {'paired ratio':>12} {'converged':>9}")
     for case in sorted({(x["n"], x["pressure_Pa"], x["tol"]) for x in runs}):
         at = [x for x in runs if (x["n"], x["pressure_Pa"], x["tol"]) == case]
         base = {x["seed"]: x["steps"] for x in at if x["variant"].startswith("default")}
@@ -53,9 +55,11 @@ def table(runs) -> None:
             if not sub:
                 continue
             paired = [x["steps"] / base[x["seed"]] for x in sub if x["seed"] in base]
+            steps = [x["steps"] for x in sub]
+            ok = sum(x["status"] == "converged" for x in sub)
             print(f"{case[0]:>6} {case[1]:>7g} {case[2]:>7g} {label:36s} {len(sub):>5} "
-                  f"{np.median([x['steps'] for x in sub]):>12.0f} "
-                  f"{np.median(paired) if paired else float('nan'):>12.2f}")
+                  f"{np.median(steps):>12.0f} {min(steps):>8d}-{max(steps):<8d} "
+                  f"{np.median(paired) if paired else float('nan'):>12.2f} {ok:>5}/{len(sub)}")
 
 
 def main() -> int:
