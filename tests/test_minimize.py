@@ -196,3 +196,51 @@ def test_damped_md_drag_uses_the_soft_spheres_energy_unit():
     stiff = soft.updated({"material.energy_J": 4 * 9.8e-3 * 1e-12})
     assert md_drag(soft, 1.0) == pytest.approx(md_drag(princen, 1.0), rel=1e-14)
     assert md_drag(stiff, 1.0) == pytest.approx(md_drag(princen, 1.0) / 2, rel=1e-12)
+
+
+def _watch(residuals, floor, chunk=1000):
+    """Feed one replica's residual, sampled every ``chunk`` steps, to the stage loop's stall
+    rule; the step at which it first calls the replica stalled (None: never)."""
+    from jamjax.protocols.driver import stall_watch
+    best, since = np.full(1, np.inf), np.zeros(1, np.int64)
+    for k, r in enumerate(residuals, start=1):
+        best, since, stalled = stall_watch(best, since, [r], [k * chunk], [floor])
+        if stalled[0]:
+            return k * chunk
+    return None
+
+
+def test_the_stall_rule_waits_out_a_rearrangement():
+    """``stall_watch`` (driver.STALL_STEPS = 20 000): a residual hovering within a factor 3 of
+    the resolution floor is stalled 20 000 steps after its last 2x progress; one still halving
+    every 5 000 steps, hovering far above the floor, or creeping down at 10x the floor (as an
+    N = 8 000 last stage at p̂ = 1e-5 does for 250 000 steps before it converges), is not. A
+    rearrangement near the floor
+    (the residual back up at 1e-3 for 200 000 steps, as a last stage at N = 8 000, p̂ = 1e-5
+    spends them: docs/performance.md §9) is not a stall: the window starts again once the
+    residual is back within 10x of its best."""
+    from jamjax.protocols.driver import STALL_STEPS
+    floor = 1e-9
+    hover = [3e-9, 2.5e-9] * 40
+    assert _watch([1e-3, 1e-5, 1e-7] + hover, floor) == 4000 + STALL_STEPS + 1000   # 2x last at 4000
+    assert _watch(1e-2 * 0.5 ** (np.arange(60) / 5), floor) is None
+    assert _watch([1e-3] * 200, floor) is None                     # far above the floor
+    creep = list(1.6e-8 * 0.962 ** (np.arange(400) / 20))          # 10x the floor, -4 % / 20 000
+    assert _watch([1e-3, 1e-5] + creep, floor) is None             # (the old factor 30: stalled)
+    away = list(np.geomspace(1e-3, 5e-8, 200))                     # rearranging, then back
+    got = _watch([1e-3, 1e-7, 3e-9] + away + hover, floor)
+    assert got == (3 + 200) * 1000 + STALL_STEPS + 1000, got        # the old rule: 24 000
+
+
+def test_a_tolerance_at_the_floor_stops_as_stalled():
+    """N = 128 at p̂ = 1e-7 (9.8e-4 Pa), run.tolerance 1.35e-8: float64's resolution floor is
+    ~4e-8 there (overlaps ~1e-7 ⟨R⟩ known to eps·L), the scene is accepted (tolerance above a
+    third of it) and the last stage hovers at the floor: the jam stops as 'stalled', with the
+    residual it reached, long before its step cap."""
+    scene = jamjax.Scene.preset("bidisperse").updated(
+        {"particles.n": 128, "state.pressure_Pa": 9.8e-4, "run.tolerance": 1.35e-8,
+         "run.max_steps": 300_000})
+    with pytest.warns(UserWarning, match="stalled at force residual"):
+        p = jamjax.jam(scene, progress=False)
+    assert not p.converged and "stalled" in p.status and p.steps < 150_000
+    assert 1.35e-8 < float(np.max(obs.net_force_residual(p))) < 2e-7

@@ -22,7 +22,11 @@ from .progress import Progress
 __all__ = ["Schedule", "BatchResult", "minimise", "resolution_floor"]
 
 STALL_STEPS = 20_000    # no 2x progress for this long, near the resolution floor: stalled
-STALL_FLOOR_FACTOR = 30.0
+# Runs the precision limits hover at 1.0-1.1x the estimated floor (N = 128: float64 at
+# p̂ = 1e-7, float32 at p̂ = 1e-3); an N = 8 000 last stage at p̂ = 1e-5 creeps at ~10x it for
+# 250 000 steps (-4 % per 20 000) and converges: within 5x of the floor is "at the floor".
+STALL_FLOOR_FACTOR = 5.0
+STALL_AWAY_FACTOR = 10.0  # a residual this far above the best: a rearrangement, not a stall
 CHUNK_WORK = 5e6        # droplet-steps per chunk, at most (~1 s at N = 2000)
 
 
@@ -64,6 +68,26 @@ def resolution_floor(dtype, box_max, mean_force, alpha, law_name="princen"):
     return 2.0 * eps * np.asarray(box_max) / delta
 
 
+def stall_watch(best, since, residual, steps, floor):
+    """One check of the stall rule, per replica (arrays of equal length; returns new ones).
+
+    ``best`` is the best residual of the stage so far and ``since`` the step the current
+    window began: when the residual halves the best, or climbs above ``STALL_AWAY_FACTOR``
+    times it (the packing is rearranging - near jamming a last stage can spend 10^5 steps
+    in one at N = 8000), the window starts again. A replica is stalled when its window is
+    longer than ``STALL_STEPS`` and its best residual is within ``STALL_FLOOR_FACTOR`` of the
+    precision's resolution floor: it hovers there and cannot get lower. Returns
+    (best, since, stalled)."""
+    best, since = np.array(best, np.float64), np.array(since, np.int64)
+    residual, steps = np.asarray(residual, np.float64), np.asarray(steps, np.int64)
+    better = residual < 0.5 * best
+    best[better] = residual[better]
+    restart = better | (residual > STALL_AWAY_FACTOR * best)
+    since[restart] = steps[restart]
+    stalled = (steps - since > STALL_STEPS) & (best < STALL_FLOOR_FACTOR * np.asarray(floor))
+    return best, since, stalled
+
+
 def _stage_params(schedules, k: int, remaining, radii) -> Params:
     last = [k >= len(sc.stages) - 1 for sc in schedules]
     # a replica with fewer stages repeats its last one: it is converged there, so no step
@@ -101,18 +125,16 @@ def minimise(engine: Engine, schedules: Sequence[Schedule], s, box, radii, dtype
             state = engine.stop(state, frozen, final)
         bar.start_stage(k, float(np.min(params.pressure)))
         chunk = 200
-        best = np.full(B, np.inf)            # stall detection: best residual so far ...
-        best_step = np.zeros(B, np.int64)    # ... and the step it was reached at
+        best = np.full(B, np.inf)            # stall detection (stall_watch): best residual ...
+        since = np.zeros(B, np.int64)        # ... and the step its window began
         while True:
             state = engine.run(state, chunk)
             rep = engine.report(state)
             residual = np.maximum(rep.res_f, rep.res_p)
-            better = residual < 0.5 * best
-            best[better], best_step[better] = residual[better], rep.steps[better]
             floor = resolution_floor(dtype, np.max(rep.box, axis=1), rep.mean_force, alpha,
                                      engine.problem.law)
-            stalled = ((rep.status == Status.RUNNING) & (rep.steps - best_step > STALL_STEPS)
-                       & (best < STALL_FLOOR_FACTOR * floor))
+            best, since, stuck = stall_watch(best, since, residual, rep.steps, floor)
+            stalled = (rep.status == Status.RUNNING) & stuck
             status = rep.status
             if stalled.any():
                 status = np.where(stalled, int(Status.STALLED), rep.status)
