@@ -282,7 +282,8 @@ class Run:
     reference, any device; ``numba``, the fast CPU engine, float64, FIRE; ``auto``, numba on
     CPU where the scene allows it, else jax) and FIRE's mixing after a restart
     (``fire_alpha_start``: HOOMD's and jax-md's ``alpha_start``, LAMMPS' ``alpha0``; the
-    default 0.25 is FIRE 2.0's, 0.1 Bitzek's, fewer steps at large N: docs/performance.md §13)."""
+    default 0.25 is FIRE 2.0's; Bitzek's 0.1 takes 0.74-0.91x the steps at N = 8 000-16 000
+    and p̂ = 1e-3, 0.88-1.24x at p̂ = 1e-5: docs/performance.md §13)."""
 
     dimension: int = 3
     precision: str = "float64"
