@@ -214,11 +214,10 @@ def test_the_stall_rule_waits_out_a_rearrangement():
     """``stall_watch`` (driver.STALL_STEPS = 20 000): a residual hovering within a factor 3 of
     the resolution floor is stalled 20 000 steps after its last 2x progress; one still halving
     every 5 000 steps, hovering far above the floor, or creeping down at 10x the floor (as an
-    N = 8 000 last stage at p̂ = 1e-5 does for 250 000 steps before it converges), is not. A
-    rearrangement near the floor
-    (the residual back up at 1e-3 for 200 000 steps, as a last stage at N = 8 000, p̂ = 1e-5
-    spends them: docs/performance.md §9) is not a stall: the window starts again once the
-    residual is back within 10x of its best."""
+    N = 8 000 last stage at p̂ = 1e-5 does for 250 000 steps before it converges: docs §3), is
+    not. A rearrangement near the floor (the residual back up at 1e-3, then 200 000 steps back
+    down) is not a stall either: the window starts again once the residual is back within 10x
+    of its best."""
     from jamjax.protocols.driver import STALL_STEPS
     floor = 1e-9
     hover = [3e-9, 2.5e-9] * 40

@@ -73,8 +73,8 @@ def stall_watch(best, since, residual, steps, floor):
 
     ``best`` is the best residual of the stage so far and ``since`` the step the current
     window began: when the residual halves the best, or climbs above ``STALL_AWAY_FACTOR``
-    times it (the packing is rearranging - near jamming a last stage can spend 10^5 steps
-    in one at N = 8000), the window starts again. A replica is stalled when its window is
+    times it (the packing is rearranging, which is progress of its own), the window starts
+    again. A replica is stalled when its window is
     longer than ``STALL_STEPS`` and its best residual is within ``STALL_FLOOR_FACTOR`` of the
     precision's resolution floor: it hovers there and cannot get lower. Returns
     (best, since, stalled)."""

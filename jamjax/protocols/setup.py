@@ -245,7 +245,7 @@ def problem_of(scene: Scene, *setups: Setup) -> Problem:
             raise SceneError("state.body_force_g: a column is jammed one replica at a time "
                              "(jamjax.jam); ensembles and sweeps of columns are not supported")
         column = setups[0].column
-    fire = FireConfig()._replace(a_start=scene.run.fire_alpha_start)
+    fire = FireConfig(a_start=scene.run.fire_alpha_start)
     return Problem(n, dim, box_dof, ListSpec(method, n, dim, contact_max), column=column,
                    law=scene.material.law, fire=fire)
 
