@@ -66,6 +66,18 @@ SLOPE_ACCEPT, SECANT_TRIES = 0.03, 6    # the one-evaluation line search's const
 SKIN = 0.3
 
 
+def _polak_ribiere(f, g, h, gg, restart):
+    """LAMMPS' min_cg update: β = max(0, F·(F − G)/G·G) (0 on a restart), the new direction
+    F + β h, reset to F when it is not downhill. Returns (G, h, G·G) for the next iteration."""
+    ff, fg = float(np.vdot(f, f)), float(np.vdot(f, g))
+    beta = 0.0 if restart else max(0.0, (ff - fg) / gg)
+    g = f.copy()
+    h = g + beta * h
+    if float(np.vdot(g, h)) <= 0.0:
+        h = g.copy()
+    return g, h, ff
+
+
 class KernelCG:
     """Fixed-volume CG on the numba force kernel; the duck type ``lammps_driver._secant`` drives
     (``set_side``, ``minimize``, ``state``)."""
@@ -155,15 +167,7 @@ class KernelCG:
                 if timeout_s and time.perf_counter() - t0 > timeout_s:
                     stop = "timeout"
                     break
-                ff, fg = float(np.vdot(f, f)), float(np.vdot(f, g))
-                beta = max(0.0, (ff - fg) / gg)
-                if (it + 1) % nlimit == 0:
-                    beta = 0.0
-                gg = ff
-                g = f.copy()
-                h = g + beta * h
-                if float(np.vdot(g, h)) <= 0.0:
-                    h = g.copy()
+                g, h, gg = _polak_ribiere(f, g, h, gg, restart=(it + 1) % nlimit == 0)
         self.x[:] = x
         return {"style": "kernel-cg", "wall_s": time.perf_counter() - t0, "iterations": it,
                 "evaluations": self.evaluations - ev0, "stop": stop, "P": self.pressure(),
@@ -302,15 +306,7 @@ class EnthalpyCG(KernelCG):
                 if timeout_s and time.perf_counter() - t0 > timeout_s:
                     stop = "timeout"
                     break
-                ff, fg = float(np.vdot(f, f)), float(np.vdot(f, g))
-                beta = max(0.0, (ff - fg) / gg)
-                if (it + 1) % z.size == 0:
-                    beta = 0.0
-                gg = ff
-                g = f.copy()
-                h = g + beta * h
-                if float(np.vdot(g, h)) <= 0.0:
-                    h = g.copy()
+                g, h, gg = _polak_ribiere(f, g, h, gg, restart=(it + 1) % z.size == 0)
         rf, rp = residuals()
         self.x = np.mod(z[:-1].reshape(self.n, self.d) / self.Lref, 1.0) * self.L
         return {"wall_s": time.perf_counter() - t0, "iterations": it,
