@@ -234,10 +234,9 @@ class EnthalpyCG(KernelCG):
         self.Pt = float(pressure)
         self.M = math.sqrt(box_c * self.Lref ** self.d)
         self.gforce = np.zeros(self.n * self.d + 1)
-        self.s_ref = self.x / self.L
-        self.L_build = self.L
+        self.cut = 2.0 * self.radii.max() + SKIN
 
-    def _build(self):
+    def _build(self):              # (KernelCG.__init__ calls it: s_ref and L_build exist)
         super()._build()
         self.s_ref = self.x / self.L
         self.L_build = self.L
@@ -248,13 +247,11 @@ class EnthalpyCG(KernelCG):
     def _evaluate(self, z):
         L = self.Lref * math.exp(z[-1] / self.M)
         s = z[:-1].reshape(self.n, self.d) / self.Lref
-        cut = 2.0 * self.radii.max() + SKIN
-        moved = math.sqrt(float(np.max(np.sum((s - self.s_ref) ** 2, axis=1)))) * L
-        if 2.0 * moved + cut * abs(L / self.L_build - 1.0) > SKIN:
-            self.x = s * L
-            self.L = L
-            self._build()
         self.L = L
+        moved = math.sqrt(float(np.max(np.sum((s - self.s_ref) ** 2, axis=1)))) * L
+        if 2.0 * moved + self.cut * abs(L / self.L_build - 1.0) > SKIN:
+            self.x = s * L
+            self._build()
         self.K.pair_forces(s, np.full(self.d, L), self.radii, 1.0, True, False, self.pairs,
                            np.zeros(0), self.force, self.stats, (0,) * self.d)
         self.evaluations += 1
