@@ -80,6 +80,10 @@ def pair_forces(s, box, radii, alpha, unit, soft, pairs, shift, force, stats, di
     equal = radii.ndim == 0
     listed = shift.ndim == 2
     force[:, :] = 0.0
+    # the box and equal radii in locals: the loop's stores to ``force`` could alias them for
+    # all the compiler knows
+    l0, l1, l2 = box[0], box[1], box[dim - 1]
+    r_eq = radii[()] if equal else 0.0
     fdsum = 0.0     # Σ f δ: U = Σ f δ / (α + 1), one division for all pairs
     fsum = 0.0
     nc = 0
@@ -91,26 +95,30 @@ def pair_forces(s, box, radii, alpha, unit, soft, pairs, shift, force, stats, di
         j = pairs[1, k]
         if _empty_slot(i, j, n):
             continue
+        # unsigned from here on: numba then indexes without its negative-index wraparound
+        # (a signed index from memory gets two extra selects per access; 0.87x a pass)
+        i = np.uint64(i)
+        j = np.uint64(j)
         x0 = s[i, 0] - s[j, 0]
         x1 = s[i, 1] - s[j, 1]
         x2 = 0.0
         if dim == 3:
             x2 = s[i, 2] - s[j, 2]
         if listed:
-            x0 = (x0 + shift[0, k]) * box[0]
-            x1 = (x1 + shift[1, k]) * box[1]
+            x0 = (x0 + shift[0, k]) * l0
+            x1 = (x1 + shift[1, k]) * l1
             if dim == 3:
-                x2 = (x2 + shift[2, k]) * box[2]
+                x2 = (x2 + shift[2, k]) * l2
         else:
-            x0 = (x0 - np.rint(x0)) * box[0]
-            x1 = (x1 - np.rint(x1)) * box[1]
+            x0 = (x0 - np.rint(x0)) * l0
+            x1 = (x1 - np.rint(x1)) * l1
             if dim == 3:
-                x2 = (x2 - np.rint(x2)) * box[2]
+                x2 = (x2 - np.rint(x2)) * l2
         r2 = x0 * x0 + x1 * x1
         if dim == 3:
             r2 += x2 * x2
         if equal:
-            rt = radii[()]
+            rt = r_eq
             contact = 2.0 * rt
         else:
             contact = radii[i] + radii[j]
@@ -233,13 +241,17 @@ def _force_pass(v, fpos, bdof, fs, s, raw, stats, box, box_ref, radii, prm, iprm
         fv += bdof[2, c] * bdof[1, c]
         vv += bdof[1, c] * bdof[1, c]
         ff += bdof[2, c] * bdof[2, c]
+    # L/L_ref per axis, once: the loop's stores could alias ``box`` for all the compiler knows
+    q0 = box[0] / box_ref[0]
+    q1 = box[1] / box_ref[1]
+    q2 = box[dim - 1] / box_ref[dim - 1]
     max2 = 0.0
     for i in range(n):
         f2 = 0.0
         for a in range(dim):
             f = raw[i, a]
             f2 += f * f
-            g = f * (box[a] / box_ref[a])
+            g = f * (q0 if a == 0 else (q1 if a == 1 else q2))
             fpos[i, a] = g
             u = v[i, a]
             fv += g * u
@@ -338,10 +350,14 @@ def _move(x, v, fpos, s, ref_s, box, box_ref, c_v, c_f, dt, back, max_step, dims
     to ``max_step``; their fractional positions; returns the largest displacement² since the
     list was built (``ref_s``)."""
     free2 = (0.99 * max_step) ** 2      # a droplet moving less is not clipped (scale exactly 1)
+    dim = len(dims)
+    # the boxes' entries in locals: the loop's stores could alias them for all the compiler knows
+    r0, r1, r2 = box_ref[0], box_ref[1], box_ref[dim - 1]
+    l0, l1, l2 = box[0], box[1], box[dim - 1]
     m2 = 0.0
     for i in range(x.shape[0]):
         d2 = 0.0
-        for a in range(len(dims)):
+        for a in range(dim):
             vn = c_v * v[i, a] + c_f * fpos[i, a]
             d2 += (dt * vn) * (dt * vn)
         if d2 < free2:
@@ -349,16 +365,16 @@ def _move(x, v, fpos, s, ref_s, box, box_ref, c_v, c_f, dt, back, max_step, dims
         else:
             scale = min(1.0, max_step / max(math.sqrt(d2), 1e-300))
         dm2 = 0.0
-        for a in range(len(dims)):
+        for a in range(dim):
             vo = v[i, a]
             vn = c_v * vo + c_f * fpos[i, a]
             xi = x[i, a] + back * vo + scale * dt * vn
             x[i, a] = xi
             v[i, a] = scale * vn
-            si = xi / box_ref[a]
+            si = xi / (r0 if a == 0 else (r1 if a == 1 else r2))
             s[i, a] = si
             ds = si - ref_s[i, a]
-            ds = (ds - np.rint(ds)) * box[a]
+            ds = (ds - np.rint(ds)) * (l0 if a == 0 else (l1 if a == 1 else l2))
             dm2 += ds * ds
         if dm2 > m2 or dm2 != dm2:
             m2 = dm2
