@@ -70,6 +70,12 @@ class _Replica:
     scratch: tuple         # s (N, d), raw forces (N, d), stats (d + 3,), box (d,)
     skin: float = 0.0      # the inner list's skin (tuned: module docstring)
     age: int = 0           # steps since the inner list was pruned
+    # the listed pairs alone, (2, count) and (d, count): what the kernels loop over. ``inner``
+    # keeps its capacity (sized when the skin was widest) so that a re-prune need not
+    # allocate; its padding slots, ~40 % of them once the skin has narrowed, would cost the
+    # pair loop ~5 % of a step at N = 2000 to skip one by one.
+    live: np.ndarray | None = None
+    live_shift: np.ndarray | None = None
 
 
 def _as_radii(r) -> np.ndarray:
@@ -186,6 +192,7 @@ class NumbaEngine:
         spec = self.problem.pairs
         if spec.method == "dense":
             rep.inner, rep.shift = rep.outer, np.zeros(0)   # the minimum image per pair
+            rep.live, rep.live_shift = rep.inner, rep.shift
         else:
             if rep.shift.shape != (s.shape[1], rep.inner.shape[1]):
                 rep.shift = np.zeros((s.shape[1], rep.inner.shape[1]))
@@ -194,6 +201,8 @@ class NumbaEngine:
                 cap = bucket(spec.capacity_factor * count + 16)
                 rep.inner, rep.shift = np.zeros((2, cap), np.int32), np.zeros((s.shape[1], cap))
                 K.prune(s, box, rep.radii, rep.outer, skin, rep.inner, rep.shift)
+            rep.live = np.ascontiguousarray(rep.inner[:, :count])
+            rep.live_shift = np.ascontiguousarray(rep.shift[:, :count])
         rep.ref_s, rep.ref_box = s.copy(), box.copy()
         rep.skin, rep.age = skin, 0
         rep.prm[K.P_SKIN] = skin
@@ -228,7 +237,7 @@ class NumbaEngine:
     def _refresh(self, rep: _Replica) -> None:
         s, raw, stats, box = rep.scratch
         K.refresh(rep.x, rep.v, rep.fpos, rep.bdof, rep.fs, rep.st, s, raw, stats, box,
-                  rep.box_ref, rep.radii, rep.prm, rep.iprm, rep.inner, rep.shift, self.dims)
+                  rep.box_ref, rep.radii, rep.prm, rep.iprm, rep.live, rep.live_shift, self.dims)
 
     # ------------------------------------------------------------------ stepping
     def run(self, state: list[_Replica], n_steps: int) -> list[_Replica]:
@@ -241,7 +250,7 @@ class NumbaEngine:
                 s, raw, stats, box = rep.scratch
                 K.fire_run(rep.x, rep.v, rep.fpos, rep.bdof, rep.fs, rep.st, s, raw, stats, box,
                            rep.box_ref, rep.ref_s, rep.ref_box, rep.radii, rep.prm, rep.iprm,
-                           rep.inner, rep.shift, self.dims)
+                           rep.live, rep.live_shift, self.dims)
                 left -= int(rep.st[K.S_TAKEN])
                 rep.age += int(rep.st[K.S_TAKEN])
                 if not rep.st[K.S_COMPLETE]:
