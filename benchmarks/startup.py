@@ -8,8 +8,9 @@ interpreter alone, ``import numpy``, ``import ml_dtypes`` (jax's dtype extension
 ``python -m jamjax jam bidisperse`` (N = 2000, 10 steps, no plots or GSD, the compilation cache
 warm after a first run that is not counted): the start-up that docs/performance.md §2's
 whole-process ratio pays on top of the jam. Writes benchmarks/results/startup.json, one entry
-per ml_dtypes release measured (pyproject.toml excludes 0.7.0 for its import cost): to compare,
-``pip install ml_dtypes==0.7.0``, run this, and re-install the one pip picks.
+per ml_dtypes release measured: ``pip install 'ml_dtypes<0.7'``, run it, ``pip install -U
+ml_dtypes``, run it again. jamjax does not bound ml_dtypes itself (SPEC §4: a version bound only
+for a known incompatibility; 0.7.0 costs start-up time, it is not incompatible).
 """
 
 from __future__ import annotations
