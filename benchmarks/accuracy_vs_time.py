@@ -61,12 +61,13 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--replot", action="store_true", help="redraw the figure from the JSON")
+    ap.add_argument("--core", type=int, default=0, help="the core it runs on")
     args = ap.parse_args()
     if args.replot:
         out = json.loads((ROOT / "benchmarks" / "results" / "accuracy_vs_time.json").read_text())
         plot(out, sorted({r["pressure_Pa"] for r in out["runs"]}), out["n"], out["machine"])
         return
-    pin_to_core()
+    pin_to_core(args.core)
     import jamjax
 
     n = 500 if args.quick else 2000
