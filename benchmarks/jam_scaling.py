@@ -20,6 +20,16 @@ LAMMPS worker process's. ``--no-jamjax`` runs only the LAMMPS leg (the jamjax ro
     python benchmarks/jam_scaling.py --n 2000 4000 8000 16000 --pressure-pa 10 --restarts
     python benchmarks/jam_scaling.py --n 2000 8000 16000 --pressure-pa 10 --lammps --no-jamjax
     python benchmarks/jam_scaling.py --replot
+    python benchmarks/jam_scaling.py --n 2000 32000 100000 1000000 --probe-steps 2000
+
+``--probe-steps K`` does not jam: it runs the same protocol capped at K steps (``run.max_steps``),
+for the sizes no session can jam (N = 10⁶: days of one core), and records the wall time of that
+``jamjax.jam`` call, the time of the same call capped at one step (its fixed cost: random start,
+Morton sort, cell list, the packing's analysis), the time per droplet-step of the rest, and the
+process's peak memory, into
+benchmarks/results/jam_scaling_probes.json (merged by (N, Π, K)). The first K steps of a jam are
+its dearest (the random start's overlaps move every droplet, and the lists are rebuilt often), so
+compare a probe with probes at other N and the same K, not with whole jams.
 
 Writes benchmarks/results/jam_scaling.json (merged by (N, Π, seed) with earlier runs; a
 LAMMPS leg adds ``lammps`` to its row) and docs/figures/jam_scaling.png.
@@ -40,14 +50,15 @@ from machine import describe, merge_row, n_ticks, power_exponent as _fit, save_f
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results" / "jam_scaling.json"
+PROBES = ROOT / "benchmarks" / "results" / "jam_scaling_probes.json"
 FIGURE = ROOT / "docs" / "figures" / "jam_scaling.png"
 
 
-def _scene(n, pressure_pa, seed):
+def _scene(n, pressure_pa, seed, max_steps=5_000_000):
     from jamjax.io.scene import load_scene
     return load_scene("bidisperse", overrides={"particles.n": n, "state.pressure_Pa": pressure_pa,
                                                "run.seed": seed, "run.backend": "numba",
-                                               "run.max_steps": 5_000_000})
+                                               "run.max_steps": max_steps})
 
 
 def _restarts(n, pressure_pa, seed):
@@ -80,13 +91,24 @@ def _restarts(n, pressure_pa, seed):
     return out
 
 
-def child(n, pressure_pa, seed, restarts, progress=False):
+def child(n, pressure_pa, seed, restarts, progress=False, max_steps=5_000_000):
     import resource
+    import warnings
 
     import jamjax
     jamjax.jam(_scene(64, pressure_pa, seed), progress=False)      # compile
-    t0 = time.perf_counter()
-    p = jamjax.jam(_scene(n, pressure_pa, seed), progress=progress)
+    probing = max_steps < 5_000_000     # a probe: the step cap is the point
+    with warnings.catch_warnings():
+        if probing:
+            warnings.simplefilter("ignore", jamjax.JamWarning)
+            # the same call capped at one step, twice (the first compiles the random start's
+            # draw for this N): the second is the call's fixed cost
+            for _ in range(2):
+                t0 = time.perf_counter()
+                jamjax.jam(_scene(n, pressure_pa, seed, 1), progress=False)
+                fixed = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        p = jamjax.jam(_scene(n, pressure_pa, seed, max_steps), progress=progress)
     wall = time.perf_counter() - t0
     row = dict(n=n, pressure_Pa=pressure_pa, p_hat=p.pressure_target, seed=seed,
                steps=p.steps, wall_s=wall, converged=p.converged,
@@ -94,6 +116,9 @@ def child(n, pressure_pa, seed, restarts, progress=False):
                        for h in p.history],
                ns_per_droplet_step=1e9 * wall / (p.steps * n),
                peak_rss_MiB=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)
+    if probing:
+        row["fixed_s"] = fixed
+        row["ns_per_droplet_step_stepping"] = 1e9 * (wall - fixed) / (max(p.steps - 1, 1) * n)
     if restarts:
         row["restart_stages"] = _restarts(n, pressure_pa, seed)
     print(json.dumps(row))
@@ -225,6 +250,36 @@ def plot(rows):
                                       "ratios within one N)" if len(machines) > 1 else ""))
 
 
+def probe(args):
+    """``--probe-steps``: each N capped at K steps, one subprocess each (module docstring)."""
+    for p_pa in args.pressure_pa:
+        for n in args.n:
+            cmd = [sys.executable, __file__, "--child", str(n), str(p_pa), "--seed",
+                   str(args.seed), "--probe-steps", str(args.probe_steps)]
+            cmd += ["--progress"] if args.progress else []
+            if sys.platform.startswith("linux"):
+                cmd = ["taskset", "-c", str(args.core)] + cmd
+            out = subprocess.run(cmd, stdout=subprocess.PIPE, text=True, check=True,
+                                 stderr=None if args.progress else subprocess.PIPE)
+            row = json.loads(out.stdout.strip().splitlines()[-1])
+            row["machine"] = describe("one core")
+            row["probe_steps"] = args.probe_steps
+            print(f"N = {n:8d}  p̂ = {row['p_hat']:.2e}: {row['steps']} steps (cap "
+                  f"{args.probe_steps}), {row['wall_s']:8.1f} s ({row['fixed_s']:.1f} s of it the "
+                  f"call's fixed cost), {row['ns_per_droplet_step_stepping']:6.1f} ns/droplet-step "
+                  f"stepping, {row['peak_rss_MiB']:6.0f} MiB", flush=True)
+            merge_row(PROBES, row, lambda r: (r["n"], r["pressure_Pa"], r["probe_steps"]))
+    rows = json.loads(PROBES.read_text())["runs"]
+    print("\n| N | Π (Pa) | steps | wall s | of it fixed (1-step call) | ns per droplet-step "
+          "(stepping) | peak RSS MiB |")
+    print("|---|---|---|---|---|---|---|")
+    for r in sorted(rows, key=lambda r: (r["pressure_Pa"], r["probe_steps"], r["n"])):
+        print(f"| {r['n']:,} | {r['pressure_Pa']:g} | {r['steps']:,} | {r['wall_s']:.1f} | "
+              f"{r['fixed_s']:.1f} | {r['ns_per_droplet_step_stepping']:.1f} | "
+              f"{r['peak_rss_MiB']:.0f} |")
+    return 0
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--n", type=int, nargs="+", default=[2000, 4000, 8000, 16000])
@@ -238,11 +293,15 @@ def main():
     ap.add_argument("--progress", action="store_true",
                     help="jamjax's progress bar on stderr (for the long runs)")
     ap.add_argument("--replot", action="store_true")
+    ap.add_argument("--probe-steps", type=int, default=None,
+                    help="no jam: the first K steps only (module docstring)")
     ap.add_argument("--child", nargs=2, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:
         return child(int(args.child[0]), float(args.child[1]), args.seed, args.restarts,
-                     args.progress)
+                     args.progress, args.probe_steps or 5_000_000)
+    if args.probe_steps:
+        return probe(args)
     rows = json.loads(RESULTS.read_text())["runs"] if RESULTS.exists() else []
     if not args.replot:
         for p_pa in args.pressure_pa:
