@@ -52,8 +52,13 @@ def n_ticks(axes, ns, legend_size: float = 8) -> None:
     """Log-N axes labelled at the measured sizes (2,000 4,000 …) instead of matplotlib's
     overlapping minor labels, and their legends."""
     ticks = sorted(set(ns))
+    labels, last = [], None
+    for t in ticks:             # a size within 1.4x of the last labelled one: a tick, no label
+        crowded = last is not None and t < 1.4 * last
+        labels.append("" if crowded else f"{t:,}")
+        last = last if crowded else t
     for ax in axes:
-        ax.set_xticks(ticks, [f"{t:,}" for t in ticks], minor=False)
+        ax.set_xticks(ticks, labels, minor=False)
         ax.set_xticks([], minor=True)
         ax.legend(fontsize=legend_size)
 
