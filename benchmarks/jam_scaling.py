@@ -250,19 +250,24 @@ def plot(rows):
                                       "ratios within one N)" if len(machines) > 1 else ""))
 
 
+def _run_child(args, n, p_pa, extra):
+    """One N's jam in its own subprocess pinned to ``--core``: its row, with the machine."""
+    cmd = [sys.executable, __file__, "--child", str(n), str(p_pa), "--seed", str(args.seed)]
+    cmd += extra + (["--progress"] if args.progress else [])
+    if sys.platform.startswith("linux"):
+        cmd = ["taskset", "-c", str(args.core)] + cmd
+    out = subprocess.run(cmd, stdout=subprocess.PIPE, text=True, check=True,
+                         stderr=None if args.progress else subprocess.PIPE)
+    row = json.loads(out.stdout.strip().splitlines()[-1])
+    row["machine"] = describe("one core")
+    return row
+
+
 def probe(args):
     """``--probe-steps``: each N capped at K steps, one subprocess each (module docstring)."""
     for p_pa in args.pressure_pa:
         for n in args.n:
-            cmd = [sys.executable, __file__, "--child", str(n), str(p_pa), "--seed",
-                   str(args.seed), "--probe-steps", str(args.probe_steps)]
-            cmd += ["--progress"] if args.progress else []
-            if sys.platform.startswith("linux"):
-                cmd = ["taskset", "-c", str(args.core)] + cmd
-            out = subprocess.run(cmd, stdout=subprocess.PIPE, text=True, check=True,
-                                 stderr=None if args.progress else subprocess.PIPE)
-            row = json.loads(out.stdout.strip().splitlines()[-1])
-            row["machine"] = describe("one core")
+            row = _run_child(args, n, p_pa, ["--probe-steps", str(args.probe_steps)])
             row["probe_steps"] = args.probe_steps
             print(f"N = {n:8d}  p̂ = {row['p_hat']:.2e}: {row['steps']} steps (cap "
                   f"{args.probe_steps}), {row['wall_s']:8.1f} s ({row['fixed_s']:.1f} s of it the "
@@ -313,15 +318,7 @@ def main():
                         raise SystemExit(f"--no-jamjax: no jamjax row for N = {n}, {p_pa} Pa yet")
                     row = old[0]
                 else:
-                    cmd = [sys.executable, __file__, "--child", str(n), str(p_pa), "--seed",
-                           str(args.seed)] + (["--restarts"] if args.restarts else [])
-                    cmd += ["--progress"] if args.progress else []
-                    if sys.platform.startswith("linux"):
-                        cmd = ["taskset", "-c", str(args.core)] + cmd
-                    out = subprocess.run(cmd, stdout=subprocess.PIPE, text=True, check=True,
-                                         stderr=None if args.progress else subprocess.PIPE)
-                    row = json.loads(out.stdout.strip().splitlines()[-1])
-                    row["machine"] = describe("one core")
+                    row = _run_child(args, n, p_pa, ["--restarts"] if args.restarts else [])
                     if old and "lammps" in old[0] and not args.lammps:
                         row["lammps"] = old[0]["lammps"]
                     print(f"N = {n:7d}  p̂ = {row['p_hat']:.2e}: {row['steps']:8d} steps "
