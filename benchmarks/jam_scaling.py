@@ -27,7 +27,7 @@ for the sizes no session can jam (N = 10⁶: days of one core), and records the 
 ``jamjax.jam`` call, the time of the same call capped at one step (its fixed cost: random start,
 Morton sort, cell list, the packing's analysis), the time per droplet-step of the rest, and the
 process's peak memory, into
-benchmarks/results/jam_scaling_probes.json (merged by (N, Π, K)). The first K steps of a jam are
+benchmarks/results/jam_scaling_probes.json (merged by (N, Π, seed, K)). The first K steps of a jam are
 its dearest (the random start's overlaps move every droplet, and the lists are rebuilt often), so
 compare a probe with probes at other N and the same K, not with whole jams.
 
@@ -52,9 +52,10 @@ ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results" / "jam_scaling.json"
 PROBES = ROOT / "benchmarks" / "results" / "jam_scaling_probes.json"
 FIGURE = ROOT / "docs" / "figures" / "jam_scaling.png"
+JAM_CAP = 5_000_000     # steps: far above any jam measured here (10⁵: 911 301)
 
 
-def _scene(n, pressure_pa, seed, max_steps=5_000_000):
+def _scene(n, pressure_pa, seed, max_steps=JAM_CAP):
     from jamjax.io.scene import load_scene
     return load_scene("bidisperse", overrides={"particles.n": n, "state.pressure_Pa": pressure_pa,
                                                "run.seed": seed, "run.backend": "numba",
@@ -91,13 +92,13 @@ def _restarts(n, pressure_pa, seed):
     return out
 
 
-def child(n, pressure_pa, seed, restarts, progress=False, max_steps=5_000_000):
+def child(n, pressure_pa, seed, restarts, progress=False, probe_steps=None):
     import resource
     import warnings
 
     import jamjax
     jamjax.jam(_scene(64, pressure_pa, seed), progress=False)      # compile
-    probing = max_steps < 5_000_000     # a probe: the step cap is the point
+    probing = probe_steps is not None   # a probe: the step cap is the point
     with warnings.catch_warnings():
         if probing:
             warnings.simplefilter("ignore", jamjax.JamWarning)
@@ -108,7 +109,7 @@ def child(n, pressure_pa, seed, restarts, progress=False, max_steps=5_000_000):
                 jamjax.jam(_scene(n, pressure_pa, seed, 1), progress=False)
                 fixed = time.perf_counter() - t0
         t0 = time.perf_counter()
-        p = jamjax.jam(_scene(n, pressure_pa, seed, max_steps), progress=progress)
+        p = jamjax.jam(_scene(n, pressure_pa, seed, probe_steps or JAM_CAP), progress=progress)
     wall = time.perf_counter() - t0
     row = dict(n=n, pressure_Pa=pressure_pa, p_hat=p.pressure_target, seed=seed,
                steps=p.steps, wall_s=wall, converged=p.converged,
@@ -273,7 +274,8 @@ def probe(args):
                   f"{args.probe_steps}), {row['wall_s']:8.1f} s ({row['fixed_s']:.1f} s of it the "
                   f"call's fixed cost), {row['ns_per_droplet_step_stepping']:6.1f} ns/droplet-step "
                   f"stepping, {row['peak_rss_MiB']:6.0f} MiB", flush=True)
-            merge_row(PROBES, row, lambda r: (r["n"], r["pressure_Pa"], r["probe_steps"]))
+            merge_row(PROBES, row,
+                      lambda r: (r["n"], r["pressure_Pa"], r["seed"], r["probe_steps"]))
     rows = json.loads(PROBES.read_text())["runs"]
     print("\n| N | Π (Pa) | steps | wall s | of it fixed (1-step call) | ns per droplet-step "
           "(stepping) | peak RSS MiB |")
@@ -304,7 +306,7 @@ def main():
     args = ap.parse_args()
     if args.child:
         return child(int(args.child[0]), float(args.child[1]), args.seed, args.restarts,
-                     args.progress, args.probe_steps or 5_000_000)
+                     args.progress, args.probe_steps)
     if args.probe_steps:
         return probe(args)
     rows = json.loads(RESULTS.read_text())["runs"] if RESULTS.exists() else []
