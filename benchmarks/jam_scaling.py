@@ -56,7 +56,7 @@ JAM_CAP = 5_000_000     # steps: far above any jam measured here (10⁵: 911 301
 
 
 def _scene(n, pressure_pa, seed, max_steps=JAM_CAP):
-    from jamjax.io.scene import load_scene
+    from jamjax.scene import load_scene
     return load_scene("bidisperse", overrides={"particles.n": n, "state.pressure_Pa": pressure_pa,
                                                "run.seed": seed, "run.backend": "numba",
                                                "run.max_steps": max_steps})

@@ -63,7 +63,7 @@ VARIANTS = [
 
 
 def _scene(seed, n=2000, pressure_pa=PRESSURE_PA, tol=TOL):
-    from jamjax.io.scene import load_scene
+    from jamjax.scene import load_scene
     return load_scene("bidisperse", overrides={"state.pressure_Pa": pressure_pa,
                                                "run.tolerance": tol, "run.seed": seed,
                                                "particles.n": n, "run.backend": "numba"})

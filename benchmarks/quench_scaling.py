@@ -47,7 +47,7 @@ PHI = 0.66
 
 
 def _scene(n, seed):
-    from jamjax.io.scene import load_scene
+    from jamjax.scene import load_scene
     return load_scene("bidisperse", {"particles.n": n, "state.volume_fraction": PHI,
                                      "run.seed": seed, "run.tolerance": 1e-13,
                                      "run.max_steps": 5_000_000, "run.backend": "numba"})

@@ -56,7 +56,7 @@ def _lowest(s, box, radii, k=6):
 def to_last_stage(seed):
     """The default protocol's jam of ``seed`` run up to the start of its last stage, on the
     numba engine: (engine, state, setup, last stage's Params, batch radii, steps so far)."""
-    from jamjax.io.scene import load_scene
+    from jamjax.scene import load_scene
     from jamjax.protocols import schedule as sch
     from jamjax.protocols.driver import _stage_params
     from jamjax.protocols.jam import batch_radii

@@ -7,17 +7,18 @@ Physica A 327, 201 (2003)).
 
 Importing jamjax changes nothing in the process: jamjax's own computations run in 64-bit mode
 inside ``jax.enable_x64(True)``, the caller's JAX code keeps its precision, and no XLA flag or
-environment variable is set or read. Layers, lowest first: ``physics`` (the contact law, once),
-``neighbors``, ``minimize``, ``backends`` (the ``jax`` and ``numba`` engines), ``protocols``
-(jam, relax, ensemble), ``results`` and ``contacts``, the analysis (``observables``,
-``mechanics``, ``column``, ``microscope``, ``theory``, ``grad``, ``inference``: the last three
-imported when asked for), ``io`` (scenes, files, plots) and
-``apps`` (the CLI).
+environment variable is set or read. Layers, lowest first: ``physics`` (the contact law, once);
+``scene`` (what to simulate, and its checks), ``neighbors`` and ``results`` (a Packing as plain
+data); ``minimize``; ``backends`` (the ``jax`` and ``numba`` engines) and ``contacts``;
+``observables``; ``protocols`` (jam, relax, ensemble), ``grad``, ``theory``; the analysis
+(``mechanics``, ``column``, ``microscope``); ``inference``; ``io`` (files and plots) and ``apps``
+(the CLI). Imports point down the stack only (tests/test_layers.py); ``theory``, ``grad`` and
+``inference`` are imported when asked for.
 """
 
-from . import column, io, mechanics, observables, physics
+from . import column, io, mechanics, observables, physics, scene
 from .contacts import find_contacts, packing_from_positions
-from .io.scene import (PRESETS, Material, Output, Particles, Run, Scene, SceneError, State,
+from .scene import (PRESETS, Material, Output, Particles, Run, Scene, SceneError, State,
                        load_scene, parse_overrides)
 from .microscope import Microscope, observe
 from .physics.units import Units
@@ -58,4 +59,5 @@ __all__ = [
     "column",
     "physics",
     "io",
+    "scene",
 ]

@@ -49,7 +49,7 @@ import numpy as np
 from . import observables as obs
 from ._x64 import x64
 from .grad.implicit import adjoint_terms, dy_dalpha, dy_dpressure, stationary_point
-from .io.scene import Scene, SceneError, load_scene
+from .scene import Scene, SceneError, load_scene
 from .physics.pairs import pair_area, pair_force, pair_geometry
 from .protocols.ensemble import ensemble, relax_ensemble
 from .force_balance import ForceBalanceFit, fit_force_balance

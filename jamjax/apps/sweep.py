@@ -46,7 +46,7 @@ import numpy as np
 
 from ..io import plots, write_results
 from ..io.files import ResultsExist, atomic_directory, atomic_write, to_json
-from ..io.scene import Scene, SceneError, load_scene
+from ..scene import Scene, SceneError, load_scene
 from ..protocols.ensemble import Ensemble, ensemble, static_key
 
 __all__ = ["SweepSpec", "load_sweep", "run_sweep", "ROW_KEYS", "MECHANICS_KEYS"]

@@ -1,6 +1,6 @@
-"""Input and output: scenes and presets (``scene``), files (``files``: contacts.npz, GSD,
-atomic writes), summary.json (``summary``), figures (``plots``), and ``write_results``, the
-results directory of ``jamjax jam``."""
+"""Output: files (``files``: contacts.npz, GSD, atomic writes), summary.json (``summary``),
+figures (``plots``), ``write_results`` (the results directory of ``jamjax jam``) and
+``read_results``. Scenes are ``jamjax.scene``, a lower layer."""
 
 from __future__ import annotations
 
@@ -70,7 +70,7 @@ def read_results(directory: str | Path) -> Packing:
 
     from ..contacts import packing_from_positions
     from ..physics.units import Units
-    from .scene import Scene, SceneError
+    from ..scene import Scene, SceneError
 
     directory = Path(directory)
     try:

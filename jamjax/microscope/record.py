@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 
 from .. import observables as obs
-from ..io.scene import SceneError
+from ..scene import SceneError
 from ..results import Packing
 from .model import draws, measure
 from .settings import Microscope, load_microscope

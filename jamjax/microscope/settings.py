@@ -10,7 +10,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from ..io.fields import SceneError, boolean, choice, integer, number, number_list
+from ..scene.fields import SceneError, boolean, choice, integer, number, number_list
 
 __all__ = ["Microscope", "MICROSCOPES", "FORCE_MODELS", "load_microscope"]
 

@@ -19,7 +19,7 @@ import numpy as np
 
 from .. import observables as obs
 from .._x64 import x64
-from ..io.scene import Scene, SceneError, load_scene
+from ..scene import Scene, SceneError, load_scene
 from ..results import Packing
 from . import schedule as sch
 from .driver import BatchResult, minimise

@@ -12,7 +12,7 @@ import numpy as np
 
 from .._x64 import x64
 from ..contacts import packing_from_positions
-from ..io.scene import Scene, SceneError, load_scene
+from ..scene import Scene, SceneError, load_scene
 from ..minimize.problem import Problem, Status
 from ..physics import law
 from ..results import Packing

@@ -20,7 +20,7 @@ import math
 
 import numpy as np
 
-from ..io.scene import Scene
+from ..scene import Scene
 from ..physics import law
 from .driver import Schedule
 

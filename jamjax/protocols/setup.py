@@ -17,7 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..backends import make_engine, resolve_backend
-from ..io.scene import Particles, Scene, SceneError
+from ..scene import Particles, Scene, SceneError
 from ..minimize.fire import FireConfig
 from ..minimize.problem import Problem
 from ..neighbors.lists import ListSpec
@@ -163,7 +163,7 @@ def random_start(scene: Scene | str, key=None) -> Start:
     uniformly random positions at run.initial_volume_fraction (fixed pressure, a column) or
     state.volume_fraction, from ``key`` (an int seed, a JAX PRNG key, or None: run.seed) — to
     start another code from the same configuration."""
-    from ..io.scene import load_scene
+    from ..scene import load_scene
 
     scene = load_scene(scene)
     st = setup(scene, key)
