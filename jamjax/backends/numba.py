@@ -33,7 +33,6 @@ from ..minimize.problem import UNJAMMED_FORCE, Params, Problem, Status, residual
 from ..neighbors.cells import morton_order, periodic_pairs
 from ..neighbors.lists import bucket, list_margin
 from ..physics.law import law_code
-from ..physics.pairs import ForceResult
 from . import kernels as K
 from .base import Report
 
@@ -290,6 +289,8 @@ class NumbaEngine:
 def forces_and_virial(s, box, radii, alpha, pairs, column=None, law_name="princen") -> ForceResult:
     """``jamjax.physics.forces_and_virial`` (plus ``column_forces`` for a column) by the
     numba kernels, on NumPy arrays: what the engine's force pass computes."""
+    from ..physics.pairs import ForceResult   # JAX's module: imported only here
+
     s = np.ascontiguousarray(s, np.float64)
     n, d = s.shape
     box = np.asarray(box, np.float64)
