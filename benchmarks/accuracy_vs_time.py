@@ -8,10 +8,12 @@ is run twice in this process at its first tolerance and compile = first − seco
 resolution are refused by jamjax at set-up; the refusal message is recorded. All pairs
 ("dense") costs O(N²) per step, so it is measured at N = 500 only.
 
-    python benchmarks/accuracy_vs_time.py            # N = 2000; ~40 min on the 2-core CI machine
+    python benchmarks/accuracy_vs_time.py            # N = 2000; ~4 min on one core
     python benchmarks/accuracy_vs_time.py --quick    # N = 500, Π = 10 Pa only
+    python benchmarks/accuracy_vs_time.py --replot   # the figure from the kept JSON
 
-Writes benchmarks/results/accuracy_vs_time.json and docs/figures/accuracy_vs_time.png.
+Writes benchmarks/results/<machine>/accuracy_vs_time.json (``--results``; ``--quick``:
+accuracy_vs_time_quick.json) and docs/figures/accuracy_vs_time.png.
 """
 
 from __future__ import annotations
@@ -21,9 +23,8 @@ import json
 import time
 from pathlib import Path
 
-from machine import describe, pin_to_core
+from machine import FIGURES, describe, pin_to_core, results_file, results_option
 
-ROOT = Path(__file__).resolve().parents[1]
 TOLERANCES = [1e-2, 1e-4, 1e-6, 1e-8, 1e-10, 1e-12]
 
 
@@ -62,9 +63,12 @@ def main():
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--replot", action="store_true", help="redraw the figure from the JSON")
     ap.add_argument("--core", type=int, default=0, help="the core it runs on")
+    results_option(ap, "accuracy_vs_time.json")
     args = ap.parse_args()
+    results = results_file(args, "accuracy_vs_time_quick.json" if args.quick else "accuracy_vs_time.json",
+                           read=args.replot)
     if args.replot:
-        out = json.loads((ROOT / "benchmarks" / "results" / "accuracy_vs_time.json").read_text())
+        out = json.loads(results.read_text())
         plot(out, sorted({r["pressure_Pa"] for r in out["runs"]}), out["n"], out["machine"])
         return
     pin_to_core(args.core)
@@ -113,8 +117,8 @@ def main():
                   f"{r['steps']:>7} {r['run_s']:>7.1f} {_opt(r['compile_s']):>9} {r['err_phi']:>8.1e} "
                   f"{r['err_Z']:>7.1e} {r['err_P']:>8.1e} {r['err_n']:>7.1e}  {r['status'][:40]}", flush=True)
         out["runs"] += rows
-    (ROOT / "benchmarks" / "results" / ("accuracy_vs_time_quick.json" if args.quick
-                                        else "accuracy_vs_time.json")).write_text(json.dumps(out, indent=1) + "\n")
+    results.parent.mkdir(parents=True, exist_ok=True)
+    results.write_text(json.dumps(out, indent=1) + "\n")
     plot(out, pressures, n, machine)
 
 
@@ -147,7 +151,8 @@ def plot(out, pressures, n, machine):
     axes[0].legend(frameon=False, fontsize=8)
     fig.suptitle(f"bidisperse N = {n}: error against the tightest converged run vs time; points "
                  f"labelled by tolerance ({machine})", fontsize=9)
-    fig.savefig(ROOT / "docs" / "figures" / "accuracy_vs_time.png", dpi=150)
+    fig.savefig(FIGURES / "accuracy_vs_time.png", dpi=150)
+    print(f"wrote {FIGURES / 'accuracy_vs_time.png'}")
 
 
 if __name__ == "__main__":

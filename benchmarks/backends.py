@@ -19,10 +19,10 @@ import time
 from pathlib import Path
 
 import numpy as np
-from machine import describe, pin_to_core
+from machine import describe, pin_to_core, results_file, results_option, results_path
 
 ROOT = Path(__file__).resolve().parents[1]
-RESULTS = ROOT / "benchmarks" / "results" / "backends.json"
+RESULTS = results_path("backends.json")     # main() sets it from --results
 BACKENDS = ("numba", "jax")
 
 
@@ -31,7 +31,10 @@ def main():
     ap.add_argument("--core", type=int, default=0)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--small-seeds", type=int, nargs="+", default=[0, 1, 2])
+    results_option(ap, "backends.json")
     args = ap.parse_args()
+    global RESULTS
+    RESULTS = results_file(args, "backends.json", read=False)
     pin_to_core(args.core)
     import jax
 

@@ -1,4 +1,4 @@
-"""The centrifuged column (issue 6): depth profiles, the hydrostatic check, and the slab at the
+"""The centrifuged column: depth profiles, the hydrostatic check, and the slab at the
 experiment's osmotic pressure against the periodic `experiment` preset at the same Π.
 
     python benchmarks/column.py [--n 2000] [--seeds 0 1 2] [--g 6000] [--slab-pressure 125]
@@ -6,7 +6,8 @@ experiment's osmotic pressure against the periodic `experiment` preset at the sa
 
 For each seed: `jamjax.jam("centrifuge")` (polydisperse droplets, ⟨R⟩ = 3.4 µm, walls along z,
 6000 g, Δρ = 160 kg/m³) and `jamjax.jam("experiment")` (periodic, Π = 125 Pa, same droplets).
-Prints a table, writes benchmarks/results/column.json, docs/figures/column_profile.png (φ, Z and
+Prints a table, writes benchmarks/results/<machine>/column.json (``--results``), docs/column.md,
+docs/figures/column_profile.png (φ, Z and
 σ_zz against Δρ g ∫ φ dz with depth) and docs/figures/column_slab_pf.png (P(f) of the 125 Pa slab,
 pooled over seeds, against the periodic packings', with a two-sample KS test).
 """
@@ -22,7 +23,9 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-RESULTS = ROOT / "benchmarks" / "results" / "column.json"
+from machine import results_file, results_option, results_path  # noqa: E402
+
+RESULTS = results_path("column.json")     # main() sets it from --results
 FIGURES = ROOT / "docs" / "figures"
 
 
@@ -208,6 +211,11 @@ def plot(data: dict) -> None:
     _ = obs
 
 
+def _shown(path: Path) -> str:
+    """``path`` relative to the repository where it lies in it."""
+    return str(path.relative_to(ROOT)) if path.is_relative_to(ROOT) else str(path)
+
+
 def write_doc(data: dict) -> None:
     """docs/column.md from the results (no simulation)."""
     a, cs, per = data["aggregate"], data["columns"], data["periodic"]
@@ -219,7 +227,7 @@ def write_doc(data: dict) -> None:
         "(`[state] body_force_g = 6000`, preset `centrifuge`) reproduces that: periodic in x and y,",
         "flat walls at the bottom and top of z, a buoyant weight Δρ v_i g on every droplet, and",
         "droplet–wall Princen contacts. Regenerate this page, its table and figures with",
-        "`python benchmarks/column.py` (`--replot` redraws from benchmarks/results/column.json).",
+        f"`python benchmarks/column.py` (`--replot` redraws from {_shown(RESULTS)}).",
         f"Measured on: {data['machine']}.",
         "",
         "## Model",
@@ -325,7 +333,10 @@ def main() -> None:
     ap.add_argument("--g", type=float, default=6000.0)
     ap.add_argument("--slab-pressure", type=float, default=125.0)
     ap.add_argument("--replot", action="store_true", help="table and figures from the saved JSON")
+    results_option(ap, "column.json")
     args = ap.parse_args()
+    global RESULTS
+    RESULTS = results_file(args, "column.json", read=args.replot)
     if args.replot:
         data = json.loads(RESULTS.read_text())
     else:
@@ -335,7 +346,7 @@ def main() -> None:
     RESULTS.write_text(json.dumps(data))
     plot(data)
     write_doc(data)
-    print(f"wrote {RESULTS.relative_to(ROOT)}, docs/column.md, docs/figures/column_profile.png, "
+    print(f"wrote {RESULTS}, docs/column.md, docs/figures/column_profile.png, "
           "column_slab_pf.png")
 
 

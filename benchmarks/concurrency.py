@@ -20,10 +20,10 @@ import tempfile
 import time
 from pathlib import Path
 
-from machine import describe
+from machine import describe, results_file, results_option, results_path
 
 ROOT = Path(__file__).resolve().parents[1]
-RESULTS = ROOT / "benchmarks" / "results" / "concurrency.json"
+RESULTS = results_path("concurrency.json")     # main() sets it from --results
 
 
 def command(preset, seed, out):
@@ -51,7 +51,10 @@ def main():
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--preset", default="bidisperse")
     ap.add_argument("--seeds", type=int, nargs=2, default=[1, 2])
+    results_option(ap, "concurrency.json")
     args = ap.parse_args()
+    global RESULTS
+    RESULTS = results_file(args, "concurrency.json", read=False)
     a, b = args.seeds
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp)

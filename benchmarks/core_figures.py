@@ -21,7 +21,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from machine import describe
+from machine import FIGURES, describe, results_file, results_option
 
 ROOT = Path(__file__).resolve().parents[1]
 CASES = [
@@ -54,6 +54,7 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true", help="N = 500 instead of the presets' 2000")
     ap.add_argument("--seeds", type=int, default=3)
+    results_option(ap, "core_figures.json")
     args = ap.parse_args()
     n = 500 if args.quick else None
     machine = describe("one core per run")
@@ -77,7 +78,7 @@ def main():
                 tag = label.replace(" ", "_")
                 for name in ("pf.png", "network.png"):
                     if (out / name).exists():
-                        shutil.copy(out / name, ROOT / "docs" / "figures" / f"{tag}_{name}")
+                        shutil.copy(out / name, FIGURES / f"{tag}_{name}")
     keep = ("case", "command", "seed", "converged", "status", "steps", "wall_s", "process_s", "phi",
             "Z", "Z_no_rattlers", "Z_isostatic", "n_rattlers", "rattler_fraction", "pressure_Pa",
             "pressure_target_Pa", "pressure_reduced", "max_force_residual", "fit_n", "fit_n_err",
@@ -85,7 +86,7 @@ def main():
     result = {"machine": machine, "quick": args.quick,
               "rows": [{k: r.get(k) for k in keep} for r in rows]}
     name = "core_figures_quick.json" if args.quick else "core_figures.json"
-    (ROOT / "benchmarks" / "results" / name).write_text(json.dumps(result, indent=1) + "\n")
+    results_file(args, name).write_text(json.dumps(result, indent=1) + "\n")
     shutil.rmtree(tmp, ignore_errors=True)
 
 

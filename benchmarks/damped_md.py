@@ -18,7 +18,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from machine import describe, pin_to_core
+from machine import describe, pin_to_core, results_file, results_option
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -28,6 +28,7 @@ def main():
     ap.add_argument("--n", type=int, default=500)
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--pressure", type=float, default=10.0)
+    results_option(ap, "damped_md.json")
     args = ap.parse_args()
     pin_to_core()
     import jamjax
@@ -65,7 +66,7 @@ def main():
               f"{m['Z_no_rattlers'][1]:.3f}, n {m['n'][0]:.3f} ± {m['n'][1]:.3f}, steps {m['steps'][0]:.0f}, "
               f"run {m['run_s'][0]:.1f} s")
     out = {"machine": machine, "n": args.n, "pressure_Pa": args.pressure, "rows": rows, "summary": summary}
-    (ROOT / "benchmarks" / "results" / "damped_md.json").write_text(json.dumps(out, indent=1) + "\n")
+    results_file(args, "damped_md.json").write_text(json.dumps(out, indent=1) + "\n")
 
 
 if __name__ == "__main__":

@@ -20,10 +20,10 @@ import tempfile
 import time
 from pathlib import Path
 
-from machine import describe
+from machine import describe, results_file, results_option, results_path
 
 ROOT = Path(__file__).resolve().parents[1]
-RESULTS = ROOT / "benchmarks" / "results" / "default_run.json"
+RESULTS = results_path("default_run.json")     # main() sets it from --results
 
 
 def timed(out: Path, env=None) -> float:
@@ -37,7 +37,10 @@ def timed(out: Path, env=None) -> float:
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeats", type=int, default=3)
+    results_option(ap, "default_run.json")
     args = ap.parse_args()
+    global RESULTS
+    RESULTS = results_file(args, "default_run.json", read=False)
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "out"
         cold_env = dict(os.environ, NUMBA_CACHE_DIR=str(Path(tmp) / "numba"),

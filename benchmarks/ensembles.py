@@ -26,7 +26,7 @@ import sys
 import time
 from pathlib import Path
 
-from machine import describe, pin_to_core
+from machine import describe, pin_to_core, results_file, results_option
 
 ROOT = Path(__file__).resolve().parents[1]
 PRESSURE = 100.0
@@ -147,15 +147,16 @@ def main():
                     help="measure only the two-host-device split, merged into the existing JSON")
     ap.add_argument("--only", type=int, default=None,
                     help="re-measure only the case with this N, merged into the existing JSON")
+    results_option(ap, "ensembles.json")
     args = ap.parse_args()
     cases = [(256, 16), (2000, 2)] if args.quick else [(256, 64), (2000, 8)]
     if args.only is not None:
         cases = [c for c in cases if c[0] == args.only]
     machine = describe()
     print(f"# machine: {machine}; bidisperse at {PRESSURE:g} Pa; compile excluded")
-    name = "ensembles_quick.json" if args.quick else "ensembles.json"
+    path = results_file(args, "ensembles_quick.json" if args.quick else "ensembles.json")
     if args.devices_only:
-        data = json.loads((ROOT / "benchmarks" / "results" / name).read_text())
+        data = json.loads(path.read_text())
         for row in data["rows"]:
             t_dev, ok_d = _devices_seconds(row["n"], list(range(row["replicas"])), 2)
             row.update(two_devices_s=t_dev, two_devices_over_one=row["ensemble_s"] / t_dev,
@@ -164,7 +165,7 @@ def main():
                   f"replica axis split) {row['replicas'] / t_dev:.3f} packings/s "
                   f"({row['two_devices_over_one']:.2f} x the one-core ensemble); converged {ok_d}",
                   flush=True)
-        (ROOT / "benchmarks" / "results" / name).write_text(json.dumps(data, indent=1) + "\n")
+        path.write_text(json.dumps(data, indent=1) + "\n")
         return
     rows = []
     for n, b in cases:
@@ -195,7 +196,6 @@ def main():
               f"processes taking chunks of {chunk} seeds as they free up (jamjax sweep "
               f"--workers 2) {b / t_pool:.3f}/s ({row['two_pool_over_one']:.2f} x); "
               f"converged {ok_e}/{ok_m}/{ok_v}/{ok_l}/{ok_2}/{ok_t}/{ok_p} of {b}", flush=True)
-    path = ROOT / "benchmarks" / "results" / name
     if args.only is not None and path.exists():
         old = json.loads(path.read_text())
         rows = [r for r in old["rows"] if r["n"] != args.only] + rows

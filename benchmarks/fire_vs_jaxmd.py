@@ -31,7 +31,8 @@ At p̂ = 1e-2 and 1e-3 every method runs from every seed (jax-md capped at 300k 
 jamjax and jax-md's defaults run, from --near-seeds, and jax-md gets --near-cap-factor (1.25)
 times the steps jamjax needed from the same start. Defaults take ~14 min on a loaded 2-core CPU.
 
-Writes benchmarks/results/fire_vs_jaxmd.json and docs/figures/fire_vs_jaxmd.png.
+Writes benchmarks/results/<machine>/fire_vs_jaxmd.json (``--out``) and docs/figures/fire_vs_jaxmd.png
+(``--replot``: from the kept JSON).
 """
 
 from __future__ import annotations
@@ -55,10 +56,9 @@ import jax.numpy as jnp
 jax.config.update("jax_enable_x64", True)   # for jax-md (jamjax runs in x64 by itself)
 
 from jamjax import observables as obs  # noqa: E402
+from machine import FIGURES, cpu_model, kept_results, results_path  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
-RESULTS = ROOT / "benchmarks" / "results" / "fire_vs_jaxmd.json"
-FIGURE = ROOT / "docs" / "figures" / "fire_vs_jaxmd.png"
+FIGURE = FIGURES / "fire_vs_jaxmd.png"
 
 N = 256
 DIM = 3
@@ -79,7 +79,7 @@ JAXMD_SETS = {
 
 def machine() -> dict:
     return {"platform": platform.platform(),
-            "processor": platform.processor() or platform.machine(),
+            "processor": platform.processor() or platform.machine(), "cpu_model": cpu_model(),
             "cpu_count": os.cpu_count(), "python": platform.python_version(),
             "jax": jax.__version__, "backend": jax.default_backend(),
             "jax_md": _version("jax-md"), "jamjax": jamjax.__version__}
@@ -312,7 +312,7 @@ def plot(rows: list[dict], methods: list[str], path: Path, title: str):
 
 def _title(mach: dict) -> str:
     return (f"N={N} bidisperse 3D, float64, all pairs, tol={TOL:g}; {mach['processor']}, "
-            f"{mach['cpu_count']} CPUs, {mach['platform']}")
+            f"{mach.get('cpu_model', '')}, {mach['cpu_count']} CPUs, {mach['platform']}")
 
 
 def main(argv=None):
@@ -334,11 +334,14 @@ def main(argv=None):
     ap.add_argument("--near-cap-factor", type=float, default=1.25,
                     help="near jamming, jax-md gets this many times the steps jamjax needed "
                          "from the same start (0: --max-steps and --time-cap)")
-    ap.add_argument("--out", type=Path, default=RESULTS)
+    ap.add_argument("--out", type=Path, default=None,
+                    help="the results JSON (default: benchmarks/results/<machine>/fire_vs_jaxmd.json; "
+                         "--replot: the kept one)")
     ap.add_argument("--figure", type=Path, default=FIGURE)
     ap.add_argument("--replot", action="store_true",
                     help="only redraw the figure from the results JSON (--out)")
     args = ap.parse_args(argv)
+    args.out = args.out or (kept_results if args.replot else results_path)("fire_vs_jaxmd.json")
     if args.replot:
         data = json.loads(args.out.read_text())
         mach, rows = data["machine"], data["runs"]

@@ -29,10 +29,10 @@ import re
 import time
 from pathlib import Path
 
-from machine import describe
+from machine import describe, results_file, results_option, results_path
 
 ROOT = Path(__file__).resolve().parents[1]
-RESULTS = ROOT / "benchmarks" / "results" / "host_transfers.json"
+RESULTS = results_path("host_transfers.json")     # main() sets it from --results
 HOST_OPS = re.compile(r"\b(outfeed|infeed|send|recv|send-done|recv-done)\(|"
                       r"custom_call_target=\"[^\"]*(callback|host)[^\"]*\"", re.I)
 
@@ -41,7 +41,10 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=2000)
     ap.add_argument("--pressure", type=float, default=10.0)
+    results_option(ap, "host_transfers.json")
     args = ap.parse_args()
+    global RESULTS
+    RESULTS = results_file(args, "host_transfers.json", read=False)
     import jax
 
     import jamjax

@@ -21,7 +21,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from machine import describe, pin_to_core
+from machine import describe, pin_to_core, results_file, results_option
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -29,6 +29,7 @@ ROOT = Path(__file__).resolve().parents[1]
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--n", type=int, default=128)
+    results_option(ap, "inference_fits.json")
     args = ap.parse_args()
     pin_to_core()
     import jamjax
@@ -76,7 +77,7 @@ def main():
             print(f"{alpha_true:>10.2f} {'balance':>7} {noise:>6.0%} {fb.alpha:>8.4f} {fb.alpha_err:>7.4f} "
                   f"{abs(fb.alpha - alpha_true):>6.3f}   (naive {fb.alpha_naive:.4f}, noise {fb.area_noise:.3f})",
                   flush=True)
-    (ROOT / "benchmarks" / "results" / "inference_fits.json").write_text(
+    results_file(args, "inference_fits.json").write_text(
         json.dumps({"machine": machine, "n": args.n, "rows": rows}, indent=1) + "\n")
 
 

@@ -1,6 +1,6 @@
 """Time, peak memory and FIRE steps to jam a whole packing against N, stage by stage.
 
-Issue 18, item 2. ``bidisperse`` packings (radii 1.05 / 0.95 µm) jammed by the default protocol
+``bidisperse`` packings (radii 1.05 / 0.95 µm) jammed by the default protocol
 (pressure continuation from p̂ = 1e-2) on the numba engine, one core, each N in its own
 subprocess (its peak resident memory, ``ru_maxrss``, is the whole process's: Python, JAX,
 numba and the packing). Per N: wall time of ``jamjax.jam`` (compilation excluded by a warm-up
@@ -23,16 +23,17 @@ LAMMPS worker process's. ``--no-jamjax`` runs only the LAMMPS leg (the jamjax ro
     python benchmarks/jam_scaling.py --n 2000 32000 100000 1000000 --probe-steps 2000
 
 ``--probe-steps K`` does not jam: it runs the same protocol capped at K steps (``run.max_steps``),
-for the sizes no session can jam (N = 10⁶: days of one core), and records the wall time of that
+for the sizes too large to jam here (N = 10⁶: days of one core), and records the wall time of that
 ``jamjax.jam`` call, the time of the same call capped at one step (its fixed cost: random start,
 Morton sort, cell list, the packing's analysis), the time per droplet-step of the rest, and the
 process's peak memory, into
-benchmarks/results/jam_scaling_probes.json (merged by (N, Π, seed, K)). The first K steps of a jam are
+benchmarks/results/<machine>/jam_scaling_probes.json (merged by (N, Π, seed, K); ``--probes``). The first K steps of a jam are
 its dearest (the random start's overlaps move every droplet, and the lists are rebuilt often), so
 compare a probe with probes at other N and the same K, not with whole jams.
 
-Writes benchmarks/results/jam_scaling.json (merged by (N, Π, seed) with earlier runs; a
-LAMMPS leg adds ``lammps`` to its row) and docs/figures/jam_scaling.png.
+Writes benchmarks/results/<machine>/jam_scaling.json (``--results``; merged by (N, Π, seed) with
+earlier runs; a LAMMPS leg adds ``lammps`` to its row) and docs/figures/jam_scaling.png
+(``--replot``: from the kept JSON).
 """
 
 from __future__ import annotations
@@ -46,12 +47,10 @@ from pathlib import Path
 
 import numpy as np
 
-from machine import describe, merge_row, n_ticks, power_exponent as _fit, save_figure
+from machine import (FIGURES, describe, merge_row, n_ticks, power_exponent as _fit, results_file,
+                     results_option, save_figure)
 
-ROOT = Path(__file__).resolve().parents[1]
-RESULTS = ROOT / "benchmarks" / "results" / "jam_scaling.json"
-PROBES = ROOT / "benchmarks" / "results" / "jam_scaling_probes.json"
-FIGURE = ROOT / "docs" / "figures" / "jam_scaling.png"
+FIGURE = FIGURES / "jam_scaling.png"
 JAM_CAP = 5_000_000     # steps: far above any jam measured here (10⁵: 911 301)
 
 
@@ -274,9 +273,9 @@ def probe(args):
                   f"{args.probe_steps}), {row['wall_s']:8.1f} s ({row['fixed_s']:.1f} s of it the "
                   f"call's fixed cost), {row['ns_per_droplet_step_stepping']:6.1f} ns/droplet-step "
                   f"stepping, {row['peak_rss_MiB']:6.0f} MiB", flush=True)
-            merge_row(PROBES, row,
+            merge_row(args.probes, row,
                       lambda r: (r["n"], r["pressure_Pa"], r["seed"], r["probe_steps"]))
-    rows = json.loads(PROBES.read_text())["runs"]
+    rows = json.loads(args.probes.read_text())["runs"]
     print("\n| N | Π (Pa) | steps | wall s | of it fixed (1-step call) | ns per droplet-step "
           "(stepping) | peak RSS MiB |")
     print("|---|---|---|---|---|---|---|")
@@ -303,13 +302,19 @@ def main():
     ap.add_argument("--probe-steps", type=int, default=None,
                     help="no jam: the first K steps only (module docstring)")
     ap.add_argument("--child", nargs=2, help=argparse.SUPPRESS)
+    results_option(ap, "jam_scaling.json")
+    ap.add_argument("--probes", type=Path, default=None,
+                    help="the probes' JSON (default: benchmarks/results/<machine>/jam_scaling_probes.json)")
     args = ap.parse_args()
     if args.child:
         return child(int(args.child[0]), float(args.child[1]), args.seed, args.restarts,
                      args.progress, args.probe_steps)
     if args.probe_steps:
+        args.results = args.probes
+        args.probes = results_file(args, "jam_scaling_probes.json")
         return probe(args)
-    rows = json.loads(RESULTS.read_text())["runs"] if RESULTS.exists() else []
+    results = results_file(args, "jam_scaling.json", read=args.replot)
+    rows = json.loads(results.read_text())["runs"] if results.exists() else []
     if not args.replot:
         for p_pa in args.pressure_pa:
             for n in args.n:
@@ -339,8 +344,8 @@ def main():
                           f"{lam.get('wall_s') or float('nan'):8.1f} s, criteria met: "
                           f"{lam.get('criteria_met')}, {lam.get('peak_rss_MiB') or 0:.0f} MiB"
                           + (f" ({lam['error']})" if lam.get("error") else ""), flush=True)
-                merge_row(RESULTS, row, lambda r: (r["n"], r["pressure_Pa"], r["seed"]))
-    rows = json.loads(RESULTS.read_text())["runs"]
+                merge_row(results, row, lambda r: (r["n"], r["pressure_Pa"], r["seed"]))
+    rows = json.loads(results.read_text())["runs"]
     table(rows)
     plot(rows)
 

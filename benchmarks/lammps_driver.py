@@ -18,8 +18,6 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-RESULTS = ROOT / "benchmarks" / "results" / "lammps_peer.json"
-FIGURE = ROOT / "docs" / "figures" / "lammps_peer.png"
 
 K_SPRING = math.pi / 2        # LAMMPS harmonic/cut K: E = K δ², f = 2 K δ = π δ
 SIGMA = 9.8e-3                # N/m

@@ -58,8 +58,8 @@ the ``minimize`` commands (setup included), measured around the library calls.
 The LAMMPS side (instance, minimisers, secant loop, box/relax, data file, worker process) is
 benchmarks/lammps_driver.py; the table and the figure, benchmarks/lammps_report.py.
 
-Writes benchmarks/results/lammps_peer.json and docs/figures/lammps_peer.png (``--quick``:
-lammps_peer_quick.*; ``--results``/``--figure`` override). Skips with a message (exit 0) when
+Writes benchmarks/results/<machine>/lammps_peer.json and docs/figures/lammps_peer.png (``--quick``:
+lammps_peer_quick.*; ``--results``/``--figure`` override; ``--replot`` reads the kept JSON). Skips with a message (exit 0) when
 LAMMPS (``pip install 'lammps[mpi]'``; its libraries need LD_LIBRARY_PATH=<venv>/lib, which this
 script adds for its LAMMPS subprocesses) cannot be imported.
 """
@@ -80,10 +80,11 @@ from pathlib import Path
 
 import numpy as np
 
-from lammps_driver import (FIGURE, FTOL, K_SPRING, MEAN_FORCE_PER_P, PA_PER_PHAT, PHI_FIXED, PTOL,
-                           R_MEAN_UM, RESULTS, ROOT, WARMUP_STEPS, _steady_slope, check_state,
+from lammps_driver import (FTOL, K_SPRING, MEAN_FORCE_PER_P, PA_PER_PHAT, PHI_FIXED, PTOL,
+                           R_MEAN_UM, ROOT, WARMUP_STEPS, _steady_slope, check_state,
                            lammps_job, run_lammps, worker, write_data_file)
 from lammps_report import _print_fp, _print_fv, plot, print_report, summarise
+from machine import FIGURES, results_file, results_option
 
 
 def p_hat_of(p_star: float) -> float:
@@ -438,7 +439,7 @@ def main(argv=None) -> int:
     ap.add_argument("--no-whole-process", action="store_true")
     ap.add_argument("--no-warm-cache", action="store_true",
                     help="whole-process jamjax with a cold compilation cache only")
-    ap.add_argument("--results", type=Path, default=None)
+    results_option(ap, "lammps_peer.json")
     ap.add_argument("--figure", type=Path, default=None)
     ap.add_argument("--replot", action="store_true", help="redraw the figure from the JSON")
     ap.add_argument("--keep", action="store_true", help="keep the scratch directory")
@@ -451,8 +452,8 @@ def main(argv=None) -> int:
     if args.steady_steps is None:
         args.steady_steps = 1000 if args.quick else 2000
     suffix = "_quick" if args.quick else ""
-    results = args.results or RESULTS.with_name(f"lammps_peer{suffix}.json")
-    figure = args.figure or FIGURE.with_name(f"lammps_peer{suffix}.png")
+    results = results_file(args, f"lammps_peer{suffix}.json", read=args.replot)
+    figure = args.figure or FIGURES / f"lammps_peer{suffix}.png"
     if args.replot:
         res = json.loads(results.read_text())
         print_report(res)

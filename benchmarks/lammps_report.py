@@ -234,12 +234,16 @@ def plot(res: dict, path: Path) -> None:
     ax.axvline(2.5, color="0.5", lw=0.8, ls="--")
     ax.text(2.5, len(names) - 0.4, " 2.5", color="0.4", fontsize=7, va="bottom")
     ax.set_xscale("log")
+    from matplotlib.ticker import FixedLocator, NullFormatter, ScalarFormatter
+    ax.xaxis.set_major_locator(FixedLocator([0.25, 0.5, 1, 2, 4]))
+    ax.xaxis.set_major_formatter(ScalarFormatter())
+    ax.xaxis.set_minor_formatter(NullFormatter())
     ax.set_yticks(y, [k.replace("jamjax ", "").replace("LAMMPS ", "L ") for k in names], fontsize=7)
     ax.invert_yaxis()
     ax.set_xlabel("time ratio jamjax / LAMMPS (bars: ratio of medians; dots: per seed)")
     cfg = res["config"]
-    ax.set_title(f"N = {cfg['n']}, one core each, {res['machine']['cpu_count']}-CPU "
-                 f"{res['machine']['cpu'][:30]}", fontsize=9)
+    ax.set_title(f"jamjax beside LAMMPS, N = {cfg['n']}, {len(cfg.get('seeds', []))} seeds, one core "
+                 f"each: {res['machine']['cpu_count']}-CPU {res['machine']['cpu'][:30]}", fontsize=9)
     for col, q in ((1, "phi"), (2, "Z")):
         ax = axes[col]
         xt, labels, i = [], [], 0

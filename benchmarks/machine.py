@@ -1,10 +1,15 @@
-"""What the benchmarks say about the machine they ran on (imported by the scripts beside it)."""
+"""What the benchmarks say about the machine they ran on, and where their results go (imported by
+the scripts beside it, and by those in studies/, which put benchmarks/ on sys.path)."""
 
 from __future__ import annotations
 
 import os
 import platform
+import re
 from pathlib import Path
+
+RESULTS = Path(__file__).resolve().parent / "results"
+FIGURES = Path(__file__).resolve().parents[1] / "docs" / "figures"
 
 
 def cpu_model() -> str:
@@ -16,6 +21,47 @@ def cpu_model() -> str:
     except OSError:
         pass
     return platform.processor() or platform.machine()
+
+
+def machine_slug(model: str | None = None) -> str:
+    """The machine's folder under benchmarks/results/: the CPU's vendor and family from its model
+    name, lower case ("AMD EPYC 7763 64-Core Processor" -> "amd-epyc", "Intel(R) Xeon(R)
+    Processor" -> "intel-xeon")."""
+    name = re.sub(r"\((r|tm)\)", " ", (model or cpu_model()).lower())
+    words = [w for w in re.split(r"[^a-z0-9]+", name) if w and w not in {"cpu", "processor"}]
+    return "-".join(words[:2]) or "unknown"
+
+
+def results_path(name: str, machine: str | None = None) -> Path:
+    """benchmarks/results/<machine>/<name>: where a script writes its results on this machine (or
+    reads another machine's with ``machine``, a slug such as "intel-xeon"); every script's default
+    ``--results`` comes from here."""
+    return RESULTS / (machine or machine_slug()) / name
+
+
+def kept_results(name: str) -> Path:
+    """The kept ``name`` to read: this machine's if there is one, else the one other machine's
+    (benchmarks/results/*/<name>); this machine's path when there is none."""
+    here = results_path(name)
+    found = sorted(RESULTS.glob(f"*/{name}"))
+    return here if here.exists() or not found else found[0]
+
+
+def results_option(ap, name: str) -> None:
+    """``--results PATH``: the JSON a script writes (default: ``results_path(name)``, this
+    machine's) and reads with ``--replot`` or ``--table`` (default: ``kept_results(name)``)."""
+    ap.add_argument("--results", type=Path, default=None,
+                    help=f"the results JSON (default: benchmarks/results/<machine>/{name}, the machine "
+                         "this runs on; to redraw or tabulate: the kept one, this machine's or another's)")
+
+
+def results_file(args, name: str, read: bool = False) -> Path:
+    """The path ``results_option`` chose: ``--results``, else this machine's file to write (its
+    folder made), or the kept one to read (``read``)."""
+    path = args.results or (kept_results(name) if read else results_path(name))
+    if not read:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    return path
 
 
 def describe(how: str = "") -> str:
@@ -70,5 +116,6 @@ def merge_row(path: Path, row: dict, key) -> list:
     import json
     rows = json.loads(path.read_text())["runs"] if path.exists() else []
     rows = [r for r in rows if key(r) != key(row)] + [row]
+    path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(dict(runs=rows), indent=1))
     return rows

@@ -37,10 +37,10 @@ from pathlib import Path
 
 import numpy as np
 
-from machine import describe, save_figure
+from machine import describe, results_file, results_option, results_path, save_figure
 
 ROOT = Path(__file__).resolve().parents[1]
-RESULTS = ROOT / "benchmarks" / "results" / "mechanics.json"
+RESULTS = results_path("mechanics.json")     # main() sets it from --results
 MODES_FILE = ROOT / "benchmarks" / "results" / "mechanics_modes.npz"   # harmonic spectra
 MODES: dict = {}
 FIGURES = ROOT / "docs" / "figures"
@@ -427,7 +427,10 @@ def main():
     ap.add_argument("--mason", action="store_true")
     ap.add_argument("--timing", action="store_true")
     ap.add_argument("--replot", action="store_true")
+    results_option(ap, "mechanics.json")
     args = ap.parse_args()
+    global RESULTS
+    RESULTS = results_file(args, "mechanics.json", read=args.replot)
     data = _load()
     if args.moduli:
         run_moduli(data)

@@ -19,11 +19,12 @@ the same numbers are taken:
 
 Each row: droplets and forces seen, forces per droplet, n seen by maximum likelihood and by
 least squares on the histogram (20 bins of 0.2 f̄), φ seen, and n and Z of every contact; mean
-± standard error over seeds. Writes benchmarks/results/microscope_comparison.json,
+± standard error over seeds. Writes benchmarks/results/<machine>/microscope_comparison.json,
 docs/figures/microscope_comparison.png, and the picture of one packing seen (125 Pa, seed 0):
 docs/figures/microscope_slice.png and docs/figures/microscope_pf.png.
 
     python benchmarks/microscope_comparison.py [--seeds 3]     # ~5 min on 2 cores
+    python benchmarks/microscope_comparison.py --replot   # table and microscope_comparison.png from the kept JSON
 """
 
 from __future__ import annotations
@@ -35,10 +36,10 @@ import time
 from pathlib import Path
 
 import numpy as np
-from machine import describe
+from machine import describe, results_file, results_option, results_path
 
 ROOT = Path(__file__).resolve().parents[1]
-RESULTS = ROOT / "benchmarks" / "results" / "microscope_comparison.json"
+RESULTS = results_path("microscope_comparison.json")     # main() sets it from --results
 FIGURES = ROOT / "docs" / "figures"
 PRESSURES = (50.0, 125.0, 250.0, 500.0, 1000.0)
 LIMITS = (0.0, 1.0, 2.0, 3.0, 4.0, 6.0)
@@ -84,7 +85,17 @@ def fmt(x, d=2):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--replot", action="store_true",
+                    help="the table and microscope_comparison.png from the kept JSON (the slice and P(f) "
+                         "of one packing need the run)")
+    results_option(ap, "microscope_comparison.json")
     args = ap.parse_args()
+    global RESULTS
+    RESULTS = results_file(args, "microscope_comparison.json", read=args.replot)
+    if args.replot:
+        data = json.loads(RESULTS.read_text())
+        plot(data)
+        return report(data)
     import jamjax
     from jamjax import microscope as mic
     from jamjax.io import plots

@@ -28,10 +28,10 @@ import time
 from pathlib import Path
 
 import numpy as np
-from machine import describe
+from machine import describe, results_file, results_option, results_path
 
 ROOT = Path(__file__).resolve().parents[1]
-RESULTS = ROOT / "benchmarks" / "results" / "microscope_inference.json"
+RESULTS = results_path("microscope_inference.json")     # main() sets it from --results
 
 
 def main():
@@ -40,7 +40,10 @@ def main():
     ap.add_argument("--alphas", type=float, nargs="+", default=[1.0, 1.5])
     ap.add_argument("--only", choices=["joint"], default=None,
                     help="run only these fits and replace their rows in the stored table")
+    results_option(ap, "microscope_inference.json")
     args = ap.parse_args()
+    global RESULTS
+    RESULTS = results_file(args, "microscope_inference.json", read=False)
     import jamjax
     from jamjax import inference
     from jamjax import microscope as mic

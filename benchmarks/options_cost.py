@@ -30,7 +30,9 @@ import tempfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-RESULTS = ROOT / "benchmarks" / "results" / "options_cost.json"
+from machine import results_file, results_option, results_path  # noqa: E402
+
+RESULTS = results_path("options_cost.json")     # main() sets it from --results
 FIGURE = ROOT / "docs" / "figures" / "options_cost.png"
 
 WORKER = r"""
@@ -163,8 +165,8 @@ def plot(data: dict) -> None:
     ax.set_ylabel("time per step (ms), compile excluded")
     ax.set_title(f"bidisperse N = {data['n']}, 10 Pa, FIRE: the options cost nothing until a scene "
                  "asks for them\n(dots: single runs; ×: options set / the same engine without, paired "
-                 f"per repeat; baseline: the package before the options, {data['baseline']})",
-                 fontsize=8)
+                 f"per repeat; baseline: the package before the options, {data['baseline']})\n"
+                 f"{data['machine']}", fontsize=8)
     FIGURE.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(FIGURE, dpi=130)
     plt.close(fig)
@@ -176,13 +178,16 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=4)
     ap.add_argument("--baseline", default="5408be3")
     ap.add_argument("--replot", action="store_true")
+    results_option(ap, "options_cost.json")
     args = ap.parse_args()
+    global RESULTS
+    RESULTS = results_file(args, "options_cost.json", read=args.replot)
     data = json.loads(RESULTS.read_text()) if args.replot else run(args)
     report(data)
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
     RESULTS.write_text(json.dumps(data, indent=1))
     plot(data)
-    print(f"wrote {RESULTS.relative_to(ROOT)}, {FIGURE.relative_to(ROOT)}")
+    print(f"wrote {RESULTS}, {FIGURE.relative_to(ROOT)}")
 
 
 if __name__ == "__main__":

@@ -1,11 +1,12 @@
 """docs/paper.md: every quantitative statement of Brujić et al. (2003) against jamjax's figure.
 
 Reads the results of the scripts that produce them (each row names its command):
-benchmarks/results/{core_figures,sweep_figures,theory_population,inference_fits,
-microscope_comparison,microscope_inference,damped_md,column}.json; the microscope section is
-written by paper_microscope.py.
+benchmarks/results/<machine>/{core_figures,sweep_figures,theory_population,inference_fits,
+microscope_comparison,microscope_inference,damped_md,column}.json (the kept one of each:
+machine.kept_results); the microscope section is written by paper_microscope.py.
 
-    python benchmarks/paper_table.py        # rewrites docs/paper.md and docs/results.md (no simulation)
+    python benchmarks/paper_table.py                  # rewrites docs/paper.md and docs/results.md (no simulation)
+    python benchmarks/paper_table.py --results-only   # docs/results.md alone
 """
 
 from __future__ import annotations
@@ -14,14 +15,14 @@ import json
 import math
 from pathlib import Path
 
+from machine import kept_results
 from paper_microscope import section, table_rows
 
 ROOT = Path(__file__).resolve().parents[1]
-RES = ROOT / "benchmarks" / "results"
 
 
 def load(name):
-    path = RES / name
+    path = kept_results(name)
     return json.loads(path.read_text()) if path.exists() else None
 
 
@@ -220,5 +221,10 @@ def results_page():
 
 
 if __name__ == "__main__":
-    main()
+    import argparse
+    ap = argparse.ArgumentParser(description="docs/paper.md and docs/results.md from the kept results "
+                                 "(no simulation)")
+    ap.add_argument("--results-only", action="store_true", help="docs/results.md alone")
+    if not ap.parse_args().results_only:
+        main()
     results_page()

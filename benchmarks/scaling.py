@@ -7,12 +7,14 @@
   least-squares fit of log t against log N.
 * Steps to converge against p̂ = 1e-6 … 1e-1 at N = 500 (3 seeds).
 
-    python benchmarks/scaling.py                 # ~30 min on the 2-core CI machine
+    python benchmarks/scaling.py                 # ~6 min on one core
     (time per step from runs capped at --cap steps at every N; runs to convergence up to
     --converge-max-n)
     python benchmarks/scaling.py --quick         # N up to 4000, 1 seed
+    python benchmarks/scaling.py --replot        # the figure from the kept JSON
 
-Writes benchmarks/results/scaling.json and docs/figures/scaling.png.
+Writes benchmarks/results/<machine>/scaling.json (``--results``; ``--quick``: scaling_quick.json)
+and docs/figures/scaling.png.
 """
 
 from __future__ import annotations
@@ -23,9 +25,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from machine import describe, pin_to_core
-
-ROOT = Path(__file__).resolve().parents[1]
+from machine import FIGURES, describe, pin_to_core, results_file, results_option
 
 
 def timed(scene, seed):
@@ -61,7 +61,12 @@ def main():
     ap.add_argument("--cap", type=int, default=3000, help="steps of the per-step timing runs")
     ap.add_argument("--converge-max-n", type=int, default=8000,
                     help="largest N that is also run to convergence")
+    ap.add_argument("--replot", action="store_true", help="the figure from the kept JSON")
+    results_option(ap, "scaling.json")
     args = ap.parse_args()
+    results = results_file(args, "scaling_quick.json" if args.quick else "scaling.json", read=args.replot)
+    if args.replot:
+        return plot(json.loads(results.read_text()), args.cap)
     pin_to_core()
     import warnings
 
@@ -111,27 +116,33 @@ def main():
         steps = [jamjax.jam(scene, s, progress=False).steps for s in seeds]
         prow.append({"p_hat": p_hat, "steps": steps, "tolerance": tol})
         print(f"{p_hat:>8.0e} {np.median(steps):>13.0f} {str(steps):>30}  tol {tol:g}", flush=True)
-    out = {"machine": machine, "sizes": rows, "exponent": fits, "pressure": prow}
-    (ROOT / "benchmarks" / "results" / ("scaling_quick.json" if args.quick else "scaling.json")).write_text(
-        json.dumps(out, indent=1) + "\n")
+    out = {"machine": machine, "cap": args.cap, "sizes": rows, "exponent": fits, "pressure": prow}
+    results.write_text(json.dumps(out, indent=1) + "\n")
+    plot(out, args.cap)
+
+
+def plot(out, cap):
+    """Time per step against N per mode, and steps to converge against p̂ (scaling.png)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 4), constrained_layout=True)
-    for mode in fits:
-        r = [x for x in rows if x["mode"] == mode]
+    for mode, k in out["exponent"].items():
+        r = [x for x in out["sizes"] if x["mode"] == mode]
         axes[0].loglog([x["n"] for x in r], [x["ms_per_step"] for x in r], "o-",
-                       label=f"{mode}: ∝ N^{fits[mode]:.2f}")
+                       label=f"{mode}: ∝ N^{k:.2f}")
     axes[0].set_xlabel("N")
-    axes[0].set_ylabel(f"ms per FIRE step, first {args.cap} steps (rebuilds incl.)")
+    axes[0].set_ylabel(f"ms per FIRE step, first {out.get('cap', cap)} steps (rebuilds incl.)")
     axes[0].legend(frameon=False)
+    prow = out["pressure"]
     axes[1].loglog([r["p_hat"] for r in prow], [np.median(r["steps"]) for r in prow], "o-")
     axes[1].set_xlabel("p̂ = Π⟨R⟩/σ")
     axes[1].set_ylabel("FIRE steps to converge (N = 500, median)")
-    fig.suptitle(machine, fontsize=9)
-    fig.savefig(ROOT / "docs" / "figures" / "scaling.png", dpi=150)
+    fig.suptitle(out["machine"], fontsize=9)
+    fig.savefig(FIGURES / "scaling.png", dpi=150)
+    print(f"wrote {FIGURES / 'scaling.png'}")
 
 
 if __name__ == "__main__":

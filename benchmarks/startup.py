@@ -7,7 +7,7 @@ interpreter alone, ``import numpy``, ``import ml_dtypes`` (jax's dtype extension
 ``import jax`` imports), ``import jax``, ``import numba``, ``import jamjax``, and
 ``python -m jamjax jam bidisperse`` (N = 2000, 10 steps, no plots or GSD, the compilation cache
 warm after a first run that is not counted): the start-up that docs/performance.md §2's
-whole-process ratio pays on top of the jam. Writes benchmarks/results/startup.json, one entry
+whole-process ratio pays on top of the jam. Writes benchmarks/results/<machine>/startup.json (``--results``), one entry
 per ml_dtypes release measured: ``pip install 'ml_dtypes<0.7'``, run it, ``pip install -U
 ml_dtypes``, run it again. jamjax does not bound ml_dtypes itself (SPEC §4: a version bound only
 for a known incompatibility; 0.7.0 costs start-up time, it is not incompatible).
@@ -27,10 +27,9 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from machine import describe  # noqa: E402
+from machine import describe, results_file, results_option  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-RESULTS = ROOT / "benchmarks" / "results" / "startup.json"
 
 
 def timed(cmd, core, env) -> float:
@@ -49,8 +48,9 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--core", type=int, default=0)
     ap.add_argument("--rounds", type=int, default=5)
-    ap.add_argument("--results", type=Path, default=RESULTS)
+    results_option(ap, "startup.json")
     args = ap.parse_args(argv)
+    args.results = results_file(args, "startup.json")
     py = sys.executable
     with tempfile.TemporaryDirectory() as tmp:
         env = dict(os.environ, JAMJAX_CACHE_DIR=str(Path(tmp) / "cache"))

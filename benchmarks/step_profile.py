@@ -27,7 +27,9 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-RESULTS = ROOT / "benchmarks" / "results" / "step_profile.json"
+from machine import results_file, results_option, results_path  # noqa: E402
+
+RESULTS = results_path("step_profile.json")     # main() sets it from --results
 FIGURE = ROOT / "docs" / "figures" / "step_profile.png"
 
 
@@ -44,7 +46,10 @@ def main():
     ap.add_argument("--steps", type=int, default=2000)
     ap.add_argument("--core", type=int, default=0)
     ap.add_argument("--replot", action="store_true")
+    results_option(ap, "step_profile.json")
     args = ap.parse_args()
+    global RESULTS
+    RESULTS = results_file(args, "step_profile.json", read=args.replot)
     if args.replot:
         plot(json.loads(RESULTS.read_text()))
         return

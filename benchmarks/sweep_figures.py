@@ -2,12 +2,14 @@
 Π ∈ {1, 10, 100, 1000} Pa × 4 seeds, with ``jamjax sweep`` (two worker processes, one core
 each); and the vmapped ensemble against a Python loop over the same seeds.
 
-    python benchmarks/sweep_figures.py                 # ~1 h on the 2-core CI machine
+    python benchmarks/sweep_figures.py                 # ~1 h on two cores
     python benchmarks/sweep_figures.py --n 500 --seeds 2
+    python benchmarks/sweep_figures.py --replot        # the figures from the kept JSON
 
 Prints per preset and Π: φ, Z (no rattlers) and the fitted n (mean ± sd over seeds), the
 pooled fit, the tail depletion, steps and wall time; writes
-benchmarks/results/sweep_figures.json and docs/figures/sweep_{pf,z_phi_n}.png.
+benchmarks/results/<machine>/sweep_figures.json (``--results``; N ≠ 2000: sweep_figures_n<N>.json)
+and docs/figures/sweep_{pf,z_phi_n}.png.
 """
 
 from __future__ import annotations
@@ -22,9 +24,8 @@ import time
 from pathlib import Path
 
 import numpy as np
-from machine import describe
+from machine import FIGURES, describe, results_file, results_option
 
-ROOT = Path(__file__).resolve().parents[1]
 PRESETS = ("bidisperse", "polydisperse")
 
 
@@ -88,15 +89,19 @@ def main():
     ap.add_argument("--skip-throughput", action="store_true")
     ap.add_argument("--presets", default=",".join(PRESETS),
                     help="run these presets only; the others are kept from the existing JSON")
+    ap.add_argument("--replot", action="store_true", help="the figures from the kept JSON")
+    results_option(ap, "sweep_figures.json")
     args = ap.parse_args()
+    name = "sweep_figures.json" if args.n == 2000 else f"sweep_figures_n{args.n}.json"
+    if args.replot:
+        return plot(json.loads(results_file(args, name, read=True).read_text()))
     run_presets = [p for p in args.presets.split(",") if p]
     pressures = [float(x) for x in args.pressures.split(",")]
     base = args.out or Path(tempfile.mkdtemp())
     base.mkdir(parents=True, exist_ok=True)
     machine = describe()
     print(f"# machine: {machine}; N = {args.n}, {args.seeds} seeds, {args.workers} worker processes")
-    name = "sweep_figures.json" if args.n == 2000 else f"sweep_figures_n{args.n}.json"
-    previous = ROOT / "benchmarks" / "results" / name
+    previous = results_file(args, name)
     result = {"machine": machine, "n": args.n, "seeds": args.seeds, "presets": {}}
     if set(run_presets) != set(PRESETS) and previous.exists():
         result = json.loads(previous.read_text())
@@ -139,11 +144,12 @@ def main():
         print(f"\nthroughput, bidisperse N = {args.n}, {args.seeds} seeds at 10 Pa, one process: "
               f"ensemble {tp['ensemble_packings_per_s']:.4f}/s, loop {tp['loop_packings_per_s']:.4f}/s, "
               f"ratio {tp['ratio_ensemble_over_loop']:.2f}")
-    (ROOT / "benchmarks" / "results" / name).write_text(json.dumps(result, indent=1) + "\n")
-    plot(result, pressures)
+    previous.write_text(json.dumps(result, indent=1) + "\n")
+    plot(result)
 
 
-def plot(result, pressures):
+def plot(result):
+    """Pooled P(f) per preset and Π (sweep_pf.png); Z, φ and n against Π (sweep_z_phi_n.png)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -159,9 +165,10 @@ def plot(result, pressures):
         ax.set_xlabel(r"$f/\langle f\rangle$")
         ax.set_ylabel("P(f)")
         seeds = result["presets"][preset].get("seeds", result["seeds"])
-        ax.set_title(f"{preset}, N = {result['n']}, {seeds} seeds pooled")
+        ax.set_title(f"{preset}, N = {result['n']}, {seeds} seeds pooled", fontsize=10)
         ax.legend(frameon=False, fontsize=8)
-    fig.savefig(ROOT / "docs" / "figures" / "sweep_pf.png", dpi=150)
+    fig.suptitle(result["machine"], fontsize=9)
+    fig.savefig(FIGURES / "sweep_pf.png", dpi=150)
     fig, axes = plt.subplots(1, 3, figsize=(13, 3.8), constrained_layout=True)
     for preset in PRESETS:
         pts = result["presets"][preset]["points"]
@@ -174,7 +181,9 @@ def plot(result, pressures):
             ax.set_ylabel(label)
     axes[0].axhline(6, color="k", ls=":", lw=1)
     axes[0].legend(frameon=False)
-    fig.savefig(ROOT / "docs" / "figures" / "sweep_z_phi_n.png", dpi=150)
+    fig.suptitle(result["machine"], fontsize=9)
+    fig.savefig(FIGURES / "sweep_z_phi_n.png", dpi=150)
+    print(f"wrote {FIGURES / 'sweep_pf.png'} and {FIGURES / 'sweep_z_phi_n.png'}")
 
 
 if __name__ == "__main__":

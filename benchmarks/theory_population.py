@@ -20,7 +20,8 @@ Defaults: M = 3 × 10⁵ members, 150 sweeps (50 burn-in), 3 seeds per N and map
 4.5 min on a 2-core CPU (the stored results were made with them; earlier λ²-only runs
 used M = 10⁶).  --population 1000000 shrinks the errors by 1.8x and takes ~15 min.
 
-Writes benchmarks/results/theory_population.json and docs/figures/theory_population.png.
+Writes benchmarks/results/<machine>/theory_population.json (``--results``) and
+docs/figures/theory_population.png.
 """
 
 from __future__ import annotations
@@ -40,10 +41,10 @@ import numpy as np  # noqa: E402
 from scipy import integrate, stats  # noqa: E402
 
 from jamjax import theory  # noqa: E402
-from machine import describe  # noqa: E402
+from machine import describe, results_file, results_option, results_path  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-RESULTS = ROOT / "benchmarks" / "results" / "theory_population.json"
+RESULTS = results_path("theory_population.json")     # main() sets it from --results
 FIGURE = ROOT / "docs" / "figures" / "theory_population.png"
 CONTACTS = (3, 4, 5, 6, 7, 8)
 FAMILIES = {"paper_family": None, "lambda2_variant": 2}  # weight_exponent
@@ -235,7 +236,10 @@ def main() -> None:
     parser.add_argument("--record", type=int, default=20_000, help="members pooled per post-burn-in sweep")
     parser.add_argument("--n-smallest", type=int, default=2_000, help="order statistics for the small-f fit")
     parser.add_argument("--seeds", type=int, default=3)
+    results_option(parser, "theory_population.json")
     args = parser.parse_args()
+    global RESULTS
+    RESULTS = results_file(args, "theory_population.json", read=False)
 
     start = time.perf_counter()
     summary, pooled = {}, {}
@@ -252,13 +256,13 @@ def main() -> None:
 
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
     payload = {"machine": describe(), "jax": f"jax {jax.__version__} on {jax.default_backend()}",
-               "parameters": vars(args), "keys": "jax.random.fold_in(jax.random.key(seed), 10 N + map index)",
+               "parameters": {k: v for k, v in vars(args).items() if k != "results"}, "keys": "jax.random.fold_in(jax.random.key(seed), 10 N + map index)",
                "wall_s": time.perf_counter() - start, **summary}
     tmp = RESULTS.with_suffix(".json.tmp")
     tmp.write_text(json.dumps(payload, indent=2))
     os.replace(tmp, RESULTS)
     plot(summary, pooled)
-    print(f"wrote {RESULTS.relative_to(ROOT)} and {FIGURE.relative_to(ROOT)}")
+    print(f"wrote {RESULTS} and {FIGURE.relative_to(ROOT)}")
 
 
 if __name__ == "__main__":

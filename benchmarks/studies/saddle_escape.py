@@ -1,6 +1,6 @@
-"""A prototype: step off the saddles of FIRE's last continuation stage (issue 18, item 1).
+"""A prototype: step off the saddles of FIRE's last continuation stage.
 
-benchmarks/saddles.py found FIRE's turning points in the last stage near saddles (negative
+saddles.py found FIRE's turning points in the last stage near saddles (negative
 Hessian eigenvalues ~ −5e-5 of the mean contact stiffness k̄). FIRE leaves a saddle of
 curvature −λ only as e^{√λ t}; this prototype, outside the engine, watches the last stage in
 chunks of 200 steps and, when the residual has not halved for ``--patience`` steps, computes the
@@ -10,24 +10,24 @@ largest displacement ``--kick`` times the mean overlap) and FIRE restarted from 
 are counted with each eigen-solve charged at ``--solve-cost`` FIRE steps (its wall time here
 over one FIRE step's: 0.35 s / 0.14 ms ≈ 2 500 at N = 2000).
 
-    python benchmarks/saddle_escape.py --seeds 0 1 2 3
+    python benchmarks/studies/saddle_escape.py --seeds 0 1 2 3
 
-Writes benchmarks/results/saddle_escape.json.
+Writes benchmarks/results/<machine>/saddle_escape.json (``--results``).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-from machine import describe
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/
+from machine import describe, results_file, results_option  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
-RESULTS = ROOT / "benchmarks" / "results" / "saddle_escape.json"
 PRESSURE_PA, TOL = 0.7697, 5e-7
 
 
@@ -97,7 +97,9 @@ def main():
     ap.add_argument("--patience", type=int, default=1000)
     ap.add_argument("--kick", type=float, default=1.0)
     ap.add_argument("--solve-cost", type=int, default=2500)
+    results_option(ap, "saddle_escape.json")
     args = ap.parse_args()
+    results = results_file(args, "saddle_escape.json")
     runs = []
     for seed in args.seeds:
         for escape in (False, True):
@@ -107,14 +109,14 @@ def main():
                   f"steps, {r['solves']} solves, {r['kicks']} kicks, charged {r['charged_steps']}, "
                   f"status {r['status']}, {r['wall_s']:.1f} s", flush=True)
     # merged with earlier runs by (seed, escape, patience, kick)
-    old = json.loads(RESULTS.read_text())["runs"] if RESULTS.exists() else []
+    old = json.loads(results.read_text())["runs"] if results.exists() else []
     for r in runs:
         r.update(patience=args.patience, kick=args.kick, solve_cost=args.solve_cost)
     key = lambda r: (r["seed"], r["escape"], r.get("patience"), r.get("kick"))  # noqa: E731
     merged = {key(r): r for r in old + runs}
     out = {"machine": describe("one process"), "runs": sorted(merged.values(), key=key)}
-    RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    RESULTS.write_text(json.dumps(out, indent=1) + "\n")
+    results.parent.mkdir(parents=True, exist_ok=True)
+    results.write_text(json.dumps(out, indent=1) + "\n")
 
 
 if __name__ == "__main__":

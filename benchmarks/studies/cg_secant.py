@@ -1,4 +1,4 @@
-"""The last continuation stage by LAMMPS' own method, on jamjax's force kernel (issue 18, item 2).
+"""The last continuation stage by LAMMPS' own method, on jamjax's force kernel.
 
 Does jamjax's FIRE fall behind at large N because of FIRE, or because of the landscape? Here
 the fixed-pressure reference of benchmarks/lammps_peer.py — the bracketed secant (Illinois) loop
@@ -14,22 +14,22 @@ half of it). Per case (bidisperse, N, Π, seed, one core):
     evaluations against FIRE's last-stage steps (one force evaluation each);
   * ``cg_all`` (``--all``): the whole LAMMPS protocol from the random start (quench at φ = 0.66,
     then the secant) to LAMMPS' criteria, to check this CG against LAMMPS' counts
-    (benchmarks/results/jam_scaling.json);
-  * ``cg_enthalpy`` (``--modes enthalpy``, stop 28): from the same state, one CG on the
+    (jam_scaling.json);
+  * ``cg_enthalpy`` (``--modes enthalpy``): from the same state, one CG on the
     enthalpy H = U + Π V with the box as a coordinate (``EnthalpyCG``: the engines' FIRE
     coordinates, LAMMPS' quadratic line search) instead of the secant's minimisations at
     fixed volume, to jamjax's criteria; ``cg_enthalpy_secant`` (``--modes enthalpy-secant``)
     the same with a line search that mostly takes one evaluation per iteration.
 
-    python benchmarks/cg_secant.py --n 2000 8000 --seeds 0 1 --core 1 [--all]
-    python benchmarks/cg_secant.py --n 16000 --seeds 0 1 --modes enthalpy --known-fire --core 0
-    python benchmarks/cg_secant.py --table
+    python benchmarks/studies/cg_secant.py --n 2000 8000 --seeds 0 1 --core 1 [--all]
+    python benchmarks/studies/cg_secant.py --n 16000 --seeds 0 1 --modes enthalpy --known-fire --core 0
+    python benchmarks/studies/cg_secant.py --table
 
 Evaluation counts are deterministic for a case (one BLAS thread, see below) but not robust:
 a last-bit change in a dot product sends the CG to another minimum (N = 8 000 seed 0:
 25 074 and 41 966 evaluations with two BLAS threads and one), so compare medians over seeds.
 
-Writes benchmarks/results/cg_secant.json (merged by case).
+Writes benchmarks/results/<machine>/cg_secant.json (merged by case; ``--results``).
 """
 
 from __future__ import annotations
@@ -45,18 +45,17 @@ from pathlib import Path
 # One BLAS thread: the CG's dot products (np.vdot) are then summed in one order on every run.
 # With OpenBLAS' default threads (it starts them at import, before --core pins this process)
 # vectors of ≳ 10⁴ elements are split between threads, the last bits of F·h change, and a CG
-# path on this landscape (chaotic: §12, §14 of docs/performance.md) goes elsewhere.
+# path on this landscape (chaotic: benchmarks/studies/README.md) goes elsewhere.
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
 import numpy as np  # noqa: E402
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from jam_scaling import _scene  # noqa: E402  (the same bidisperse scene as §9)
-from machine import describe  # noqa: E402
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/
+from jam_scaling import _scene  # noqa: E402  (the same bidisperse scene as jam_scaling.py)
+from machine import describe, kept_results, results_file, results_option  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
-RESULTS = ROOT / "benchmarks" / "results" / "cg_secant.json"
+RESULTS = None     # main() sets it from --results
 
 # LAMMPS' min_linesearch.cpp constants
 ALPHA_MAX, ALPHA_REDUCE, BACKTRACK_SLOPE, QUADRATIC_TOL = 1.0, 0.5, 0.4, 0.1
@@ -424,13 +423,13 @@ def case(n, pressure_pa, seed, ptol, modes, time_cap):
 def _known_fire(n, pressure_pa, seed):
     """The default protocol's stages for this case from schedule_scaling.json (the same scene
     and engine; steps are deterministic), else None. The first stage is re-run and checked."""
-    path = ROOT / "benchmarks" / "results" / "schedule_scaling.json"
+    path = kept_results("schedule_scaling.json")
     for r in json.loads(path.read_text())["runs"] if path.exists() else []:
         if ((r["n"], r["pressure_Pa"], r["seed"]) == (n, pressure_pa, seed)
                 and r["variant"].startswith("default") and r["tol"] == 1e-8):
             return {"steps": r["steps"], "stages": r["stages"], "status": r["status"],
                     "wall_s": r["wall_s"], "from": "schedule_scaling.json"}
-    path = ROOT / "benchmarks" / "results" / "jam_scaling.json"     # §9's rows (tol 1e-8)
+    path = kept_results("jam_scaling.json")     # jam_scaling.py's rows (tol 1e-8)
     for r in json.loads(path.read_text())["runs"] if path.exists() else []:
         if (r.get("n"), r.get("pressure_Pa"), r.get("seed")) == (n, pressure_pa, seed) \
                 and r.get("stages"):
@@ -499,7 +498,10 @@ def main() -> int:
     ap.add_argument("--core", type=int, default=None)
     ap.add_argument("--time-cap", type=float, default=3600.0)
     ap.add_argument("--table", action="store_true", help="print the JSON's cases and exit")
+    results_option(ap, "cg_secant.json")
     a = ap.parse_args()
+    global RESULTS
+    RESULTS = results_file(a, "cg_secant.json", read=a.table)
     if a.table:
         return _table()
     if a.core is not None and hasattr(os, "sched_setaffinity"):

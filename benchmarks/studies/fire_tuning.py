@@ -8,15 +8,17 @@ Each configuration is a JSON object overriding FireConfig fields ("fire"), the b
 STAGE_TOLERANCE), a dt_max scale ("dt_scale") or the pressure ("P", Pa). Step counts do not
 depend on the machine; they do depend on the seed a lot, so medians over seeds are compared.
 
-    python benchmarks/fire_tuning.py                      # the comparison in docs/minimizer.md
-    python benchmarks/fire_tuning.py '{"fire": {"n_delay": 5}}' --seeds 6
+    python benchmarks/studies/fire_tuning.py                      # the comparison in docs/minimizer.md
+    python benchmarks/studies/fire_tuning.py '{"fire": {"n_delay": 5}}' --seeds 6
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import importlib
 import json
+import sys
 import time
 from pathlib import Path
 
@@ -24,9 +26,12 @@ import numpy as np
 
 import jamjax
 import jamjax.observables as obs
-from jamjax.protocols import jam as _jam, schedule as _schedule
+from jamjax.protocols import schedule as _schedule
 
-ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/
+from machine import describe, results_file, results_option  # noqa: E402
+
+_jam = importlib.import_module("jamjax.protocols.jam")     # the module (jamjax.protocols.jam is also a function)
 DEFAULT = [
     # box mass M² = c N L² (the first scaling, c = 0.05) against M² = c V; FIRE constants
     {"box_scaling": "NL2", "box_mass": 0.05},
@@ -80,6 +85,7 @@ def main():
     ap.add_argument("--seeds", type=int, default=6)
     ap.add_argument("--n", type=int, default=500)
     ap.add_argument("--pressure", type=float, default=1.0, help="Pa (overridden by a config P)")
+    results_option(ap, "fire_tuning_n<N>_P<P>.json")
     args = ap.parse_args()
     configs = [json.loads(c) for c in args.configs] or DEFAULT
     results = []
@@ -89,8 +95,11 @@ def main():
         results.append(r)
         print(f"{json.dumps(cfg):<70} {r['median_steps']:>12.0f}  {[x['steps'] for x in r['runs']]}",
               flush=True)
-    out = ROOT / "benchmarks" / "results" / f"fire_tuning_n{args.n}_P{args.pressure:g}.json"
-    out.write_text(json.dumps({"n": args.n, "results": results}, indent=1) + "\n")
+    out = results_file(args, f"fire_tuning_n{args.n}_P{args.pressure:g}.json")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps({"machine": describe("one core"), "n": args.n, "results": results},
+                              indent=1) + "\n")
+    print(f"wrote {out}")
 
 
 if __name__ == "__main__":

@@ -1,8 +1,7 @@
 """Where a jam's force evaluations go, and whether a minimiser that uses curvature saves them.
 
-Issue 18, item 1: a stage after FIRE that uses curvature near the minimum (L-BFGS, or Newton
-with Hessian-vector products), a better continuation schedule, or FIRE's constants — whatever
-the measurements favour. The system is the LAMMPS comparison's: N = 2000 bidisperse
+Candidates: a stage after FIRE that uses curvature near the minimum (L-BFGS, or Newton with
+Hessian-vector products), a better continuation schedule, or FIRE's constants. The system is the LAMMPS comparison's: N = 2000 bidisperse
 (``bidisperse`` preset), P* = 1e-4 (``state.pressure_Pa = 0.7697``, p̂ = 7.85e-5),
 ``run.tolerance = 5e-7``, numba engine, one core.
 
@@ -21,11 +20,12 @@ pass), (iii) trust-region Newton–CG (scipy ``trust-ncg``) with exact Hessian-v
 (``jax.jvp`` of ∇H, ``jamjax.physics.pairs.energy``; each costs about two force passes). The
 pair list is fixed (cutoff R_i + R_j + 0.4), which the small motions of this stage allow.
 
-    python benchmarks/minimiser_stages.py               # ~15 min on one core
-    python benchmarks/minimiser_stages.py --seeds 0 1   # fewer seeds
-    python benchmarks/minimiser_stages.py --replot
+    python benchmarks/studies/minimiser_stages.py               # ~15 min on one core
+    python benchmarks/studies/minimiser_stages.py --seeds 0 1   # fewer seeds
+    python benchmarks/studies/minimiser_stages.py --replot
 
-Writes benchmarks/results/minimiser_stages.json and docs/figures/minimiser_stages.png.
+Writes benchmarks/results/<machine>/minimiser_stages.json (``--results``) and
+docs/figures/minimiser_stages.png.
 """
 
 from __future__ import annotations
@@ -34,16 +34,17 @@ import argparse
 import dataclasses
 import json
 import math
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-from machine import describe, pin_to_core, save_figure
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/
+from machine import (FIGURES, describe, pin_to_core, results_file, results_option,  # noqa: E402
+                     save_figure)
 
-ROOT = Path(__file__).resolve().parents[1]
-RESULTS = ROOT / "benchmarks" / "results" / "minimiser_stages.json"
-FIGURE = ROOT / "docs" / "figures" / "minimiser_stages.png"
+FIGURE = FIGURES / "minimiser_stages.png"
 PRESSURE_PA = 0.7697
 TOL = 5e-7
 CAP = 300_000
@@ -269,15 +270,18 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--seeds", type=int, nargs="+", default=list(range(8)))
     ap.add_argument("--replot", action="store_true")
+    results_option(ap, "minimiser_stages.json")
     args = ap.parse_args()
+    results = results_file(args, "minimiser_stages.json", read=args.replot)
     if args.replot:
-        plot(json.loads(RESULTS.read_text()))
+        plot(json.loads(results.read_text()))
         return
     pin_to_core()
     t0 = time.perf_counter()
     data = dict(machine=describe("one core"), part_b=part_b(args.seeds[0]), part_a=part_a(args.seeds))
     data["total_wall_s"] = time.perf_counter() - t0
-    RESULTS.write_text(json.dumps(data, indent=1))
+    results.parent.mkdir(parents=True, exist_ok=True)
+    results.write_text(json.dumps(data, indent=1))
     print(f"\n{'variant':38s} {'median steps':>12s} {'spread':>7s}")
     for v in data["part_a"]:
         print(f"{v['label']:38s} {v['median_steps']:12.0f} {v['spread']:7.2f}")

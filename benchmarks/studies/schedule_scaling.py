@@ -1,15 +1,15 @@
-"""Continuation schedules and FIRE's constants at large N (issue 18, item 2).
+"""Continuation schedules and FIRE's constants at large N.
 
-benchmarks/minimiser_stages.py compared schedules and FIRE constants at N = 2000 only; the
-steps that grow with N are in the last continuation stage (docs/performance.md §9). This runs the
-same variants (``minimiser_stages._jam``: the driver's public pieces, no patching) at larger N
-and the pressure of §9 (bidisperse, 10 Pa: p̂ = 1.02e-3, run.tolerance 1e-8), numba engine, one
-core. The default variant reproduces §9's steps to the step.
+minimiser_stages.py compared schedules and FIRE constants at N = 2000 only; the steps that grow
+with N are in the last continuation stage (benchmarks/jam_scaling.py). This runs the same
+variants (``minimiser_stages._jam``: the driver's public pieces, no patching) at larger N and
+jam_scaling.py's pressure (bidisperse, 10 Pa: p̂ = 1.02e-3, run.tolerance 1e-8), numba engine,
+one core. The default variant reproduces jam_scaling.py's steps to the step.
 
-    python benchmarks/schedule_scaling.py --n 8000 16000 --seeds 0 1 --core 0
-    python benchmarks/schedule_scaling.py --n 8000 --variants "stage factor 3" --seeds 2 3
+    python benchmarks/studies/schedule_scaling.py --n 8000 16000 --seeds 0 1 --core 0
+    python benchmarks/studies/schedule_scaling.py --n 8000 --variants "stage factor 3" --seeds 2 3
 
-Writes benchmarks/results/schedule_scaling.json (merged by N, Π, variant and seed; read at the
+Writes benchmarks/results/<machine>/schedule_scaling.json (``--results``; merged by N, Π, variant and seed; read at the
 start and rewritten after each jam, so run one at a time). ``--table`` prints its paired table.
 """
 
@@ -23,12 +23,9 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from machine import describe  # noqa: E402
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/
+from machine import describe, results_file, results_option  # noqa: E402
 from minimiser_stages import _jam  # noqa: E402
-
-ROOT = Path(__file__).resolve().parents[1]
-RESULTS = ROOT / "benchmarks" / "results" / "schedule_scaling.json"
 
 # label: (stage factor, intermediate tolerance, FIRE constants)
 VARIANTS = {
@@ -72,14 +69,17 @@ def main() -> int:
     ap.add_argument("--cap", type=int, default=2_000_000)
     ap.add_argument("--core", type=int, default=None)
     ap.add_argument("--table", action="store_true", help="print the table of the JSON only")
+    results_option(ap, "schedule_scaling.json")
     a = ap.parse_args()
+    results = results_file(a, "schedule_scaling.json", read=a.table)
     if a.table:
-        table(json.loads(RESULTS.read_text())["runs"])
+        table(json.loads(results.read_text())["runs"])
         return 0
     if a.core is not None and hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {a.core})
     _jam(0, 10.0, 1e-3, {}, 1.0, 1.0, tol=a.tol, n=64, pressure_pa=a.pressure_pa)   # compile
-    runs = json.loads(RESULTS.read_text())["runs"] if RESULTS.exists() else []
+    runs = json.loads(results.read_text())["runs"] if results.exists() else []
+    results.parent.mkdir(parents=True, exist_ok=True)
     for n in a.n:
         for label in a.variants:
             factor, stol, fire = VARIANTS[label]
@@ -94,7 +94,7 @@ def main() -> int:
                 runs = [x for x in runs
                         if (x["n"], x["pressure_Pa"], x["tol"], x["variant"], x["seed"]) != key]
                 runs.append(row)
-                RESULTS.write_text(json.dumps({"runs": runs}, indent=1) + "\n")
+                results.write_text(json.dumps({"runs": runs}, indent=1) + "\n")
                 print(f"N={n} {label:36s} seed {seed}: {row['steps']:8d} steps {row['stages']} "
                       f"{wall:7.1f} s {row['status']}", flush=True)
     table(runs)

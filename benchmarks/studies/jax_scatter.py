@@ -1,6 +1,6 @@
 """The jax engine's force pass on XLA:CPU: where its time goes, and a layout that halves the scatter.
 
-    python benchmarks/jax_scatter.py [--n 2000] [--core 0] [--rounds 7]
+    python benchmarks/studies/jax_scatter.py [--n 2000] [--core 0] [--rounds 7]
 
 A random bidisperse configuration (radii 1.05 / 0.95, φ = 0.66, seed 0) and its pairs closer than
 2.15 (scipy's cKDTree; i < j, sorted by i, padded to 1.25x with the empty-slot index N, as the
@@ -13,8 +13,9 @@ one core. Times, per call (median of ``--rounds`` rounds of 200 calls):
   sums in the same order (checked: equal to the bit), as scalars;
 * forces_and_virial with the per-component scatter (equal forces to the bit, checked).
 
-Prints the table and writes benchmarks/results/jax_scatter.json. It measures a lead, not the
-package: the engine keeps its (M, d) scatter (docs/performance.md §1 says why).
+Prints the table and writes benchmarks/results/<machine>/jax_scatter.json (``--results``). It
+measures a lead, not the package: the engine keeps its (M, d) scatter (benchmarks/studies/README.md
+says why).
 """
 
 from __future__ import annotations
@@ -22,13 +23,14 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-RESULTS = ROOT / "benchmarks" / "results" / "jax_scatter.json"
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/
+from machine import describe, pin_to_core, results_file, results_option  # noqa: E402
 
 
 def main():
@@ -36,8 +38,8 @@ def main():
     ap.add_argument("--n", type=int, default=2000)
     ap.add_argument("--core", type=int, default=0)
     ap.add_argument("--rounds", type=int, default=7)
+    results_option(ap, "jax_scatter.json")
     args = ap.parse_args()
-    from machine import describe, pin_to_core
 
     pin_to_core(args.core)
     import jax
@@ -122,7 +124,9 @@ def main():
     for name, us in times.items():
         print(f"| {name} | {us:.1f} |")
     print(f"per-component scatter equal to the bit: {same_scatter}; forces: {same_forces}")
-    RESULTS.write_text(json.dumps(data, indent=1) + "\n")
+    path = results_file(args, "jax_scatter.json")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(data, indent=1) + "\n")
 
 
 if __name__ == "__main__":

@@ -1,13 +1,13 @@
 """One numba force pass on a jammed packing: what the inner list's skin and the pair images cost.
 
-    python benchmarks/pair_pass.py [--core 0] [--reps 3000]
+    python benchmarks/studies/pair_pass.py [--core 0] [--reps 3000]
 
 Jams bidisperse N = 2000 at P* = 1e-4 (0.7697 Pa, tol 5e-7, seed 0), then times
 ``kernels.pair_forces`` (median of 5 rounds of ``--reps`` calls, one core) on its inner list
 pruned at skins 0.2 … 0.005: the pairs listed, the contacts, µs per pass with the stored
 periodic images and with the minimum image (``rint`` per pair, the dense path), and with the
 list's padding slots (a capacity sized at skin 0.2, as the engine's first list has) or
-without. Writes benchmarks/results/pair_pass.json. docs/performance.md §1.
+without. Writes benchmarks/results/<machine>/pair_pass.json (``--results``).
 """
 
 from __future__ import annotations
@@ -20,10 +20,9 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from machine import describe, pin_to_core  # noqa: E402
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/
+from machine import describe, pin_to_core, results_file, results_option  # noqa: E402
 
-RESULTS = Path(__file__).resolve().parents[1] / "benchmarks" / "results" / "pair_pass.json"
 SKINS = (0.2, 0.1, 0.05, 0.02, 0.01, 0.005)
 
 
@@ -31,8 +30,9 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--core", type=int, default=0)
     ap.add_argument("--reps", type=int, default=3000)
-    ap.add_argument("--results", type=Path, default=RESULTS)
+    results_option(ap, "pair_pass.json")
     args = ap.parse_args(argv)
+    args.results = results_file(args, "pair_pass.json")
     pin_to_core(args.core)
     import jamjax
     from jamjax.backends import kernels as K
@@ -76,6 +76,7 @@ def main(argv=None) -> int:
         rows.append(row)
         print(f"{skin:5g} {n:7d} {row['contacts']:9d} {row['images_us']:10.1f} "
               f"{row['rint_us']:8.1f} {row['padded_us']:10.1f}", flush=True)
+    args.results.parent.mkdir(parents=True, exist_ok=True)
     args.results.write_text(json.dumps(dict(machine=describe("one core"), capacity=cap, runs=rows),
                                   indent=1))
     print(f"wrote {args.results}")

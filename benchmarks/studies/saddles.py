@@ -1,6 +1,6 @@
-"""Are FIRE's stalls in the last continuation stage saddles? (issue 18, item 1: evidence)
+"""Are FIRE's stalls in the last continuation stage saddles?
 
-docs/performance.md §8 found that the last stage of a jam at P* = 1e-4 (N = 2000 bidisperse,
+minimiser_stages.py found that the last stage of a jam at P* = 1e-4 (N = 2000 bidisperse,
 tol 5e-7) spends most of its steps in rearrangements: the force residual falls to ~1e-5, then
 climbs back to ~1e-1 and falls again. If the states where it turns are saddles of the energy (a
 negative Hessian eigenvalue), an escape along that mode (eigenvector following) could replace
@@ -13,24 +13,24 @@ state at that lowest value is kept and the lowest eigenvalues of the network's p
 there (``jamjax.mechanics.hessian``, shift-invert Lanczos) are computed, relative to
 the mean contact stiffness; and again at the converged packing.
 
-    python benchmarks/saddles.py --seeds 0 1 2 3
+    python benchmarks/studies/saddles.py --seeds 0 1 2 3
 
-Writes benchmarks/results/saddles.json.
+Writes benchmarks/results/<machine>/saddles.json (``--results``).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-from machine import describe
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/
+from machine import describe, results_file, results_option  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
-RESULTS = ROOT / "benchmarks" / "results" / "saddles.json"
 PRESSURE_PA, TOL = 0.7697, 5e-7
 
 
@@ -115,11 +115,13 @@ def run(seed):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3])
+    results_option(ap, "saddles.json")
     args = ap.parse_args()
+    results = results_file(args, "saddles.json")
     out = {"machine": describe("one process"), "pressure_Pa": PRESSURE_PA, "tolerance": TOL,
            "runs": [run(seed) for seed in args.seeds]}
-    RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    RESULTS.write_text(json.dumps(out, indent=1) + "\n")
+    results.parent.mkdir(parents=True, exist_ok=True)
+    results.write_text(json.dumps(out, indent=1) + "\n")
     turns = [t for r in out["runs"] for t in r["turns"]]
     neg = sum(t["lowest_over_kbar"][0] < -1e-9 for t in turns)
     print(f"{len(turns)} turning points over {len(out['runs'])} seeds; {neg} with a negative "

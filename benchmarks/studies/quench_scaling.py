@@ -1,5 +1,5 @@
 """Force evaluations to quench a random start at fixed volume, against N: jamjax's FIRE beside
-LAMMPS' FIRE and CG (issue 18, item 2: is it FIRE that needs more steps at large N?).
+LAMMPS' FIRE and CG (is it FIRE that needs more steps at large N?).
 
 The random quench is where the pressure continuation's first stage and LAMMPS' secant loop both
 begin (benchmarks/jam_scaling.py): ``bidisperse`` droplets (radii 1.05 / 0.95), jamjax's random
@@ -16,10 +16,10 @@ at that fixed volume to max_i |F_i| < 1e-10 σ⟨R⟩ by
 One core: this process pins itself (``--core``) and LAMMPS' workers pin themselves to it.
 Iterations and force evaluations do not depend on the machine; times do (medians of the seeds).
 
-    python benchmarks/quench_scaling.py --n 2000 4000 8000 16000 --seeds 0 1 2
-    python benchmarks/quench_scaling.py --replot
+    python benchmarks/studies/quench_scaling.py --n 2000 4000 8000 16000 --seeds 0 1 2
+    python benchmarks/studies/quench_scaling.py --replot
 
-Writes benchmarks/results/quench_scaling.json (merged by (N, seed)) and
+Writes benchmarks/results/<machine>/quench_scaling.json (merged by (N, seed); ``--results``) and
 docs/figures/quench_scaling.png. Skips the LAMMPS legs (with a message) when LAMMPS cannot be
 imported.
 """
@@ -30,6 +30,7 @@ import argparse
 import json
 import os
 import shutil
+import sys
 import tempfile
 import time
 import warnings
@@ -37,12 +38,12 @@ from pathlib import Path
 
 import numpy as np
 
-from lammps_driver import FTOL      # max|F| < 1e-10, lammps_peer.py's criterion
-from machine import describe, merge_row, n_ticks, pin_to_core, power_exponent as _fit, save_figure
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/
+from lammps_driver import FTOL  # noqa: E402  (max|F| < 1e-10, lammps_peer.py's criterion)
+from machine import (FIGURES, describe, merge_row, n_ticks, pin_to_core,  # noqa: E402
+                     power_exponent as _fit, results_file, results_option, save_figure)
 
-ROOT = Path(__file__).resolve().parents[1]
-RESULTS = ROOT / "benchmarks" / "results" / "quench_scaling.json"
-FIGURE = ROOT / "docs" / "figures" / "quench_scaling.png"
+FIGURE = FIGURES / "quench_scaling.png"
 PHI = 0.66
 
 
@@ -145,7 +146,9 @@ def main():
     ap.add_argument("--lammps-time-cap", type=float, default=1800.0)
     ap.add_argument("--no-lammps", action="store_true")
     ap.add_argument("--replot", action="store_true")
+    results_option(ap, "quench_scaling.json")
     args = ap.parse_args()
+    results = results_file(args, "quench_scaling.json", read=args.replot)
     if not args.replot:
         pin_to_core(args.core)
         core = sorted(os.sched_getaffinity(0))[0]     # LAMMPS' workers pin to it too
@@ -174,8 +177,8 @@ def main():
                 print(f"N = {n:6d} seed {seed}: " + ", ".join(
                     f"{lab} {row[k].get('evaluations')} evaluations {row[k].get('wall_s', 0):.1f} s"
                     for k, lab, _ in LEGS if k in row), flush=True)
-                merge_row(RESULTS, row, lambda r: (r["n"], r["seed"]))
-    rows = json.loads(RESULTS.read_text())["runs"]
+                merge_row(results, row, lambda r: (r["n"], r["seed"]))
+    rows = json.loads(results.read_text())["runs"]
     table(rows)
     plot(rows)
 

@@ -1,6 +1,6 @@
 """This checkout's engine against another git revision's, in one process, interleaved.
 
-    python benchmarks/engine_ab.py --rev affa9bf [--rounds 4] [--core 0] [--backend numba]
+    python benchmarks/studies/engine_ab.py --rev 7ef6a9c [--rounds 4] [--core 0] [--backend numba]
         [--case "particles.n=2000 state.pressure_Pa=0.7697 run.tolerance=5e-7 run.seed=1" ...]
 
 For a change that should leave trajectories as they are and only make them faster, the one
@@ -9,8 +9,9 @@ revision's ``jamjax`` copied out of ``git archive`` and imported as ``jamjax_<re
 modules import each other relatively), one untimed warm-up jam each, then ``--rounds`` rounds of
 every case, the order of the two alternating between rounds, one core. Prints per case the
 steps of each (they must agree), the median times, the ratio of medians and the median of the
-per-round ratios; writes benchmarks/results/engine_ab.json (``--results``). Defaults: the bidisperse N = 2000
-jams of docs/performance.md §2 (P* = 1e-4, seeds 0 and 1) and §3 (10 Pa, seed 0).
+per-round ratios; writes benchmarks/results/<machine>/engine_ab.json (``--results``). Defaults: the
+bidisperse N = 2000 jams of lammps_peer.py (P* = 1e-4, seeds 0 and 1) and of accuracy_vs_time.py
+(10 Pa, seed 0).
 """
 
 from __future__ import annotations
@@ -29,10 +30,9 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-RESULTS = ROOT / "benchmarks" / "results" / "engine_ab.json"
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from machine import describe, pin_to_core  # noqa: E402
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/
+from machine import describe, pin_to_core, results_file, results_option  # noqa: E402
 
 CASES = [
     "particles.n=2000 state.pressure_Pa=0.7697 run.tolerance=5e-7 run.seed=0",
@@ -61,8 +61,9 @@ def main(argv=None) -> int:
     ap.add_argument("--rounds", type=int, default=4)
     ap.add_argument("--core", type=int, default=0)
     ap.add_argument("--backend", default="numba")
-    ap.add_argument("--results", type=Path, default=RESULTS)
+    results_option(ap, "engine_ab.json")
     args = ap.parse_args(argv)
+    args.results = results_file(args, "engine_ab.json")
     pin_to_core(args.core)
     import jamjax
     with tempfile.TemporaryDirectory() as tmp:
