@@ -14,6 +14,7 @@ import pytest
 import jamjax
 
 RANK = {
+    "_lazy": -1,
     "physics": 0, "_x64": 0,
     "scene": 1, "neighbors": 1, "results": 1,
     "minimize": 2, "geometry": 2,

@@ -21,25 +21,11 @@ from typing import Callable, NamedTuple
 import jax
 import jax.numpy as jnp
 
+from .problem import FireConfig
+
 __all__ = ["FireConfig", "FireState", "fire_init", "fire_step", "damped_step"]
 
 tree_map = jax.tree_util.tree_map
-
-
-class FireConfig(NamedTuple):
-    """FIRE 2.0 constants (Guénolé 2020, Table 1, with dt_start = dt_max / 10). Bitzek's
-    n_delay = 5, a_start = 0.1 (jax-md's defaults) made no consistent difference here
-    (benchmarks/fire_tuning.py, docs/minimizer.md)."""
-
-    n_delay: int = 20
-    f_inc: float = 1.1
-    f_dec: float = 0.5
-    a_start: float = 0.25
-    f_a: float = 0.99
-    dt_start_fraction: float = 0.1
-    dt_min_fraction: float = 0.002
-    max_step: float = 0.1        # largest droplet displacement per step (reduced length)
-    max_box_step: float = 0.01   # largest change of ln L per step
 
 
 class FireState(NamedTuple):

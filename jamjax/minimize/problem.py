@@ -28,14 +28,29 @@ from typing import Any, NamedTuple
 from ..neighbors.lists import ListSpec
 from ..physics.law import LAWS
 from ..physics.walls import ColumnTerms
-from .fire import FireConfig
 
-__all__ = ["Status", "Params", "Problem", "UNJAMMED_FORCE", "box_mass", "BOX_DOFS",
+__all__ = ["Status", "Params", "Problem", "FireConfig", "UNJAMMED_FORCE", "box_mass", "BOX_DOFS",
            "INTEGRATORS", "residuals"]
 
 UNJAMMED_FORCE = 1e-12
 BOX_DOFS = ("none", "isotropic", "orthorhombic")
 INTEGRATORS = ("fire", "damped_md")
+
+
+class FireConfig(NamedTuple):
+    """FIRE 2.0 constants (Guénolé 2020, Table 1, with dt_start = dt_max / 10). Bitzek's
+    n_delay = 5, a_start = 0.1 (jax-md's defaults) made no consistent difference here
+    (benchmarks/fire_tuning.py, docs/minimizer.md)."""
+
+    n_delay: int = 20
+    f_inc: float = 1.1
+    f_dec: float = 0.5
+    a_start: float = 0.25
+    f_a: float = 0.99
+    dt_start_fraction: float = 0.1
+    dt_min_fraction: float = 0.002
+    max_step: float = 0.1        # largest droplet displacement per step (reduced length)
+    max_box_step: float = 0.01   # largest change of ln L per step
 
 
 class Status(IntEnum):

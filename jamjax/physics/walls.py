@@ -12,10 +12,7 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-import jax.numpy as jnp
-
 from . import law
-from .pairs import pair_force
 
 __all__ = ["ColumnTerms", "column_forces"]
 
@@ -31,6 +28,10 @@ class ColumnTerms(NamedTuple):
 def column_forces(s, box, radii, alpha, column: ColumnTerms, unit_alpha=None):
     """Body force and wall forces of a column: (force (N, d), energy, Σ wall forces, number of
     wall contacts). Energy: Σ_i w_i z_i + Σ_walls f δ / (2 (α + 1))."""
+    import jax.numpy as jnp   # here, so that ColumnTerms is known without JAX
+
+    from .pairs import pair_force
+
     n, dim = s.shape
     r = jnp.broadcast_to(radii, (n,))
     z = s[:, -1] * box[-1]
