@@ -3,27 +3,30 @@ a column's walls, the static problem and its engine.
 
 Droplets are placed uniformly at random (overlaps and all) at volume fraction
 ``run.initial_volume_fraction`` (fixed pressure, a column) or at the scene's
-``state.volume_fraction``; the radii and the start are drawn from JAX's PRNG, so a seed gives
-the same packing on every machine and backend.
+``state.volume_fraction``; the radii and the start are ``jax.random``'s draws from the seed, so
+a seed gives the same packing on every machine and backend. They are drawn in NumPy (``prng``,
+equal to ``jax.random`` to the bit) without importing JAX, except a gaussian size distribution
+(``jax.random.truncated_normal``: its erf and erf⁻¹ are XLA's own, which NumPy does not
+reproduce to the bit) and a process whose JAX draws otherwise (``prng.matches_jax``), where JAX
+draws them.
 """
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 from typing import NamedTuple
 
-import jax
-import jax.numpy as jnp
 import numpy as np
 
 from ..backends import make_engine, resolve_backend
 from ..scene import Particles, Scene, SceneError
-from ..minimize.fire import FireConfig
-from ..minimize.problem import Problem
+from ..minimize.problem import FireConfig, Problem
 from ..neighbors.lists import ListSpec
 from ..physics import law
 from ..physics.units import Units
 from ..physics.walls import ColumnTerms
+from . import prng
 from .driver import resolution_floor
 
 __all__ = ["Setup", "setup", "draw", "Start", "random_start", "sample_radii_um", "problem_of",
@@ -43,7 +46,8 @@ def dtype_of(scene: Scene):
 
 
 def sample_radii_um(particles: Particles, key) -> np.ndarray:
-    """Droplet radii in µm, (n,), drawn with ``key`` where the distribution is random."""
+    """Droplet radii in µm, (n,), drawn with ``key`` (a JAX PRNG key, or its two uint32 words)
+    where the distribution is random."""
     n = particles.n
     d = particles.distribution
     if d == "monodisperse":
@@ -58,12 +62,20 @@ def sample_radii_um(particles: Particles, key) -> np.ndarray:
             return np.full(n, particles.mean_um)
         lo = (particles.min_um - particles.mean_um) / particles.sd_um
         hi = (particles.max_um - particles.mean_um) / particles.sd_um
+        import jax
+        import jax.numpy as jnp
+
         with jax.enable_x64(True):
-            z = jax.random.truncated_normal(key, lo, hi, (n,), dtype=jnp.float64)
+            z = jax.random.truncated_normal(jnp.asarray(key), lo, hi, (n,), dtype=jnp.float64)
         return particles.mean_um + particles.sd_um * np.asarray(z, np.float64)
     radii = _read_radii_file(particles.file)
     if radii.size == n:
         return radii
+    words = prng.raw_key(key)
+    if words is not None and prng.matches_jax():
+        return radii[prng.randint(words, (n,), radii.size)]
+    import jax
+
     with jax.enable_x64(True):
         pick = jax.random.randint(key, (n,), 0, radii.size)
     return radii[np.asarray(pick)]
@@ -95,36 +107,52 @@ class Setup(NamedTuple):
     column: ColumnTerms | None = None
 
 
-# The radii's key and the random start in [0, 1)^d from a key or an integer seed, each one
-# compiled call (the same numbers as eager PRNGKey, split and uniform, which cost a trace, a
-# lowering and a cache load each in every process).
-def _split_and_draw(key, n: int, dim: int):
-    k_radii, k_pos = jax.random.split(key)
-    return k_radii, jax.random.uniform(k_pos, (n, dim), dtype=jnp.float64)
-
-
-def _seed_split_and_draw(seed, n: int, dim: int):
-    return _split_and_draw(jax.random.PRNGKey(seed), n, dim)
-
-
-_draws = jax.jit(_split_and_draw, static_argnums=(1, 2))
-_draws_from_seed = jax.jit(_seed_split_and_draw, static_argnums=(1, 2))
-
-
 def draw(scene: Scene, key=None):
     """(the radii's key, the random start (N, d) in [0, 1), the seed or None) for ``key``: None
-    (the scene's run.seed), an integer seed or a JAX PRNG key."""
+    (the scene's run.seed), an integer seed or a JAX PRNG key. ``jax.random``'s split and
+    uniform draws, by ``prng`` in NumPy (the key then two uint32 words) unless this process's
+    JAX draws otherwise (``prng.matches_jax``) or the key is another PRNG's."""
     n, dim = scene.particles.n, scene.run.dimension
     seed = (scene.run.seed if key is None
             else int(key) if isinstance(key, (int, np.integer)) else None)
+    words = prng.key(seed) if seed is not None else prng.raw_key(key)
+    if words is None or not prng.matches_jax():
+        return _jax_draw(key, seed, n, dim)
+    k_radii, k_pos = prng.split(words)
+    return k_radii, prng.uniform(k_pos, (n, dim)), seed
+
+
+def _jax_draw(key, seed, n: int, dim: int):
+    """``draw`` by JAX: the radii's key and the random start, each one compiled call (the same
+    numbers as eager PRNGKey, split and uniform, which cost a trace, a lowering and a cache
+    load each)."""
+    import jax
+
+    draws, draws_from_seed = _jax_draws()
     with jax.enable_x64(True):
         if seed is None:
-            k, s = _draws(key, n, dim)
+            k, s = draws(key, n, dim)
         elif 0 <= seed < 2**63:
-            k, s = _draws_from_seed(np.int64(seed), n, dim)
+            k, s = draws_from_seed(np.int64(seed), n, dim)
         else:
-            k, s = _draws(jax.random.PRNGKey(seed), n, dim)
+            k, s = draws(jax.random.PRNGKey(seed), n, dim)
         return k, np.asarray(s), seed
+
+
+@functools.cache
+def _jax_draws():
+    import jax
+    import jax.numpy as jnp
+
+    def split_and_draw(key, n: int, dim: int):
+        k_radii, k_pos = jax.random.split(key)
+        return k_radii, jax.random.uniform(k_pos, (n, dim), dtype=jnp.float64)
+
+    def seed_split_and_draw(seed, n: int, dim: int):
+        return split_and_draw(jax.random.PRNGKey(seed), n, dim)
+
+    return (jax.jit(split_and_draw, static_argnums=(1, 2)),
+            jax.jit(seed_split_and_draw, static_argnums=(1, 2)))
 
 
 def setup(scene: Scene, key=None) -> Setup:
