@@ -12,11 +12,13 @@ environment variable is set or read. Layers, lowest first: ``physics`` (the cont
 data); ``minimize``; ``backends`` (the ``jax`` and ``numba`` engines) and ``contacts``;
 ``observables``; ``protocols`` (jam, relax, ensemble), ``grad``, ``theory``; the analysis
 (``mechanics``, ``column``, ``microscope``); ``inference``; ``io`` (files and plots) and ``apps``
-(the CLI). Imports point down the stack only (tests/test_layers.py); ``theory``, ``grad`` and
-``inference`` are imported when asked for.
+(the CLI). Imports point down the stack only (tests/test_layers.py). ``mechanics``, ``theory``,
+``grad`` and ``inference`` (JAX's autodiff) are imported when first used, and JAX with them:
+``jamjax.jam`` on the numba engine, its analysis and its files run without importing JAX.
 """
 
-from . import column, io, mechanics, observables, physics, scene
+from ._lazy import lazy_attributes
+from . import column, io, observables, physics, scene
 from .contacts import find_contacts, packing_from_positions
 from .scene import (PRESETS, Material, Output, Particles, Run, Scene, SceneError, State,
                        load_scene, parse_overrides)
@@ -61,3 +63,6 @@ __all__ = [
     "io",
     "scene",
 ]
+
+__getattr__, __dir__ = lazy_attributes(
+    __name__, {m: f".{m}" for m in ("mechanics", "theory", "grad", "inference")})

@@ -1,6 +1,7 @@
 """jamjax is a guest in its user's process: importing or running it changes no global state, and
 it reaches its dependencies through their public interfaces only."""
 
+import json
 import re
 import subprocess
 import sys
@@ -52,3 +53,38 @@ def test_no_private_interfaces_and_no_process_state():
         assert not forbidden.search(text), path
         if path.parent.name != "apps":
             assert not env.search(text), path
+
+
+JAX_MODULES = "{m.split('.')[0] for m in sys.modules} & {'jax', 'jaxlib', 'jax_md'}"
+
+
+def test_import_and_the_public_names_leave_jax_out():
+    """``import jamjax`` and its non-differentiable API load no JAX; ``jamjax.mechanics`` (JAX's
+    autodiff) loads it when first used."""
+    assert _python(
+        "import sys, jamjax\n"
+        "names = [jamjax.Scene, jamjax.observables.coordination, jamjax.io.write_results,\n"
+        "         jamjax.physics.law, jamjax.physics.ColumnTerms, jamjax.jam, jamjax.ensemble]\n"
+        f"before = sorted({JAX_MODULES})\n"
+        "jamjax.mechanics.summary\n"
+        f"print(before, sorted({JAX_MODULES}))") == "[] ['jax', 'jaxlib']"
+
+
+def test_a_numba_jam_from_the_command_line_never_imports_jax(tmp_path):
+    """``jamjax jam`` on the numba engine: the random start, the jam, the analysis and every
+    file (summary.json, contacts.npz, GSD, plots) with no JAX, jaxlib or jax-md in the process."""
+    out = tmp_path / "out"
+    code = (
+        "import os, runpy, sys\n"
+        f"os.environ['JAMJAX_CACHE_DIR'] = {str(tmp_path / 'cache')!r}\n"
+        "sys.argv = ['jamjax', 'jam', 'bidisperse', '--set', 'particles.n=128', '--out',\n"
+        f"            {str(out)!r}, '--quiet']\n"
+        "try:\n"
+        "    runpy.run_module('jamjax', run_name='__main__')\n"
+        "except SystemExit as exit:\n"
+        "    rc = exit.code\n"
+        f"print(rc, os.environ['JAX_COMPILATION_CACHE_DIR'] != '', sorted({JAX_MODULES}))")
+    assert _python(code) == "0 True []"
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["backend"] == "numba" and summary["converged"]
+    assert {"contacts.npz", "packing.gsd", "pf.png", "network.png"} <= {p.name for p in out.iterdir()}

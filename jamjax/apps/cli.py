@@ -23,23 +23,38 @@ __all__ = ["main"]
 def _compilation_cache() -> None:
     """Keep compiled minimisers between runs (JAX's persistent cache): a repeated or similar
     run skips most of its compile time. ``JAMJAX_CACHE_DIR`` overrides the location; set it to
-    an empty string to turn the cache off."""
+    an empty string to turn the cache off. Set through JAX's environment variables, which JAX
+    reads when it is imported, so that a run that never imports JAX (the numba engine) does not
+    import it for this; a JAX already loaded is configured directly."""
     path = os.environ.get("JAMJAX_CACHE_DIR")
     if path is None:
         base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
         path = os.path.join(base, "jamjax", "jax")
     if not path:
         return
-    import jax
-
     try:
         os.makedirs(path, exist_ok=True)
     except OSError:
         return
-    jax.config.update("jax_compilation_cache_dir", path)
     # every compiled function, however quick to compile: a run makes ~50 small ones (eager
     # array ops, list pruning, residuals) that together cost ~2.5 s to recompile
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+    settings = {"jax_compilation_cache_dir": path, "jax_persistent_cache_min_compile_time_secs": 0.0}
+    jax = sys.modules.get("jax")
+    for name, value in settings.items():
+        if jax is not None:
+            jax.config.update(name, value)
+        else:
+            os.environ[name.upper()] = str(value)
+
+
+def _prng_settings() -> None:
+    """A seed draws ``jax.random``'s numbers, in NumPy while JAX is not loaded
+    (``jamjax.protocols.prng``, for JAX's default PRNG settings): JAX's own environment
+    variables that change those draws import JAX, which reads them, so that a seed draws what
+    JAX draws under them."""
+    if any(name in os.environ for name in ("JAX_DEFAULT_PRNG_IMPL", "JAX_THREEFRY_PARTITIONABLE",
+                                           "JAX_RANDOM_SEED_OFFSET")):
+        import jax  # noqa: F401
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -133,6 +148,7 @@ def main(argv: list[str] | None = None) -> int:
     from jamjax import io
 
     _compilation_cache()
+    _prng_settings()
     try:
         overrides = jamjax.parse_overrides(args.overrides)
         scene = jamjax.load_scene(args.scene, overrides)
@@ -284,6 +300,7 @@ def _sweep(args) -> int:
     from jamjax.apps import sweep
 
     _compilation_cache()
+    _prng_settings()
     try:
         spec = sweep.load_sweep(args.sweep)
     except jamjax.SceneError as err:

@@ -5,18 +5,23 @@
 * ``numba`` (``backends.numba``): the fast CPU engine, for the terms it supports: FIRE with
   contacts, the box and a column's walls and body force, in float64.
 * ``auto``: numba where JAX's default device is the CPU and the problem allows it, else jax.
+  Without an accelerator plugin for JAX installed the default device is the CPU, and ``auto``
+  picks numba without importing JAX (``jax_default_is_cpu``).
 
 tests/test_backends.py runs both against the same physics.
 """
 
 from __future__ import annotations
 
+import sys
+
 import numpy as np
 
 from ..minimize.problem import Problem
 from .base import Engine, Report
 
-__all__ = ["BACKENDS", "resolve_backend", "make_engine", "numba_unsupported", "Engine", "Report"]
+__all__ = ["BACKENDS", "resolve_backend", "make_engine", "numba_unsupported",
+           "jax_default_is_cpu", "Engine", "Report"]
 
 BACKENDS = ("auto", "jax", "numba")
 
@@ -36,6 +41,22 @@ def numba_unsupported(problem: Problem, dtype) -> str | None:
     return None
 
 
+def jax_default_is_cpu() -> bool:
+    """Whether JAX's default device is the CPU; without importing JAX where it can be nothing
+    else: JAX not loaded, and no PJRT plugin (the ``jax_plugins`` namespace or entry points:
+    CUDA, ROCm, Metal) nor libtpu installed."""
+    if "jax" not in sys.modules:
+        from importlib.metadata import entry_points
+        from importlib.util import find_spec
+
+        if not (find_spec("jax_plugins") or find_spec("libtpu")
+                or entry_points(group="jax_plugins")):
+            return True
+    import jax
+
+    return jax.default_backend() == "cpu"
+
+
 def resolve_backend(choice: str, problem: Problem, dtype) -> str:
     """``"jax"`` or ``"numba"`` for a requested backend; ValueError (one line) for an unknown
     choice or a numba request the problem does not allow."""
@@ -43,9 +64,7 @@ def resolve_backend(choice: str, problem: Problem, dtype) -> str:
         raise ValueError(f"must be one of {', '.join(map(repr, BACKENDS))}")
     why = numba_unsupported(problem, dtype)
     if choice == "auto":
-        import jax
-
-        return "numba" if why is None and jax.default_backend() == "cpu" else "jax"
+        return "numba" if why is None and jax_default_is_cpu() else "jax"
     if choice == "numba" and why is not None:
         raise ValueError(f"the numba backend cannot run this scene: {why}; use 'jax' or 'auto'")
     return choice

@@ -5,20 +5,21 @@ Replicas share one static problem (and, on the JAX backend, one compiled minimis
 follows its own protocol and stops on its own criteria. Pooled observables combine the contacts
 of all replicas, each normalised by its own mean force, as one would pool the forces of several
 experimental samples.
+
+JAX is imported only where a batch uses it (the JAX engine, JAX keys, devices), and computes in
+``jax.enable_x64(True)`` there (the JAX engine's methods enter it).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import sys
 import time
 from collections.abc import Sequence
 
-import jax
-import jax.numpy as jnp
 import numpy as np
 
 from .. import observables as obs
-from .._x64 import x64
 from ..scene import Scene, SceneError, load_scene
 from ..results import Packing
 from . import schedule as sch
@@ -36,10 +37,12 @@ def replica_keys(scene: Scene, keys) -> list:
         if keys < 1:
             raise SceneError(f"keys = {keys}: the number of replicas must be >= 1")
         return [scene.run.seed + k for k in range(int(keys))]
-    if isinstance(keys, jax.Array) and keys.ndim >= 1 and not jnp.issubdtype(keys.dtype, jnp.integer):
-        return list(keys)  # typed PRNG keys
-    if isinstance(keys, jax.Array) and keys.ndim == 2:
-        return [keys[b] for b in range(keys.shape[0])]  # raw uint32 keys, (B, 2)
+    jax = sys.modules.get("jax")      # a JAX array of keys implies a loaded JAX
+    if jax is not None and isinstance(keys, jax.Array):
+        if keys.ndim >= 1 and not jax.numpy.issubdtype(keys.dtype, jax.numpy.integer):
+            return list(keys)  # typed PRNG keys
+        if keys.ndim == 2:
+            return [keys[b] for b in range(keys.shape[0])]  # raw uint32 keys, (B, 2)
     keys = list(keys)
     if not keys:
         raise SceneError("keys: at least one replica is needed")
@@ -118,6 +121,8 @@ def _shards(devices, engine_name: str, B: int) -> list:
         if k < 1:
             raise SceneError(f"devices = {devices}: at least one is needed")
         return [None] * min(k, B)
+    import jax
+
     if isinstance(devices, (int, np.integer)):
         local = jax.local_devices()
         if not 1 <= devices <= len(local):
@@ -135,7 +140,6 @@ def _concat(parts: list[BatchResult]) -> BatchResult:
     return BatchResult(*arrays, [h for r in parts for h in r.history], parts[0].backend)
 
 
-@x64
 def ensemble(scene: Scene | str | Sequence[Scene], keys, *, backend: str | None = None,
              progress: bool | None = None, devices=None, batching: str = "auto") -> Ensemble:
     """Jam ``len(keys)`` replicas of ``scene`` together, as one batch.
@@ -182,13 +186,14 @@ def ensemble(scene: Scene | str | Sequence[Scene], keys, *, backend: str | None 
         args = (first, problem, sub, [schedules[i] for i in idx], np.stack([s.s0 for s in sub]),
                 np.stack([s.box0 for s in sub]), batch_radii(sub))
         label = f"{first.name} x{len(sub)}" + (f" on {device}" if device is not None else "")
-        with jax.enable_x64(True):   # a worker thread does not inherit the context
-            if device is None:
-                return run_protocol(*args, label=label, progress=show, backend=backend,
-                                    batching=batching)
-            with jax.default_device(device):
-                return run_protocol(*args, label=label, progress=show, backend=backend,
-                                    batching=batching)
+        if device is None:
+            return run_protocol(*args, label=label, progress=show, backend=backend,
+                                batching=batching)
+        import jax
+
+        with jax.default_device(device):
+            return run_protocol(*args, label=label, progress=show, backend=backend,
+                                batching=batching)
 
     if len(shards) == 1:
         result = run(list(range(len(setups))), shards[0], progress)
@@ -205,7 +210,6 @@ def ensemble(scene: Scene | str | Sequence[Scene], keys, *, backend: str | None 
                           for b, (sc, s) in enumerate(zip(scenes, setups))), wall)
 
 
-@x64
 def relax_ensemble(scene: Scene | str, packings: Sequence[Packing], *,
                    backend: str | None = None, progress: bool | None = False) -> Ensemble:
     """Re-minimise packings under ``scene`` (e.g. another α), each from where it is: one FIRE

@@ -1,5 +1,8 @@
 """From a scene to jammed packings: ``jam`` (from the random start), ``relax`` (from a given
-configuration), and the protocols both run (``schedule``)."""
+configuration), and the protocols both run (``schedule``).
+
+Neither imports JAX on the numba engine; what computes with JAX (the JAX engine's methods, the
+draws of ``setup`` that JAX makes) enters ``jax.enable_x64(True)`` itself."""
 
 from __future__ import annotations
 
@@ -10,7 +13,6 @@ import warnings
 
 import numpy as np
 
-from .._x64 import x64
 from ..contacts import packing_from_positions
 from ..scene import Scene, SceneError, load_scene
 from ..minimize.problem import Problem, Status
@@ -83,7 +85,6 @@ def run_protocol(scene: Scene, problem: Problem, setups, schedules, s0, box0, ra
                            history=[legs + list(h) for h in result.history])
 
 
-@x64
 def jam(scene: Scene | str, key=None, *, backend: str | None = None,
         progress: bool | None = None) -> Packing:
     """Minimise one packing of ``scene`` from its random start; ``key`` is a JAX PRNG key or an
@@ -109,7 +110,6 @@ def jam(scene: Scene | str, key=None, *, backend: str | None = None,
     return to_packing(scene, st, result, 0, time.perf_counter() - t0, p_hat)
 
 
-@x64
 def relax(scene: Scene | str, positions_um, box_um, radii_um, *, backend: str | None = None,
           progress: bool | None = None, force_tolerance: float = 0.0,
           pressure_tolerance: float | None = None) -> Packing:

@@ -63,10 +63,9 @@ def sample_radii_um(particles: Particles, key) -> np.ndarray:
         lo = (particles.min_um - particles.mean_um) / particles.sd_um
         hi = (particles.max_um - particles.mean_um) / particles.sd_um
         import jax
-        import jax.numpy as jnp
 
         with jax.enable_x64(True):
-            z = jax.random.truncated_normal(jnp.asarray(key), lo, hi, (n,), dtype=jnp.float64)
+            z = jax.random.truncated_normal(key, lo, hi, (n,), dtype=np.float64)
         return particles.mean_um + particles.sd_um * np.asarray(z, np.float64)
     radii = _read_radii_file(particles.file)
     if radii.size == n:
