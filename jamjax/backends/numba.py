@@ -19,7 +19,7 @@ held, the new list lasts ~``LIST_LIFETIME`` steps, between ``MIN_SKIN`` and the 
 ``ListSpec.skin``; a list that outlives that by far is re-pruned early with a narrower skin.
 A narrow skin leaves fewer non-touching pairs in the force loop (at a jammed N = 2000 packing
 8 990 pairs at skin 0.2, 6 719 at 0.02, for 5 950 contacts; the pass 1.27x faster:
-benchmarks/pair_pass.py), and a re-prune costs about three steps. The trajectory does not depend on it: every list holds every
+benchmarks/studies/pair_pass.py), and a re-prune costs about three steps. The trajectory does not depend on it: every list holds every
 touching pair, in the same order, so the forces are the same to the bit.
 """
 

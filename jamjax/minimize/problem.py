@@ -40,7 +40,7 @@ INTEGRATORS = ("fire", "damped_md")
 class FireConfig(NamedTuple):
     """FIRE 2.0 constants (Guénolé 2020, Table 1, with dt_start = dt_max / 10). Bitzek's
     n_delay = 5, a_start = 0.1 (jax-md's defaults) made no consistent difference here
-    (benchmarks/fire_tuning.py, docs/minimizer.md)."""
+    (benchmarks/studies/fire_tuning.py, docs/minimizer.md)."""
 
     n_delay: int = 20
     f_inc: float = 1.1

@@ -55,7 +55,7 @@ def continuation_start(alpha: float, law_name: str = "princen") -> float:
     droplet with the same α at ``CONTINUATION_START`` — the same compression, not the same
     number (the harmonic soft sphere is 4π softer: 8.0e-4, φ ≈ 0.66; starting it at 1e-2,
     φ = 0.77, left packings 0.008 denser and ~25 % softer in shear at p̂ = 1e-5
-    (benchmarks/soft_start.py),
+    (benchmarks/studies/soft_start.py),
     docs/mechanics.md)."""
     if law_name == "princen":
         return CONTINUATION_START

@@ -51,7 +51,7 @@ _DISTRIBUTION_KEYS = {
 _ALL_DISTRIBUTION_KEYS = ("radii_um", "fractions", "mean_um", "sd_um", "min_um", "max_um", "file")
 PRECISIONS = ("float64", "float32")
 # Smallest relative force residual each precision reaches reliably: float32 stalls at
-# max|F|/<f> ~ 1e-6..1e-5, float64 at ~1e-14 (docs/performance.md §1).
+# max|F|/<f> ~ 1e-6..1e-5, float64 at ~1e-14 (docs/performance.md §2).
 PRECISION_FLOOR = {"float64": 1e-13, "float32": 1e-5}
 BACKENDS = ("auto", "jax", "numba")
 PROTOCOLS = ("fire", "damped_md")
@@ -283,7 +283,7 @@ class Run:
     CPU where the scene allows it, else jax) and FIRE's mixing after a restart
     (``fire_alpha_start``: HOOMD's and jax-md's ``alpha_start``, LAMMPS' ``alpha0``; the
     default 0.25 is FIRE 2.0's; Bitzek's 0.1 takes 0.74-0.91x the steps at N = 8 000-16 000
-    and p̂ = 1e-3, 0.88-1.24x at p̂ = 1e-5: docs/performance.md §13)."""
+    and p̂ = 1e-3, 0.88-1.24x at p̂ = 1e-5: docs/performance.md §7)."""
 
     dimension: int = 3
     precision: str = "float64"
