@@ -8,7 +8,7 @@
 * N = 500, the same scene, seeds 0 1 2 on each backend: φ and Z (no rattlers) per seed and
   their means, and the criteria (every run converged, max residual, |P/Π − 1|).
 
-One core (``--core``); JAX's default device. Writes benchmarks/results/backends.json.
+One core (``--core``); JAX's default device. Writes benchmarks/results/<machine>/backends.json.
 """
 
 from __future__ import annotations

@@ -6,7 +6,7 @@ its solo speed (the OS spreads them over the cores; jamjax pins nothing)?
 Per repeat: seed 1 alone, then seeds 1 and 2 started together; each a whole CLI process
 (``python -m jamjax jam PRESET --set run.seed=S --set output.plots=false``, warm caches: one
 untimed run of each seed first), timed from start to exit. Prints the medians and the ratio
-solo / concurrent for seed 1 (1 = no slow-down), and writes benchmarks/results/concurrency.json.
+solo / concurrent for seed 1 (1 = no slow-down), and writes benchmarks/results/<machine>/concurrency.json.
 """
 
 from __future__ import annotations

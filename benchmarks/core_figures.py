@@ -2,7 +2,7 @@
 
 Runs the bidisperse preset (N = 2000, float64, tol 1e-8) at Π = 1 Pa and 1 kPa for 3 seeds,
 and the polydisperse (10 Pa) and experiment (125 Pa) presets for 3 seeds; prints a table,
-writes benchmarks/results/core_figures.json and the P(f)/network plots of seed 0 into
+writes benchmarks/results/<machine>/core_figures.json and the P(f)/network plots of seed 0 into
 docs/figures/. Each run is one process (``jamjax jam``; the numba engine runs on one core),
 so wall times include import and compilation as a user sees them.
 

@@ -7,7 +7,7 @@ same seeds, same random starts and static criteria.
 
 Prints φ, Z (no rattlers), fitted n, steps and run time per protocol and seed (compile
 excluded: each protocol is compiled by a first run on a throw-away seed), and the means; writes
-benchmarks/results/damped_md.json.
+benchmarks/results/<machine>/damped_md.json.
 """
 
 from __future__ import annotations

@@ -5,7 +5,7 @@
 Warm: numba's and JAX's caches as a user has them after a first run (one untimed run first),
 median of ``--repeats``. Cold: a first run on a machine, with empty numba and JAX caches
 (``NUMBA_CACHE_DIR`` and ``JAMJAX_CACHE_DIR`` pointed at fresh folders). Prints both and writes
-benchmarks/results/default_run.json.
+benchmarks/results/<machine>/default_run.json.
 """
 
 from __future__ import annotations

@@ -12,7 +12,7 @@ preceded by an identical untimed one.
     python benchmarks/ensembles.py            # ~20 min on the 2-core CI machine
     python benchmarks/ensembles.py --quick    # N = 256 x 16, N = 2000 x 2
 
-Writes benchmarks/results/ensembles.json.
+Writes benchmarks/results/<machine>/ensembles.json.
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Host round trips of the jax engine: none per FIRE step, one per chunk of steps.
 
-Without a GPU to time (issue 18 item 4), this shows what would make the jax backend slow on one:
+Without a GPU to time, this shows what would make the jax backend slow on one:
 a host round trip per step. The engine steps FIRE inside one compiled ``lax.while_loop`` (list
 checks, rebuilds and the convergence test on the device) and returns to Python only between
 chunks (500 … 50 000 steps, about a second of work each) for the progress bar and the stage
@@ -18,7 +18,7 @@ The counting wraps the engine's methods from outside (this script only).
 
     python benchmarks/host_transfers.py [--n 2000] [--pressure 10]
 
-Writes benchmarks/results/host_transfers.json.
+Writes benchmarks/results/<machine>/host_transfers.json.
 """
 
 from __future__ import annotations

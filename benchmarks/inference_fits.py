@@ -3,7 +3,7 @@
 For α_true ∈ {1.0, 1.25, 1.5}: 4 observed packings (seeds 100–103) of the bidisperse preset at
 Π = 100 Pa; fits with 4 other replicas (seeds 0–3) starting 0.25 away (below for 1.5, above
 otherwise), from areas and from forces. Also the force-balance fit of one observed snapshot,
-clean and with 5 % area noise. Prints a table; writes benchmarks/results/inference_fits.json.
+clean and with 5 % area noise. Prints a table; writes benchmarks/results/<machine>/inference_fits.json.
 
     python benchmarks/inference_fits.py           # N = 128, ~20 min on the 2-core CI machine
     python benchmarks/inference_fits.py --n 256

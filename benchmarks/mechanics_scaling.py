@@ -1,6 +1,6 @@
-"""Moduli and modes of jammed packings against pressure, for each contact law (issue 19, item 3).
+"""Moduli and modes of jammed packings against pressure, for each contact law.
 
-Three parts, each writing its results to benchmarks/results/mechanics.json (merged with what
+Three parts, each writing its results to benchmarks/results/<machine>/mechanics.json (merged with what
 earlier runs wrote) and its figure to docs/figures/:
 
 ``--moduli``: bidisperse packings (radii 1.05/0.95 ⟨R⟩) jammed by the default protocol at
@@ -41,7 +41,6 @@ from machine import describe, results_file, results_option, results_path, save_f
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = results_path("mechanics.json")     # main() sets it from --results
-MODES_FILE = ROOT / "benchmarks" / "results" / "mechanics_modes.npz"   # harmonic spectra
 MODES: dict = {}
 FIGURES = ROOT / "docs" / "figures"
 SIGMA = 9.8e-3                 # N/m; ⟨R⟩ = 1 µm: p̂ = Π / 9800 Pa
@@ -97,6 +96,11 @@ def _measure(over, n, p_hat, seed, dos=False):
     return row
 
 
+def _modes_file():
+    """The harmonic spectra, beside the results JSON (mechanics_modes.npz)."""
+    return RESULTS.with_name("mechanics_modes.npz")
+
+
 def _load():
     return json.loads(RESULTS.read_text()) if RESULTS.exists() else {}
 
@@ -105,8 +109,9 @@ def _save(data):
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
     RESULTS.write_text(json.dumps(data, indent=1) + "\n")
     if MODES:
-        old = dict(np.load(MODES_FILE)) if MODES_FILE.exists() else {}
-        np.savez_compressed(MODES_FILE, **{**old, **MODES})
+        modes = _modes_file()
+        old = dict(np.load(modes)) if modes.exists() else {}
+        np.savez_compressed(modes, **{**old, **MODES})
 
 
 def _fit(x, y):
@@ -165,7 +170,7 @@ def moduli_fits(data):
                       "g_expected": EXPECTED[name][0], "b_expected": EXPECTED[name][1],
                       "n_packings": len(sel), "n_unstable_to_shear": len(near) - len(sel),
                       "p_hat_max": FIT_MAX}
-    spectra = dict(np.load(MODES_FILE)) if MODES_FILE.exists() else {}
+    spectra = dict(np.load(_modes_file())) if _modes_file().exists() else {}
     from jamjax.mechanics import onset_frequency
 
     for r in data.get("moduli", {}).get("harmonic", []):

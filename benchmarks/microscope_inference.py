@@ -13,7 +13,7 @@ Princen forces). Fits (4 other replicas, seeds 0–3, start 1.25):
   experiment's Π is uncertain; the areas fix α mostly through their scale against σ and Π), and
   with Π fitted too (``fit_pressure=True``), started from 2 Π.
 
-Prints a table and writes benchmarks/results/microscope_inference.json.
+Prints a table and writes benchmarks/results/<machine>/microscope_inference.json.
 
     python benchmarks/microscope_inference.py [--n 500]        # ~25 min on 2 cores
     python benchmarks/microscope_inference.py --only joint       # only the joint fits, added

@@ -1,4 +1,4 @@
-"""Only what is called for (issue 6, item 3): a fixed-pressure FIRE scene is not slowed by the
+"""Only what is called for: a fixed-pressure FIRE scene is not slowed by the
 existence of drag, body-force and wall options.
 
     python benchmarks/options_cost.py [--n 1000] [--repeats 4] [--baseline 5408be3]
@@ -14,7 +14,7 @@ each in its own process, interleaved, ``--repeats`` times; each process jams onc
 then times a second jam (compile excluded). For scale, one process each of the scenes that do pay:
 a column (``centrifuge``) and ``damped_md`` (capped at 20 000 steps), time per step only.
 Prints the table (median time per step, the ratio to the same engine without the options, and
-to the baseline), writes benchmarks/results/options_cost.json and docs/figures/options_cost.png.
+to the baseline), writes benchmarks/results/<machine>/options_cost.json and docs/figures/options_cost.png.
 """
 
 from __future__ import annotations

@@ -1,5 +1,5 @@
 """The microscope section of docs/paper.md (called by paper_table.py): the experiment against
-jamjax's packings seen the way it saw them, from benchmarks/results/microscope_comparison.json
+jamjax's packings seen the way it saw them, from benchmarks/results/<machine>/microscope_comparison.json
 and microscope_inference.json."""
 
 from __future__ import annotations

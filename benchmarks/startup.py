@@ -6,7 +6,7 @@ Each row is a fresh ``python`` process (median of ``--rounds``, pinned to one co
 interpreter alone, ``import numpy``, ``import ml_dtypes`` (jax's dtype extension, which every
 ``import jax`` imports), ``import jax``, ``import numba``, ``import jamjax``, and
 ``python -m jamjax jam bidisperse`` (N = 2000, 10 steps, no plots or GSD, the compilation cache
-warm after a first run that is not counted): the start-up that docs/performance.md §2's
+warm after a first run that is not counted): the start-up that docs/performance.md §1's
 whole-process ratio pays on top of the jam. Writes benchmarks/results/<machine>/startup.json (``--results``), one entry
 per ml_dtypes release measured: ``pip install 'ml_dtypes<0.7'``, run it, ``pip install -U
 ml_dtypes``, run it again. jamjax does not bound ml_dtypes itself (SPEC §4: a version bound only

@@ -12,7 +12,7 @@ options (YNNPACK's fusions on: jamjax turns them off for its loop); batches of 4
 replica-step): numba (one after another), jax ``map`` (the CPU default) and ``vmap`` (what an
 accelerator runs). One process, pinned to one core (``--core``; both engines single-threaded
 then); JAX's default device. Prints a table (ms per step, and each over numba α = 1) and
-writes benchmarks/results/step_profile.json and docs/figures/step_profile.png.
+writes benchmarks/results/<machine>/step_profile.json and docs/figures/step_profile.png.
 """
 
 from __future__ import annotations
