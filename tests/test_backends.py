@@ -5,6 +5,7 @@ equal and unequal radii, α = 1 and 1.5, walls) against the JAX reference (``jam
 the NumPy analysis of a Packing; the same inner lists; the same 600-step FIRE trajectory from a
 random start; the same converged statistics over seeds; which backend ``auto`` picks."""
 
+import warnings
 from pathlib import Path
 
 import jax.numpy as jnp
@@ -272,6 +273,64 @@ def test_the_tuned_skin_leaves_the_trajectory_to_the_bit(monkeypatch):
     np.testing.assert_array_equal(s_t, s_f)
     np.testing.assert_array_equal(b_t, b_f)
     assert skin_f == problem.pairs.skin and skin_t <= 0.5 * skin_f and pairs_t < pairs_f
+
+
+THREADED = {   # overrides: the shapes the threaded passes compile for (and a column's walls)
+    "bidisperse": {"particles.n": 300, "state.pressure_Pa": 10.0},
+    "column": {"particles.n": 200, "run.max_steps": 3000},
+}
+
+
+@pytest.fixture(scope="module")
+def threaded_jams():
+    """Each THREADED scene jammed on one thread (the serial kernels), by jamjax.jam."""
+    out = {}
+    for name, over in THREADED.items():
+        preset = "centrifuge" if name == "column" else "bidisperse"
+        scene = jamjax.Scene.preset(preset).updated({**over, "run.backend": "numba"})
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", jamjax.JamWarning)     # the column's step cap
+            out[name] = (scene, jamjax.jam(scene, progress=False))
+    return out
+
+
+@pytest.mark.filterwarnings("ignore::jamjax.JamWarning")     # the column's step cap
+@pytest.mark.parametrize("case", list(THREADED))
+def test_threads_give_the_same_packing_to_the_bit(case, threaded_jams, monkeypatch):
+    """run.threads = 2 steps the packing with the numba kernels' threaded passes: the whole
+    jam (N = 300 at 10 Pa, a continuation of two stages; a column of 200 for 3 000 steps)
+    takes the same steps to the same positions and box, to the bit, as one thread — and so
+    do the decompositions of other thread counts (1, 3 and 13 chunks of droplets). Bitwise,
+    not 1e-12: a jam of 10⁴ FIRE steps is chaotic, so a last-bit difference in any sum would
+    grow into another packing. numba's thread count is the caller's again afterwards."""
+    import numba
+
+    monkeypatch.setattr(numba_backend, "THREADS_MIN_N", 0)    # the threaded passes at N = 300
+    scene, ref = threaded_jams[case]
+    before = numba.get_num_threads()
+    for chunks in (4, 0.5, 1.5, 6.5):                         # x 2 threads: 8, 1, 3, 13 chunks
+        monkeypatch.setattr(numba_backend, "CHUNKS_PER_THREAD", chunks)
+        got = jamjax.jam(scene.updated({"run.threads": 2}), progress=False)
+        assert got.steps == ref.steps and got.converged == ref.converged, chunks
+        np.testing.assert_array_equal(got.positions, ref.positions)
+        np.testing.assert_array_equal(got.box, ref.box)
+        assert got.energy == ref.energy
+    assert numba.get_num_threads() == before
+    assert ref.steps > 2000
+
+
+def test_bad_thread_counts_are_one_line_naming_the_field(tmp_path, capsys):
+    """run.threads must be a whole number >= 1: the scene says so in one line, and the CLI's
+    --threads exits 2 with that line."""
+    from jamjax.apps import cli
+
+    for bad in (0, -2, 1.5, "two"):
+        with pytest.raises(jamjax.SceneError, match=r"^run\.threads = .*: ") as err:
+            jamjax.Scene.preset("bidisperse").updated({"run.threads": bad})
+        assert "\n" not in str(err.value)
+    assert cli.main(["jam", "bidisperse", "--threads", "0", "--out", str(tmp_path / "o")]) == 2
+    line = capsys.readouterr().err.strip()
+    assert line.startswith("jamjax: error: run.threads = 0") and "\n" not in line
 
 
 def test_the_same_column_trajectory():

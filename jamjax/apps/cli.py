@@ -73,6 +73,10 @@ def _parser() -> argparse.ArgumentParser:
     jam.add_argument("--force", action="store_true",
                      help="replace an output directory that holds a different run")
     jam.add_argument("--quiet", action="store_true", help="no progress line")
+    jam.add_argument("--threads", type=int, default=None, metavar="K",
+                     help="threads stepping this one packing (numba engine; run.threads, "
+                          "default 1): the same packing on any number; for many packings use "
+                          "'jamjax sweep --workers' instead")
     fa = sub.add_parser("fit-alpha", help="infer the force-law exponent from observed contacts")
     fa.add_argument("observed", nargs="+", type=Path,
                     help="contacts.npz file(s) (pooled): force [N], area [um^2], reduced_radius")
@@ -108,7 +112,8 @@ def _parser() -> argparse.ArgumentParser:
     sw.add_argument("sweep", type=Path, help="sweep TOML file")
     sw.add_argument("--out", type=Path, required=True, help="results directory")
     sw.add_argument("--workers", type=int, default=1,
-                    help="local worker processes, one core each (default 1)")
+                    help="local worker processes, one core each (default 1); for one large "
+                         "packing on several cores: 'jamjax jam --threads'")
     where = sw.add_mutually_exclusive_group()
     where.add_argument("--scheduler", metavar="ADDRESS",
                        help="submit batches to this Dask scheduler (workers must see --out)")
@@ -151,6 +156,8 @@ def main(argv: list[str] | None = None) -> int:
     _prng_settings()
     try:
         overrides = jamjax.parse_overrides(args.overrides)
+        if args.threads is not None:
+            overrides["run.threads"] = args.threads
         scene = jamjax.load_scene(args.scene, overrides)
     except jamjax.SceneError as err:
         return _error(str(err))

@@ -70,13 +70,14 @@ def resolve_backend(choice: str, problem: Problem, dtype) -> str:
     return choice
 
 
-def make_engine(name: str, problem: Problem, dtype, **options) -> Engine:
-    """The engine ``name`` ("jax" or "numba") for ``problem``; ``options`` go to the JAX
+def make_engine(name: str, problem: Problem, dtype, *, threads: int = 1, **options) -> Engine:
+    """The engine ``name`` ("jax" or "numba") for ``problem``; ``threads`` go to the numba
+    engine (``run.threads``: the JAX engine's threads are XLA's), ``options`` to the JAX
     engine (``batching``)."""
     if name == "numba":
         from .numba import NumbaEngine
 
-        return NumbaEngine(problem)
+        return NumbaEngine(problem, threads=threads)
     from .jax import JaxEngine
 
     return JaxEngine(problem, dtype, **options)

@@ -60,6 +60,45 @@ def _empty_slot(i, j, n):
     return i >= n or j >= n or i == j or i < 0 or j < 0
 
 
+@numba.njit(inline="always", cache=True, error_model="numpy")
+def _separation(s, i, j, k, shift, listed, dim, l0, l1, l2, radii, equal, r_eq):
+    """Listed pair ``k`` = (i, j) of ``pair_forces``: x_ij, |x_ij|², R_i + R_j and R̃."""
+    x0 = s[i, 0] - s[j, 0]
+    x1 = s[i, 1] - s[j, 1]
+    x2 = 0.0
+    if dim == 3:
+        x2 = s[i, 2] - s[j, 2]
+    if listed:
+        x0 = (x0 + shift[0, k]) * l0
+        x1 = (x1 + shift[1, k]) * l1
+        if dim == 3:
+            x2 = (x2 + shift[2, k]) * l2
+    else:
+        x0 = (x0 - np.rint(x0)) * l0
+        x1 = (x1 - np.rint(x1)) * l1
+        if dim == 3:
+            x2 = (x2 - np.rint(x2)) * l2
+    r2 = x0 * x0 + x1 * x1
+    if dim == 3:
+        r2 += x2 * x2
+    if equal:
+        rt = r_eq
+        contact = 2.0 * rt
+    else:
+        contact = radii[i] + radii[j]
+        rt = 2.0 * radii[i] * radii[j] / contact
+    return x0, x1, x2, r2, contact, rt
+
+
+@numba.njit(inline="always", cache=True, error_model="numpy")
+def _contact_force(delta, contact, rt, alpha, unit, soft):
+    """The pair's force at overlap δ (Princen's law of R̃, or the soft sphere's of σ_ij)."""
+    if soft:
+        return _harmonic_force(delta, contact) if unit else _soft_sphere_force(delta, contact,
+                                                                               alpha)
+    return _princen_force(delta) if unit else _overlap_force(delta, rt, alpha)
+
+
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def pair_forces(s, box, radii, alpha, unit, soft, pairs, shift, force, stats, dims):
     """Contact forces of the listed pairs (``physics.pairs.forces_and_virial``): ``force``
@@ -99,38 +138,13 @@ def pair_forces(s, box, radii, alpha, unit, soft, pairs, shift, force, stats, di
         # (a signed index from memory gets two extra selects per access; 0.87x a pass)
         i = np.uint64(i)
         j = np.uint64(j)
-        x0 = s[i, 0] - s[j, 0]
-        x1 = s[i, 1] - s[j, 1]
-        x2 = 0.0
-        if dim == 3:
-            x2 = s[i, 2] - s[j, 2]
-        if listed:
-            x0 = (x0 + shift[0, k]) * l0
-            x1 = (x1 + shift[1, k]) * l1
-            if dim == 3:
-                x2 = (x2 + shift[2, k]) * l2
-        else:
-            x0 = (x0 - np.rint(x0)) * l0
-            x1 = (x1 - np.rint(x1)) * l1
-            if dim == 3:
-                x2 = (x2 - np.rint(x2)) * l2
-        r2 = x0 * x0 + x1 * x1
-        if dim == 3:
-            r2 += x2 * x2
-        if equal:
-            rt = r_eq
-            contact = 2.0 * rt
-        else:
-            contact = radii[i] + radii[j]
-            rt = 2.0 * radii[i] * radii[j] / contact
+        x0, x1, x2, r2, contact, rt = _separation(s, i, j, k, shift, listed, dim, l0, l1, l2,
+                                                  radii, equal, r_eq)
         if not r2 < contact * contact:
             continue
         r = math.sqrt(r2)
         delta = contact - r
-        if soft:
-            f = _harmonic_force(delta, contact) if unit else _soft_sphere_force(delta, contact, alpha)
-        else:
-            f = _princen_force(delta) if unit else _overlap_force(delta, rt, alpha)
+        f = _contact_force(delta, contact, rt, alpha, unit, soft)
         if not f > 0.0:
             continue
         nc += 1
@@ -211,19 +225,10 @@ def _box_of(bdof, box_ref, mass, n_box, box, dims):
 
 
 @numba.njit(inline="always", cache=True, error_model="numpy")
-def _force_pass(v, fpos, bdof, fs, s, raw, stats, box, box_ref, radii, prm, iprm, pairs, shift,
-                mass, dims):
-    """Forces at (s, box): the generalised forces (droplets: F L/L_ref; box: −∂H/∂ coordinate),
-    the Aux (P, ⟨f⟩, max |F|, U, contacts) and FIRE's F·v, v·v, F·F (the box's first, as in
-    jax's tree order) into ``fs``; returns the three products."""
-    n = s.shape[0]
-    dim = len(dims)
+def _box_terms(bdof, stats, box, prm, iprm, mass, dim):
+    """The box's generalised force from the virial (into ``bdof``), and its leaf of FIRE's
+    F·v, v·v, F·F (the box leaf first, as in jax's tree order). Returns (W, V, F·v, v·v, F·F)."""
     n_box = iprm[I_N_BOX]
-    pair_forces(s, box, radii, prm[P_ALPHA], iprm[I_UNIT] != 0, iprm[I_LAW] != 0, pairs, shift,
-                raw, stats, dims)
-    if iprm[I_COLUMN] != 0:
-        column_terms(s, box, radii, prm[P_ALPHA], iprm[I_UNIT] != 0, prm[P_HEIGHT], prm[P_BOND],
-                     raw, stats, dims)
     volume = 1.0
     wsum = 0.0
     for a in range(dim):
@@ -237,10 +242,51 @@ def _force_pass(v, fpos, bdof, fs, s, raw, stats, box, box_ref, radii, prm, iprm
     fv = 0.0
     vv = 0.0
     ff = 0.0
-    for c in range(n_box):      # the box leaf first, as in jax's tree order
+    for c in range(n_box):
         fv += bdof[2, c] * bdof[1, c]
         vv += bdof[1, c] * bdof[1, c]
         ff += bdof[2, c] * bdof[2, c]
+    return wsum, volume, fv, vv, ff
+
+
+@numba.njit(inline="always", cache=True, error_model="numpy")
+def _aux(fs, stats, wsum, volume, max2, fv, vv, ff, dim):
+    """The Aux of a force pass (P, ⟨f⟩, max |F|, U, contacts) and FIRE's products into ``fs``."""
+    nc = stats[dim + 2]
+    fs[F_PRESSURE] = _virial_pressure(wsum, dim, volume)
+    fs[F_MEAN] = stats[dim + 1] / max(nc, 1.0)
+    fs[F_MAX] = math.sqrt(max2)
+    fs[F_ENERGY] = stats[dim]
+    fs[F_NC] = nc
+    fs[F_FV] = fv
+    fs[F_VV] = vv
+    fs[F_FF] = ff
+
+
+@numba.njit(inline="always", cache=True, error_model="numpy")
+def _worse(m, f2):
+    """The running maximum of |F|² over droplets, NaN once any is NaN (the divergence test)."""
+    return f2 if (f2 > m or f2 != f2) else m
+
+
+@numba.njit(inline="always", cache=True, error_model="numpy")
+def _force_pass(v, fpos, bdof, fs, s, raw, stats, box, box_ref, radii, prm, iprm, pairs, shift,
+                mass, dims, work):
+    """Forces at (s, box): the generalised forces (droplets: F L/L_ref; box: −∂H/∂ coordinate),
+    the Aux (P, ⟨f⟩, max |F|, U, contacts) and FIRE's F·v, v·v, F·F (the box's first, as in
+    jax's tree order) into ``fs``; returns the three products. With ``work`` (``threaded``)
+    the same numbers by the threaded passes."""
+    if work[10].shape[0] > 0:
+        return _force_pass_threaded(v, fpos, bdof, fs, s, raw, stats, box, box_ref, radii,
+                                    prm, iprm, pairs, shift, mass, dims, work)
+    n = s.shape[0]
+    dim = len(dims)
+    pair_forces(s, box, radii, prm[P_ALPHA], iprm[I_UNIT] != 0, iprm[I_LAW] != 0, pairs, shift,
+                raw, stats, dims)
+    if iprm[I_COLUMN] != 0:
+        column_terms(s, box, radii, prm[P_ALPHA], iprm[I_UNIT] != 0, prm[P_HEIGHT], prm[P_BOND],
+                     raw, stats, dims)
+    wsum, volume, fv, vv, ff = _box_terms(bdof, stats, box, prm, iprm, mass, dim)
     # L/L_ref per axis, once: the loop's stores could alias ``box`` for all the compiler knows
     q0 = box[0] / box_ref[0]
     q1 = box[1] / box_ref[1]
@@ -257,17 +303,8 @@ def _force_pass(v, fpos, bdof, fs, s, raw, stats, box, box_ref, radii, prm, iprm
             fv += g * u
             vv += u * u
             ff += g * g
-        if f2 > max2 or f2 != f2:
-            max2 = f2
-    nc = stats[dim + 2]
-    fs[F_PRESSURE] = _virial_pressure(wsum, dim, volume)
-    fs[F_MEAN] = stats[dim + 1] / max(nc, 1.0)
-    fs[F_MAX] = math.sqrt(max2)
-    fs[F_ENERGY] = stats[dim]
-    fs[F_NC] = nc
-    fs[F_FV] = fv
-    fs[F_VV] = vv
-    fs[F_FF] = ff
+        max2 = _worse(max2, f2)
+    _aux(fs, stats, wsum, volume, max2, fv, vv, ff, dim)
     return fv, vv, ff
 
 
@@ -302,8 +339,9 @@ def _status(fs, step, status, prm, iprm):
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def refresh(x, v, fpos, bdof, fs, st, s, raw, stats, box, box_ref, radii, prm, iprm, pairs,
-            shift, dims):
-    """Forces, Aux and status at the current coordinates (a fresh replica, a new list)."""
+            shift, dims, work):
+    """Forces, Aux and status at the current coordinates (a fresh replica, a new list);
+    ``work`` as in ``fire_run``."""
     n = x.shape[0]
     dim = len(dims)
     vref = 1.0
@@ -315,7 +353,7 @@ def refresh(x, v, fpos, bdof, fs, st, s, raw, stats, box, box_ref, radii, prm, i
         for a in range(dim):
             s[i, a] = x[i, a] / box_ref[a]
     _force_pass(v, fpos, bdof, fs, s, raw, stats, box, box_ref, radii, prm, iprm, pairs, shift,
-                mass, dims)
+                mass, dims, work)
     st[S_STATUS] = _status(fs, st[S_STEP], st[S_STATUS], prm, iprm)
 
 
@@ -345,45 +383,57 @@ def _power(fv, vv, ff, dt, a_mix, n_pos, step, prm, iprm):
 
 
 @numba.njit(inline="always", cache=True, error_model="numpy")
-def _move(x, v, fpos, s, ref_s, box, box_ref, c_v, c_f, dt, back, max_step, dims):
+def _move_droplet(i, x, v, fpos, s, ref_s, r0, r1, r2, l0, l1, l2, c_v, c_f, dt, back, max_step,
+                  free2, dim):
+    """``_move`` for droplet ``i``: returns its displacement² since the list was built."""
+    d2 = 0.0
+    for a in range(dim):
+        vn = c_v * v[i, a] + c_f * fpos[i, a]
+        d2 += (dt * vn) * (dt * vn)
+    if d2 < free2:
+        scale = 1.0
+    else:
+        scale = min(1.0, max_step / max(math.sqrt(d2), 1e-300))
+    dm2 = 0.0
+    for a in range(dim):
+        vo = v[i, a]
+        vn = c_v * vo + c_f * fpos[i, a]
+        xi = x[i, a] + back * vo + scale * dt * vn
+        x[i, a] = xi
+        v[i, a] = scale * vn
+        si = xi / (r0 if a == 0 else (r1 if a == 1 else r2))
+        s[i, a] = si
+        ds = si - ref_s[i, a]
+        ds = (ds - np.rint(ds)) * (l0 if a == 0 else (l1 if a == 1 else l2))
+        dm2 += ds * ds
+    return dm2
+
+
+@numba.njit(inline="always", cache=True, error_model="numpy")
+def _move(x, v, fpos, s, ref_s, box, box_ref, c_v, c_f, dt, back, max_step, dims, work):
     """FIRE's update of the droplets: the mixed Euler step, each droplet's displacement clipped
     to ``max_step``; their fractional positions; returns the largest displacement² since the
-    list was built (``ref_s``)."""
+    list was built (``ref_s``). With ``work``, in chunks of droplets on numba's threads."""
     free2 = (0.99 * max_step) ** 2      # a droplet moving less is not clipped (scale exactly 1)
     dim = len(dims)
     # the boxes' entries in locals: the loop's stores could alias them for all the compiler knows
     r0, r1, r2 = box_ref[0], box_ref[1], box_ref[dim - 1]
     l0, l1, l2 = box[0], box[1], box[dim - 1]
+    cmax = work[10]
+    if cmax.shape[0] > 0:
+        _move_threaded(x, v, fpos, s, ref_s, r0, r1, r2, l0, l1, l2, c_v, c_f, dt, back,
+                       max_step, free2, work[0], cmax, dims)
+        return _chunk_max(cmax)
     m2 = 0.0
     for i in range(x.shape[0]):
-        d2 = 0.0
-        for a in range(dim):
-            vn = c_v * v[i, a] + c_f * fpos[i, a]
-            d2 += (dt * vn) * (dt * vn)
-        if d2 < free2:
-            scale = 1.0
-        else:
-            scale = min(1.0, max_step / max(math.sqrt(d2), 1e-300))
-        dm2 = 0.0
-        for a in range(dim):
-            vo = v[i, a]
-            vn = c_v * vo + c_f * fpos[i, a]
-            xi = x[i, a] + back * vo + scale * dt * vn
-            x[i, a] = xi
-            v[i, a] = scale * vn
-            si = xi / (r0 if a == 0 else (r1 if a == 1 else r2))
-            s[i, a] = si
-            ds = si - ref_s[i, a]
-            ds = (ds - np.rint(ds)) * (l0 if a == 0 else (l1 if a == 1 else l2))
-            dm2 += ds * ds
-        if dm2 > m2 or dm2 != dm2:
-            m2 = dm2
+        m2 = _worse(m2, _move_droplet(i, x, v, fpos, s, ref_s, r0, r1, r2, l0, l1, l2, c_v, c_f,
+                                      dt, back, max_step, free2, dim))
     return m2
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def fire_run(x, v, fpos, bdof, fs, st, s, raw, stats, box, box_ref, ref_s, ref_box, radii, prm,
-             iprm, pairs, shift, dims):
+             iprm, pairs, shift, dims, work):
     """Up to ``iprm[I_BUDGET]`` FIRE 2.0 steps of one replica in place (``minimize.fire``'s
     ``fire_step`` with ``Problem``'s generalised forces, step limits and status), stopping when
     the replica stops or its inner list may no longer hold every touching pair
@@ -392,7 +442,8 @@ def fire_run(x, v, fpos, bdof, fs, st, s, raw, stats, box, box_ref, ref_s, ref_b
     Degrees of freedom: x = s·L_ref (N, d), and the box coordinates M ln(L/L_ref) in
     ``bdof`` = (x, v, F) × max(n_box, 1). Two passes over the droplets per step besides the
     pair kernel: the update (``_move``) and the force pass (``_force_pass``). ``radii``,
-    ``shift`` and ``dims`` as in ``pair_forces``."""
+    ``shift`` and ``dims`` as in ``pair_forces``; ``work``: ``threaded``'s buffers for the
+    threaded passes (the same numbers, to the bit), or ``serial_work``'s empty ones."""
     dt = fs[F_DT]
     a_mix = fs[F_A]
     n_pos = st[S_NPOS]
@@ -415,9 +466,10 @@ def fire_run(x, v, fpos, bdof, fs, st, s, raw, stats, box, box_ref, ref_s, ref_b
             bdof[0, c] = bdof[0, c] + back * vo + scale * dt * vn
             bdof[1, c] = scale * vn
         _box_of(bdof, box_ref, mass, n_box, box, dims)
-        m2 = _move(x, v, fpos, s, ref_s, box, box_ref, c_v, c_f, dt, back, prm[P_MAX_STEP], dims)
+        m2 = _move(x, v, fpos, s, ref_s, box, box_ref, c_v, c_f, dt, back, prm[P_MAX_STEP], dims,
+                   work)
         fv, vv, ff = _force_pass(v, fpos, bdof, fs, s, raw, stats, box, box_ref, radii, prm,
-                                 iprm, pairs, shift, mass, dims)
+                                 iprm, pairs, shift, mass, dims, work)
         step += 1
         taken += 1
         if iprm[I_DENSE] == 0:       # the list must still hold every pair that can touch
@@ -488,3 +540,263 @@ def max_displacement(s, box, ref_s):
         if d2 > m2 or d2 != d2:
             m2 = d2
     return math.sqrt(m2)
+
+
+# ---------------------------------------------------------------------------------------------
+# Threaded passes (``run.threads`` > 1): the same numbers as the serial ones, to the bit, on any
+# number of threads. The droplets are cut into chunks of consecutive labels and the pair list,
+# sorted by its first index with i < j (``prune``'s order), into the pairs of each chunk's
+# droplets; a chunk's pairs are handled by one of numba's threads (``numba.prange`` over
+# chunks: each chunk writes only its own rows and its own entry of the per-chunk arrays).
+#   * Each droplet's force is summed in list order, as ``pair_forces`` sums it: a pair whose j
+#     lies in a later chunk ("crossing") is computed first, by its own pass; then each chunk
+#     starts each of its droplets' force from its crossing pairs from earlier chunks (in list
+#     order: they all precede its own pairs), and goes through its own pairs in order.
+#   * The virial, Σ f and Σ f δ over pairs, and FIRE's F·v, v·v, F·F over droplets, are summed
+#     in one serial loop each, in the serial kernels' order, from per-pair records (adding a
+#     non-touching pair's 0.0 changes no bit: every term is ≥ +0).
+#   * max |F|² and the largest displacement: per chunk, then over chunks (a maximum).
+# The serial loops bound the speed-up (Amdahl: ~4 ns per droplet-step at N = 8 000).
+
+_pjit = numba.njit(parallel=True, cache=True, nogil=True, error_model="numpy")
+
+
+def serial_work(dim: int) -> tuple:
+    """``fire_run``'s ``work`` for the serial passes: empty arrays of the threaded ones' types."""
+    ints = np.zeros(0, np.int64)
+    return (ints, ints, np.zeros(0, np.uint8), ints, ints, ints, ints, np.zeros((0, dim)),
+            np.zeros((0, dim + 2)), ints, np.zeros(0))
+
+
+def threaded_work(pairs: np.ndarray, n: int, dim: int, chunks: int) -> tuple | None:
+    """``fire_run``'s ``work`` for the threaded passes over the listed ``pairs`` (2, P), or
+    None where the list is not in ``prune``'s order (every slot a pair i < j, sorted by i):
+    chunk bounds in droplets and in pairs, which pairs cross chunks, the crossing pairs per
+    chunk and per droplet j, and the per-pair records (crossing force; virial terms, f, f δ),
+    per-chunk contact counts and maxima."""
+    i, j = pairs[0].astype(np.int64), pairs[1].astype(np.int64)
+    p = i.size
+    if p and not (np.all(i < j) and np.all(i >= 0) and np.all(j < n)
+                  and np.all(np.diff(i) >= 0)):
+        return None
+    chunks = max(1, min(chunks, n))
+    # droplet bounds that split the pairs evenly (a chunk's pairs are those of its droplets)
+    lo = np.empty(chunks + 1, np.int64)
+    lo[0], lo[-1] = 0, n
+    for c in range(1, chunks):
+        lo[c] = max(lo[c - 1], i[c * p // chunks] if p else c * n // chunks)
+    klo = np.searchsorted(i, lo).astype(np.int64)
+    owner = np.repeat(np.arange(chunks), np.diff(lo))
+    cross = owner[i] != owner[j] if p else np.zeros(0, bool)
+    ks = np.flatnonzero(cross).astype(np.int64)                   # by chunk of i, in order
+    xlo = np.searchsorted(ks, klo).astype(np.int64)
+    by_j = ks[np.argsort(j[ks], kind="stable")]                   # per droplet j, in order
+    jlo = np.searchsorted(j[by_j], np.arange(n + 1)).astype(np.int64)
+    return (lo, klo, cross.astype(np.uint8), ks, xlo, by_j, jlo, np.zeros((p, dim)),
+            np.zeros((p, dim + 2)), np.zeros(chunks, np.int64), np.zeros(chunks))
+
+
+@numba.njit(inline="always", cache=True, error_model="numpy")
+def _chunk_max(cmax):
+    m = 0.0
+    for c in range(cmax.shape[0]):
+        m = _worse(m, cmax[c])
+    return m
+
+
+@_pjit
+def _move_threaded(x, v, fpos, s, ref_s, r0, r1, r2, l0, l1, l2, c_v, c_f, dt, back, max_step,
+                   free2, lo, cmax, dims):
+    """``_move`` by chunks of droplets; each chunk's largest displacement² into ``cmax``."""
+    for c in numba.prange(cmax.shape[0]):
+        m2 = 0.0
+        for i in range(lo[c], lo[c + 1]):
+            m2 = _worse(m2, _move_droplet(i, x, v, fpos, s, ref_s, r0, r1, r2, l0, l1, l2, c_v,
+                                          c_f, dt, back, max_step, free2, len(dims)))
+        cmax[c] = m2
+
+
+@numba.njit(inline="always", cache=True, error_model="numpy")
+def _pair_record(k, s, pairs, shift, listed, dim, l0, l1, l2, radii, equal, r_eq, alpha, unit,
+                 soft, vrec):
+    """Pair ``k``'s force f_ij (f_ij = 0: not in contact) and its record in ``vrec``
+    (f_ij,a x_ij,a, f, f δ; zeros when not in contact)."""
+    i = np.uint64(pairs[0, k])
+    j = np.uint64(pairs[1, k])
+    for a in range(dim + 2):
+        vrec[k, a] = 0.0
+    x0, x1, x2, r2, contact, rt = _separation(s, i, j, k, shift, listed, dim, l0, l1, l2,
+                                              radii, equal, r_eq)
+    if not r2 < contact * contact:
+        return 0.0, 0.0, 0.0
+    r = math.sqrt(r2)
+    delta = contact - r
+    f = _contact_force(delta, contact, rt, alpha, unit, soft)
+    if not f > 0.0:
+        return 0.0, 0.0, 0.0
+    vrec[k, dim] = f
+    vrec[k, dim + 1] = f * delta
+    if not r > 0.0:      # coincident centres: pushed apart along +x
+        return f, 0.0, 0.0
+    g = f / r
+    f0 = g * x0
+    f1 = g * x1
+    f2 = g * x2
+    vrec[k, 0] = f0 * x0
+    vrec[k, 1] = f1 * x1
+    if dim == 3:
+        vrec[k, 2] = f2 * x2
+    return f0, f1, f2
+
+
+@_pjit
+def _crossing_pairs(s, box, radii, alpha, unit, soft, pairs, shift, ks, xlo, xrec, vrec, dims):
+    """The crossing pairs' forces into ``xrec`` and their records into ``vrec``, by chunk."""
+    dim = len(dims)
+    equal = radii.ndim == 0
+    listed = shift.ndim == 2
+    l0, l1, l2 = box[0], box[1], box[dim - 1]
+    r_eq = radii[()] if equal else 0.0
+    for c in numba.prange(xlo.shape[0] - 1):
+        for e in range(xlo[c], xlo[c + 1]):
+            k = ks[e]
+            f0, f1, f2 = _pair_record(k, s, pairs, shift, listed, dim, l0, l1, l2, radii, equal,
+                                      r_eq, alpha, unit, soft, vrec)
+            xrec[k, 0] = f0
+            xrec[k, 1] = f1
+            if dim == 3:
+                xrec[k, 2] = f2
+
+
+@_pjit
+def _chunk_pairs(s, box, radii, alpha, unit, soft, pairs, shift, lo, klo, cross, by_j, jlo, xrec,
+                 vrec, raw, fpos, q0, q1, q2, counts, cmax, scale, dims):
+    """Each chunk's droplet forces into ``raw``: from its crossing pairs from earlier chunks,
+    then its own pairs in list order (section comment); the internal pairs' records into
+    ``vrec``; with ``scale``, also the generalised forces F L/L_ref into ``fpos`` and each
+    chunk's largest |F|² into ``cmax``."""
+    dim = len(dims)
+    equal = radii.ndim == 0
+    listed = shift.ndim == 2
+    l0, l1, l2 = box[0], box[1], box[dim - 1]
+    r_eq = radii[()] if equal else 0.0
+    for c in numba.prange(counts.shape[0]):
+        for m in range(lo[c], lo[c + 1]):
+            f0 = 0.0
+            f1 = 0.0
+            f2 = 0.0
+            for e in range(jlo[m], jlo[m + 1]):
+                k = by_j[e]
+                f0 -= xrec[k, 0]
+                f1 -= xrec[k, 1]
+                if dim == 3:
+                    f2 -= xrec[k, 2]
+            raw[m, 0] = f0
+            raw[m, 1] = f1
+            if dim == 3:
+                raw[m, 2] = f2
+        nc = 0
+        for k in range(klo[c], klo[c + 1]):
+            i = np.uint64(pairs[0, k])
+            if cross[k]:
+                f0 = xrec[k, 0]
+                f1 = xrec[k, 1]
+                f2 = xrec[k, 2] if dim == 3 else 0.0
+            else:
+                f0, f1, f2 = _pair_record(k, s, pairs, shift, listed, dim, l0, l1, l2, radii,
+                                          equal, r_eq, alpha, unit, soft, vrec)
+                j = np.uint64(pairs[1, k])
+                raw[j, 0] -= f0
+                raw[j, 1] -= f1
+                if dim == 3:
+                    raw[j, 2] -= f2
+            raw[i, 0] += f0
+            raw[i, 1] += f1
+            if dim == 3:
+                raw[i, 2] += f2
+            if vrec[k, dim] > 0.0:
+                nc += 1
+        counts[c] = nc
+        if scale:
+            cmax[c] = _scale_rows(raw, fpos, q0, q1, q2, lo[c], lo[c + 1], dim)
+
+
+@numba.njit(inline="always", cache=True, error_model="numpy")
+def _pair_sums(vrec, counts, stats, alpha, dim):
+    """The virial, U and Σ f of ``pair_forces`` from the pair records, summed in list order."""
+    v0 = 0.0
+    v1 = 0.0
+    v2 = 0.0
+    fsum = 0.0
+    fdsum = 0.0
+    for k in range(vrec.shape[0]):
+        v0 += vrec[k, 0]
+        v1 += vrec[k, 1]
+        if dim == 3:
+            v2 += vrec[k, 2]
+        fsum += vrec[k, dim]
+        fdsum += vrec[k, dim + 1]
+    nc = 0
+    for c in range(counts.shape[0]):
+        nc += counts[c]
+    stats[0] = v0
+    stats[1] = v1
+    if dim == 3:
+        stats[2] = v2
+    stats[dim] = _overlap_energy(fdsum, 1.0, alpha)
+    stats[dim + 1] = fsum
+    stats[dim + 2] = nc
+
+
+@numba.njit(inline="always", cache=True, error_model="numpy")
+def _scale_rows(raw, fpos, q0, q1, q2, lo, hi, dim):
+    """Rows [lo, hi) of the generalised forces F L/L_ref; returns their largest |F|²."""
+    m = 0.0
+    for i in range(lo, hi):
+        f2 = 0.0
+        for a in range(dim):
+            f = raw[i, a]
+            f2 += f * f
+            fpos[i, a] = f * (q0 if a == 0 else (q1 if a == 1 else q2))
+        m = _worse(m, f2)
+    return m
+
+
+@_pjit
+def _scale_threaded(raw, fpos, q0, q1, q2, lo, cmax, dims):
+    """``_scale_rows`` by chunks of droplets (after a column's wall and body forces)."""
+    for c in numba.prange(cmax.shape[0]):
+        cmax[c] = _scale_rows(raw, fpos, q0, q1, q2, lo[c], lo[c + 1], len(dims))
+
+
+@numba.njit(inline="always", cache=True, error_model="numpy")
+def _force_pass_threaded(v, fpos, bdof, fs, s, raw, stats, box, box_ref, radii, prm, iprm, pairs,
+                         shift, mass, dims, work):
+    """``_force_pass`` by the threaded passes (section comment)."""
+    lo, klo, cross, ks, xlo, by_j, jlo, xrec, vrec, counts, cmax = work
+    n = s.shape[0]
+    dim = len(dims)
+    alpha = prm[P_ALPHA]
+    unit = iprm[I_UNIT] != 0
+    soft = iprm[I_LAW] != 0
+    q0 = box[0] / box_ref[0]
+    q1 = box[1] / box_ref[1]
+    q2 = box[dim - 1] / box_ref[dim - 1]
+    column = iprm[I_COLUMN] != 0
+    _crossing_pairs(s, box, radii, alpha, unit, soft, pairs, shift, ks, xlo, xrec, vrec, dims)
+    _chunk_pairs(s, box, radii, alpha, unit, soft, pairs, shift, lo, klo, cross, by_j, jlo, xrec,
+                 vrec, raw, fpos, q0, q1, q2, counts, cmax, not column, dims)
+    _pair_sums(vrec, counts, stats, alpha, dim)
+    if column:
+        column_terms(s, box, radii, alpha, unit, prm[P_HEIGHT], prm[P_BOND], raw, stats, dims)
+        _scale_threaded(raw, fpos, q0, q1, q2, lo, cmax, dims)
+    wsum, volume, fv, vv, ff = _box_terms(bdof, stats, box, prm, iprm, mass, dim)
+    for i in range(n):
+        for a in range(dim):
+            g = fpos[i, a]
+            u = v[i, a]
+            fv += g * u
+            vv += u * u
+            ff += g * g
+    _aux(fs, stats, wsum, volume, _chunk_max(cmax), fv, vv, ff, dim)
+    return fv, vv, ff

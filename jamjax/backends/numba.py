@@ -21,11 +21,22 @@ A narrow skin leaves fewer non-touching pairs in the force loop (at a jammed N =
 8 990 pairs at skin 0.2, 6 719 at 0.02, for 5 950 contacts; the pass 1.27x faster:
 benchmarks/studies/pair_pass.py), and a re-prune costs about three steps. The trajectory does not depend on it: every list holds every
 touching pair, in the same order, so the forces are the same to the bit.
+
+``threads`` > 1 (``run.threads``) steps each replica with the kernels' threaded passes on that
+many of numba's threads (set for the engine's own calls and restored after them): the same
+numbers as one thread, to the bit, on any number of threads (``kernels``' threaded section),
+so a seed gives the same packing however many threads step it. Below ``THREADS_MIN_N``
+droplets a replica is stepped serially whatever ``threads`` says (a step is too short to
+share). numba's threading layer is numba's choice (``NUMBA_THREADING_LAYER``: tbb, omp, or its
+own workqueue); workqueue does not allow two threads to launch parallel work at once, so there
+the engine's threaded calls take turns (``ensemble(..., devices=k)``).
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import threading
 
 import numpy as np
 
@@ -41,6 +52,9 @@ __all__ = ["NumbaEngine", "forces_and_virial", "SORT_MIN_N"]
 SORT_MIN_N = 8000   # one replica this large is minimised with its droplets in Morton order
 LIST_LIFETIME = 100  # steps an inner list is sized to last (its skin tuned to the motion)
 MIN_SKIN = 0.01     # the narrowest inner skin (reduced length)
+THREADS_MIN_N = 4000  # a replica smaller than this is stepped serially whatever ``threads`` says
+CHUNKS_PER_THREAD = 4  # the threaded passes' chunks per thread (load balance; no effect on results)
+_LAUNCH = threading.Lock()  # the workqueue layer's launches, one at a time
 
 
 @dataclasses.dataclass(eq=False)
@@ -75,6 +89,14 @@ class _Replica:
     # pair loop ~5 % of a step at N = 2000 to skip one by one.
     live: np.ndarray | None = None
     live_shift: np.ndarray | None = None
+    work: tuple = ()       # kernels.fire_run's buffers: threaded_work, or serial_work's empty ones
+
+
+def _pool_size() -> int:
+    """The threads numba's pool has (NUMBA_NUM_THREADS; read without starting the pool)."""
+    import numba
+
+    return int(numba.config.NUMBA_NUM_THREADS)
 
 
 def _as_radii(r) -> np.ndarray:
@@ -88,12 +110,21 @@ class NumbaEngine:
 
     name = "numba"
 
-    def __init__(self, problem: Problem, *, sort_min_n: int = SORT_MIN_N):
+    def __init__(self, problem: Problem, *, sort_min_n: int = SORT_MIN_N, threads: int = 1,
+                 threads_min_n: int | None = None):
         if problem.integrator != "fire":
             raise ValueError(f"the numba backend runs FIRE only, not {problem.integrator!r}")
+        if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 1:
+            raise ValueError(f"threads must be a whole number >= 1, not {threads!r}")
         self.problem = problem
         self.sort_min_n = sort_min_n
         self.dims = (0,) * problem.dim    # the dimension as a type (kernels.fire_run)
+        small = problem.n < (THREADS_MIN_N if threads_min_n is None else threads_min_n)
+        self.threads = 1 if small else int(threads)    # the threaded passes' chunks follow it
+        # numba's pool has NUMBA_NUM_THREADS threads (the cores, by default): at most that many
+        # run at once (the same numbers on any number)
+        self.numba_threads = min(self.threads, _pool_size())
+        self._serial = K.serial_work(problem.dim)
 
     # ------------------------------------------------------------------ set-up
     def _prm(self, params: Params, b: int) -> tuple[np.ndarray, np.ndarray]:
@@ -141,7 +172,7 @@ class NumbaEngine:
         self._ensure_lists(rep)
         self._refresh(rep)
 
-    def start(self, s, box, radii, params: Params) -> list[_Replica]:
+    def _start(self, s, box, radii, params: Params) -> list[_Replica]:
         pb = self.problem
         s = np.asarray(s, np.float64)
         box = np.asarray(box, np.float64)
@@ -172,11 +203,6 @@ class NumbaEngine:
             reps.append(rep)
         return reps
 
-    def restage(self, state: list[_Replica], params: Params) -> list[_Replica]:
-        for b, rep in enumerate(state):
-            self._at_rest(rep, params, b)
-        return state
-
     # ------------------------------------------------------------------ lists
     def _build_outer(self, rep: _Replica, s, box) -> None:
         spec = self.problem.pairs
@@ -202,9 +228,17 @@ class NumbaEngine:
                 K.prune(s, box, rep.radii, rep.outer, skin, rep.inner, rep.shift)
             rep.live = np.ascontiguousarray(rep.inner[:, :count])
             rep.live_shift = np.ascontiguousarray(rep.shift[:, :count])
+        rep.work = self._work(rep)
         rep.ref_s, rep.ref_box = s.copy(), box.copy()
         rep.skin, rep.age = skin, 0
         rep.prm[K.P_SKIN] = skin
+
+    def _work(self, rep: _Replica) -> tuple:
+        if self.threads == 1:
+            return self._serial
+        work = K.threaded_work(rep.live, self.problem.n, self.problem.dim,
+                               max(1, int(CHUNKS_PER_THREAD * self.threads)))
+        return self._serial if work is None else work
 
     def _margin(self, rep: _Replica, s, box, ref_s, ref_box, skin) -> float:
         rho = float(np.min(box / ref_box))
@@ -236,10 +270,43 @@ class NumbaEngine:
     def _refresh(self, rep: _Replica) -> None:
         s, raw, stats, box = rep.scratch
         K.refresh(rep.x, rep.v, rep.fpos, rep.bdof, rep.fs, rep.st, s, raw, stats, box,
-                  rep.box_ref, rep.radii, rep.prm, rep.iprm, rep.live, rep.live_shift, self.dims)
+                  rep.box_ref, rep.radii, rep.prm, rep.iprm, rep.live, rep.live_shift, self.dims,
+                  rep.work)
 
     # ------------------------------------------------------------------ stepping
+    @contextlib.contextmanager
+    def _threads(self):
+        """numba's threads for this engine's calls (numba's setting is per calling thread), and
+        on the workqueue layer the launch lock; both as they were afterwards."""
+        if self.threads == 1:
+            yield
+            return
+        import numba
+
+        before = numba.get_num_threads()
+        lock = _LAUNCH if numba.threading_layer() == "workqueue" else contextlib.nullcontext()
+        with lock:
+            numba.set_num_threads(self.numba_threads)
+            try:
+                yield
+            finally:
+                numba.set_num_threads(before)
+
+    def start(self, s, box, radii, params: Params) -> list[_Replica]:
+        with self._threads():
+            return self._start(s, box, radii, params)
+
+    def restage(self, state: list[_Replica], params: Params) -> list[_Replica]:
+        with self._threads():
+            for b, rep in enumerate(state):
+                self._at_rest(rep, params, b)
+        return state
+
     def run(self, state: list[_Replica], n_steps: int) -> list[_Replica]:
+        with self._threads():
+            return self._run(state, n_steps)
+
+    def _run(self, state: list[_Replica], n_steps: int) -> list[_Replica]:
         for rep in state:
             if rep.st[K.S_STATUS] == Status.RUNNING and self._ensure_lists(rep, early=True):
                 self._refresh(rep)       # the same forces, to the bit (the list holds them all)
@@ -249,7 +316,7 @@ class NumbaEngine:
                 s, raw, stats, box = rep.scratch
                 K.fire_run(rep.x, rep.v, rep.fpos, rep.bdof, rep.fs, rep.st, s, raw, stats, box,
                            rep.box_ref, rep.ref_s, rep.ref_box, rep.radii, rep.prm, rep.iprm,
-                           rep.live, rep.live_shift, self.dims)
+                           rep.live, rep.live_shift, self.dims, rep.work)
                 left -= int(rep.st[K.S_TAKEN])
                 rep.age += int(rep.st[K.S_TAKEN])
                 if not rep.st[K.S_COMPLETE]:

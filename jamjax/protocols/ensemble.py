@@ -221,7 +221,7 @@ def relax_ensemble(scene: Scene | str, packings: Sequence[Packing], *,
     problem = problem_of(scene, *setups)
     p_hat = [s.units.reduced_pressure(scene.state.pressure_Pa) if scene.fixed_pressure else None
              for s in setups]
-    engine = engine_of(scene, problem, backend)
+    engine = engine_of(scene, problem, backend, threads=scene.run.threads)
     result = minimise(engine, [sch.schedule_of(scene, p, continuation=False) for p in p_hat],
                       np.stack([s.s0 for s in setups]), np.stack([s.box0 for s in setups]),
                       batch_radii(setups), dtype_of(scene), label=f"{scene.name} x{len(setups)}",

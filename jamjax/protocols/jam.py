@@ -46,8 +46,9 @@ def run_protocol(scene: Scene, problem: Problem, setups, schedules, s0, box0, ra
                  **options) -> BatchResult:
     """Minimise a batch with the scene's protocol (``fire``: the schedules as given;
     ``damped_md``: strain cycles, then the schedules integrated with damped dynamics) on the
-    engine of ``backend`` (default: the scene's run.backend)."""
+    engine of ``backend`` (default: the scene's run.backend), with the scene's run.threads."""
     dtype = dtype_of(scene)
+    options.setdefault("threads", scene.run.threads)
     if scene.run.protocol != "damped_md":
         engine = engine_of(scene, problem, backend, **options)
         return minimise(engine, schedules, s0, box0, radii, dtype, label=label, progress=progress)
@@ -144,7 +145,7 @@ def relax(scene: Scene | str, positions_um, box_um, radii_um, *, backend: str | 
     p_hat = units.reduced_pressure(scene.state.pressure_Pa) if scene.fixed_pressure else None
     schedule = sch.schedule_of(scene, p_hat, continuation=False)._replace(
         force_tol=force_tolerance, pressure_tol=pressure_tolerance)
-    engine = engine_of(scene, problem, backend)
+    engine = engine_of(scene, problem, backend, threads=scene.run.threads)
     result = minimise(engine, [schedule], st.s0[None], st.box0[None],
                       batch_radii([st]), dtype_of(scene), label=scene.name,
                       progress=progress)

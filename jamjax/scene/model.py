@@ -283,7 +283,10 @@ class Run:
     CPU where the scene allows it, else jax) and FIRE's mixing after a restart
     (``fire_alpha_start``: HOOMD's and jax-md's ``alpha_start``, LAMMPS' ``alpha0``; the
     default 0.25 is FIRE 2.0's; Bitzek's 0.1 takes 0.74-0.91x the steps at N = 8 000-16 000
-    and p̂ = 1e-3, 0.88-1.24x at p̂ = 1e-5: docs/performance.md §7)."""
+    and p̂ = 1e-3, 0.88-1.24x at p̂ = 1e-5: docs/performance.md §7). ``threads``: the numba
+    engine's threads stepping one packing (at most numba's pool, NUMBA_NUM_THREADS; serial
+    below ``jamjax.backends.numba.THREADS_MIN_N`` droplets); a seed gives the same packing, to
+    the bit, on any number. Sweeps and ensembles spread over cores by processes instead."""
 
     dimension: int = 3
     precision: str = "float64"
@@ -295,6 +298,7 @@ class Run:
     initial_volume_fraction: float = 0.45
     backend: str = "auto"
     fire_alpha_start: float = 0.25
+    threads: int = 1
 
     def __post_init__(self):
         r = "run"
@@ -320,6 +324,8 @@ class Run:
         a0 = number(f"{r}.fire_alpha_start", self.fire_alpha_start, lo=0, hi=1,
                     what=" (FIRE's mixing v <- (1 - a) v + a |v| F/|F| after a restart)")
         set_("fire_alpha_start", a0)
+        set_("threads", integer(f"{r}.threads", self.threads, lo=1, hi=4096,
+                                what=" (the numba engine's threads on one packing)"))
 
 
 @dataclasses.dataclass(frozen=True)
