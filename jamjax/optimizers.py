@@ -1,5 +1,7 @@
-"""optax transformations for the few-parameter, expensive losses of ``jamjax.inference`` (each
-loss evaluation relaxes a whole ensemble): a secant step for one parameter, BFGS for a few."""
+"""Optimisers for the few-parameter, expensive losses of ``jamjax.inference`` (each loss
+evaluation relaxes a whole ensemble): :func:`minimise_few`, the trust-region quasi-Newton search
+the fits use (it keeps the best point and says when it stalls), and two optax transformations
+(a secant step for one parameter, BFGS for a few) for optax users."""
 
 from __future__ import annotations
 
@@ -8,7 +10,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-__all__ = ["scale_by_secant", "scale_by_bfgs"]
+__all__ = ["scale_by_secant", "scale_by_bfgs", "minimise_few", "Minimum", "Trial"]
 
 
 class _SecantState(NamedTuple):
@@ -78,3 +80,118 @@ def scale_by_secant(learning_rate: float, max_step: float = 0.1):
     return optax.GradientTransformation(init, update)
 
 
+
+
+class Trial(NamedTuple):
+    """One evaluation of :func:`minimise_few`: the point, the value, the gradient, whether it
+    became the best point, and what the caller attached (``info``)."""
+
+    theta: "np.ndarray"
+    value: float
+    grad: "np.ndarray"
+    accepted: bool
+    info: object
+
+
+class Minimum(NamedTuple):
+    """The best point of :func:`minimise_few` and how the search ended: ``status`` is
+    ``"converged"`` (the Newton step from the best point is below ``tol``, or the decrease it
+    predicts is below ``noise``), ``"stalled"`` (``max_rejections`` trial steps in a row did
+    not improve on the best point, or the trust radius shrank below ``tol``) or
+    ``"max_iterations"``."""
+
+    theta: "np.ndarray"
+    value: float
+    grad: "np.ndarray"
+    hessian: "np.ndarray"
+    info: object
+    status: str
+    trials: tuple
+
+
+def _positive_definite(H, floor: float):
+    """H with its eigenvalues replaced by max(|λ|, floor · max|λ|): a descent metric."""
+    import numpy as np
+
+    H = 0.5 * (H + H.T)
+    lam, V = np.linalg.eigh(H)
+    top = max(float(np.max(np.abs(lam))), 1e-300)
+    lam = np.maximum(np.abs(lam), floor * top)
+    return (V * lam) @ V.T
+
+
+def minimise_few(evaluate, theta0, hessian0, *, tol, lower=None, upper=None, radius=0.25,
+                 max_radius=1.0, max_iterations=40, max_rejections=4, noise=0.0,
+                 on_trial=None, on_bound=None):
+    """Minimise an expensive, smooth function of a few parameters: trust-region quasi-Newton
+    steps from the best point found so far, so the search never walks away from it.
+
+    ``evaluate(theta, best_info) -> (value, grad, info)`` (``best_info``: what the best point's
+    evaluation attached, e.g. the packings to relax from); ``hessian0`` its curvature at
+    ``theta0`` (a finite-difference Hessian), updated by BFGS from every trial (accepted or
+    not: its curvature holds either way). Each step −H⁻¹g is cut to the trust ``radius``
+    (doubled after a good step, halved after a failed one) and into [``lower``, ``upper``]
+    (``on_bound(k, value)`` is told when a component is held there). ``tol`` (per parameter):
+    a Newton step smaller than it is convergence; ``noise``: a predicted decrease below it is
+    convergence too (the value's own jitter, e.g. from contacts that open and close).
+    ``on_trial(trial, n)`` sees every evaluation. Returns a :class:`Minimum`: the best point,
+    never the last one."""
+    import numpy as np
+
+    tol = np.broadcast_to(np.asarray(tol, float), np.shape(theta0))
+    lo = np.full(np.shape(theta0), -np.inf) if lower is None else np.asarray(lower, float)
+    hi = np.full(np.shape(theta0), np.inf) if upper is None else np.asarray(upper, float)
+    theta = np.clip(np.asarray(theta0, float), lo, hi)
+    value, grad, info = evaluate(theta, None)
+    grad = np.asarray(grad, float)
+    trials = [Trial(theta, value, grad, True, info)]
+    if on_trial:
+        on_trial(trials[-1], 1)
+    H = _positive_definite(np.asarray(hessian0, float), 1e-6)
+    best = trials[-1]
+    rejections, status = 0, "max_iterations"
+    for _ in range(max_iterations):
+        newton = -np.linalg.solve(H, best.grad)
+        predicted = -(best.grad @ newton + 0.5 * newton @ H @ newton)
+        if np.all(np.abs(newton) < tol) or predicted < noise:
+            status = "converged"
+            break
+        step = newton
+        scale = float(np.max(np.abs(step)))
+        if scale > radius:
+            step = step * (radius / scale)
+        target = np.clip(best.theta + step, lo, hi)
+        if on_bound is not None:
+            for k in np.flatnonzero(target != best.theta + step):
+                on_bound(int(k), float(target[k]))
+        step = target - best.theta
+        if np.all(np.abs(step) < tol):
+            status = "converged"              # the bound holds the best point
+            break
+        value, grad, info = evaluate(target, best.info)
+        grad = np.asarray(grad, float)
+        model = -(best.grad @ step + 0.5 * step @ H @ step)
+        better = bool(np.isfinite(value) and value < best.value)
+        s, y = step, grad - best.grad
+        if np.isfinite(value) and s @ y > 1e-12 * np.linalg.norm(s) * np.linalg.norm(y):
+            Hs = H @ s
+            H = H - np.outer(Hs, Hs) / (s @ Hs) + np.outer(y, y) / (s @ y)
+            H = _positive_definite(H, 1e-6)
+        trials.append(Trial(target, value, grad, better, info))
+        if on_trial:
+            on_trial(trials[-1], len(trials))
+        if better:
+            ratio = (best.value - value) / max(model, 1e-300)
+            best = trials[-1]
+            rejections = 0
+            if ratio > 0.75 and float(np.max(np.abs(step))) >= 0.99 * radius:
+                radius = min(2.0 * radius, max_radius)
+            elif ratio < 0.25:
+                radius = 0.5 * radius
+        else:
+            rejections += 1
+            radius = 0.5 * float(np.max(np.abs(step)))
+            if rejections >= max_rejections or np.all(radius < tol):
+                status = "stalled"
+                break
+    return Minimum(best.theta, best.value, best.grad, H, best.info, status, tuple(trials))

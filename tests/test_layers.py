@@ -21,7 +21,7 @@ RANK = {
     "backends": 3, "contacts": 3,
     "observables": 4,
     "protocols": 5, "grad": 5, "force_balance": 5, "theory": 5, "optimizers": 5,
-    "mechanics": 6, "column": 6, "microscope": 6,
+    "mechanics": 6, "column": 6, "microscope": 6, "observations": 6,
     "inference": 7,
     "io": 8,
     "apps": 9,

@@ -79,7 +79,9 @@ def _parser() -> argparse.ArgumentParser:
                           "'jamjax sweep --workers' instead")
     fa = sub.add_parser("fit-alpha", help="infer the force-law exponent from observed contacts")
     fa.add_argument("observed", nargs="+", type=Path,
-                    help="contacts.npz file(s) (pooled): force [N], area [um^2], reduced_radius")
+                    help="observations (pooled): observed.npz of 'jamjax observe', a directory "
+                         "holding droplets.csv, facets.csv and volume.toml, or a table of areas "
+                         "(area [um^2], reduced_radius [um]) such as a jam's contacts.npz")
     fa.add_argument("--scene", required=True,
                     help="scene giving the pressure, size distribution and sigma; its "
                          "material.alpha is the starting guess")
@@ -92,10 +94,13 @@ def _parser() -> argparse.ArgumentParser:
                          "or a TOML file) before comparing; it sets the observation model")
     fa.add_argument("--fit-pressure", action="store_true",
                     help="fit the osmotic pressure together with alpha (the scene's is the "
-                         "start; areas alone constrain the two mostly together)")
+                         "start): the droplets' force balance pins alpha, the areas' scale the "
+                         "pressure; needs the droplets seen (observed.npz or a dataset directory)")
     fa.add_argument("--replicas", type=int, default=4, help="simulated packings (default 4)")
     fa.add_argument("--out", type=Path, required=True, help="results directory")
-    fa.add_argument("--scan", type=int, default=9, help="alpha values in the loss scan (0: none)")
+    fa.add_argument("--scan", type=int, default=9,
+                    help="points in the loss scan along alpha (and, with --fit-pressure, along the "
+                         "pressure) around the fit (0: none)")
     fa.add_argument("--force", action="store_true")
     fa.add_argument("--quiet", action="store_true")
     ob = sub.add_parser("observe", help="record a packing as the paper's confocal microscope "
@@ -220,6 +225,7 @@ def _observe(args) -> int:
     import jamjax
     from jamjax import io, microscope
     from jamjax.io import plots
+    from jamjax.observations import Observed, write_dataset
 
     try:
         m = microscope.load_microscope(args.microscope, _microscope_overrides(args.overrides))
@@ -231,17 +237,21 @@ def _observe(args) -> int:
             with io.atomic_write(tmp / "observed.json", "w") as fh:
                 json.dump(io.to_json(data), fh, indent=2)
                 fh.write("\n")
+            sigma = packing.units.sigma_N_per_m
             with io.atomic_write(tmp / "observed.npz") as fh:
-                np.savez_compressed(fh, sigma=np.float64(packing.units.sigma_N_per_m), **o.arrays())
+                np.savez_compressed(fh, sigma=np.float64(sigma), **o.arrays())
+            if o.n_forces_seen >= 10:
+                write_dataset(tmp / "dataset", Observed.from_observation(o, sigma))
             title = packing.scene.name if packing.scene is not None else ""
             plots.plot_observed(o, tmp / "pf_observed.png", title=title)
             plots.plot_slice(o, packing, tmp / "slice.png")
     except (jamjax.SceneError, OSError) as err:
         return _refused(err, args.out)
-    print(f"{args.out}: microscope '{m.name}' saw {o.n_droplets_seen} droplets and "
-          f"{o.n_forces_seen} forces ({o.forces_per_droplet:.2f} per droplet); n = "
-          f"{o.fit.n:.3f} ± {o.fit.n_err:.3f} (max. likelihood), {o.fit_lsq[0]:.3f} ± "
-          f"{o.fit_lsq[1]:.3f} (least squares, {m.lsq_bins} bins); phi seen = {o.phi_seen:.4f}")
+    print(f"{args.out}: microscope '{m.name}' saw {o.n_droplets_seen} droplets "
+          f"({o.n_droplets_balanced} wholly inside) and {o.n_forces_seen} forces "
+          f"({o.forces_per_droplet:.2f} per droplet); n = {o.fit.n:.3f} ± {o.fit.n_err:.3f} "
+          f"(max. likelihood), {o.fit_lsq[0]:.3f} ± {o.fit_lsq[1]:.3f} (least squares, "
+          f"{m.lsq_bins} bins); phi seen = {o.phi_seen:.4f}")
     return 0
 
 
@@ -258,6 +268,15 @@ def _fit_alpha(args) -> int:
     _compilation_cache()
     if args.replicas < 1:
         return _error(f"--replicas = {args.replicas}: must be >= 1")
+    if args.scan < 0:
+        return _error(f"--scan = {args.scan}: must be >= 0")
+    progress = not args.quiet
+    if progress:
+        from tqdm.auto import tqdm
+
+        say = lambda m: tqdm.write(m, file=sys.stderr)  # noqa: E731
+    else:
+        say = lambda m: None  # noqa: E731
     try:
         overrides = jamjax.parse_overrides(args.overrides)
         micro = {k: v for k, v in overrides.items() if k.startswith("microscope.")}
@@ -269,19 +288,14 @@ def _fit_alpha(args) -> int:
 
             m = load_microscope(args.microscope or "paper", micro)
         observed = inference.load_observed(args.observed)
-        say = (lambda m: None) if args.quiet else (lambda m: print(m, file=sys.stderr))
         with io.atomic_directory(args.out, force=args.force) as tmp:
             fit = inference.fit_alpha(observed, scene, observation=args.observe,
                                       replicas=args.replicas, microscope=m,
-                                      fit_pressure=args.fit_pressure, log=say)
+                                      fit_pressure=args.fit_pressure, log=say,
+                                      progress=progress)
             data = fit.to_json()
-            scan = None
-            if args.scan and not args.fit_pressure:
-                lo, hi = max(0.3, fit.alpha - 0.4), fit.alpha + 0.4
-                alphas = np.linspace(lo, hi, args.scan)
-                say(f"loss scan over alpha in [{lo:.2f}, {hi:.2f}]")
-                scan = {"alpha": alphas.tolist(),
-                        "loss": inference.loss_scan(fit.packings, observed, scene, alphas, m)}
+            scan = _scan(args, fit, observed, scene, m, say, progress)
+            if scan is not None:
                 data["scan"] = scan
             data.update(scene=scene.to_dict(), observed=[str(p) for p in args.observed],
                         replicas=args.replicas, n_observed=int(observed.values(
@@ -297,7 +311,38 @@ def _fit_alpha(args) -> int:
     except RuntimeError as err:        # a replica that did not converge: nothing is written
         return _error(str(err), 1)
     print(f"{args.out}: {inference.summary_line(fit)}")
+    if not fit.converged:
+        print(f"jamjax: warning: the fit {fit.status}; fit.json holds its best point",
+              file=sys.stderr)
     return 0 if fit.converged else 1
+
+
+def _scan(args, fit, observed, scene, m, say, progress):
+    """The loss scan around the fit: along alpha (fit ± 0.4, kept inside ALPHA_RANGE) and, for
+    a joint fit, along the pressure (fit × 2^±1) at the fitted alpha."""
+    import numpy as np
+
+    from jamjax import inference
+
+    if not args.scan:
+        return None
+    lo, hi = inference.ALPHA_RANGE
+    a_lo, a_hi = max(lo, fit.alpha - 0.4), min(hi, fit.alpha + 0.4)
+    if a_lo > fit.alpha - 0.4 or a_hi < fit.alpha + 0.4:
+        say(f"loss scan keeps to alpha in [{lo:g}, {hi:g}] (inference.ALPHA_RANGE: relaxations "
+            "outside take 10-100x the steps)")
+    alphas = np.linspace(a_lo, a_hi, args.scan)
+    at = scene.updated({"material.alpha": fit.alpha} if fit.pressure_Pa is None else
+                       {"material.alpha": fit.alpha, "state.pressure_Pa": fit.pressure_Pa})
+    pressures = (fit.pressure_Pa * np.geomspace(0.5, 2.0, args.scan)
+                 if fit.pressure_Pa is not None else ())
+    say(f"loss scan over alpha in [{a_lo:.2f}, {a_hi:.2f}]"
+        + (f" and the pressure in [{pressures[0]:.4g}, {pressures[-1]:.4g}] Pa"
+           if len(pressures) else ""))
+    weights = None if fit.terms is None else (fit.terms["tau"], fit.terms["force_balance_variance"])
+    return inference.loss_scan(fit.packings, observed, at, alphas, m, pressures=pressures,
+                               fit_pressure=fit.pressure_Pa is not None, weights=weights,
+                               progress=progress)
 
 
 def _sweep(args) -> int:

@@ -90,7 +90,8 @@ def stationary_point(p: Packing, *, box_mass: float = 0.05) -> Stationary:
     if fixed_pressure:
         y = jnp.concatenate([y, jnp.zeros(1)])
     c = p.contacts
-    pairs = jnp.asarray(np.stack([c.i, c.j]) if c.n else np.zeros((2, 0), int))
+    # device_put, not jnp.asarray: the latter compiles a conversion for every new shape
+    pairs = jax.device_put(np.stack([c.i, c.j]) if c.n else np.zeros((2, 0), int))
     rattler = obs.rattlers(p)
     mask = np.repeat(~rattler, d).astype(np.float64)
     if fixed_pressure:
@@ -114,11 +115,15 @@ def _project(st: Stationary, v):
 
 def _padded(st: Stationary) -> Stationary:
     """Pad the contact list to a multiple of 256 (index N: an empty slot) so that the compiled
-    solve is reused while contacts open and close."""
-    c = st.pairs.shape[1]
+    solve is reused while contacts open and close (padded on the host: an eager pad or
+    concatenate would compile anew for every contact count)."""
+    pairs = np.asarray(st.pairs)
+    c = pairs.shape[1]
     size = max(256, -(-c // 256) * 256)
-    pad = jnp.full((2, size - c), st.n, st.pairs.dtype)
-    return st.replace(pairs=jnp.concatenate([st.pairs, pad], axis=1))
+    if size == c:
+        return st
+    pad = np.full((2, size - c), st.n, pairs.dtype)
+    return st.replace(pairs=jax.device_put(np.concatenate([pairs, pad], axis=1)))
 
 
 @jax.jit

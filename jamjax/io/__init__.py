@@ -65,6 +65,8 @@ def read_results(directory: str | Path) -> Packing:
     summary.json, the scene from it; the contacts are found again from the positions (they
     agree with the stored ones to rounding). A column's walls and body force are restored."""
     import json
+    import zipfile
+    import zlib
 
     import numpy as np
 
@@ -80,7 +82,7 @@ def read_results(directory: str | Path) -> Packing:
         positions, radii, box = (np.asarray(data[k], float) / ell for k in ("positions", "radii", "box"))
         sigma, alpha = float(data["sigma"]), float(data["alpha"])
         law = str(data["law"]) if "law" in data.files else "princen"
-    except (OSError, ValueError, KeyError) as err:
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, zlib.error) as err:
         raise SceneError(f"{directory}: not a jamjax results directory (summary.json and "
                          f"contacts.npz from 'jamjax jam'): {err}") from None
     scene = None

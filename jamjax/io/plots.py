@@ -174,8 +174,29 @@ def plot_fit(fit, observed_values, simulated_values, scan=None, path_prefix=None
     ax2.plot(it, [h["alpha"] for h in hist], "s--", color="#1f77b4", label="α")
     ax2.set_ylabel("α", color="#1f77b4")
     ax.set_title(f"fit: α = {fit.alpha:.3f} ± {fit.alpha_err:.3f}")
+    if fit.pressure_Pa is not None:
+        ax.set_title(f"fit: α = {fit.alpha:.3f} ± {fit.alpha_err:.3f}, Π = {fit.pressure_Pa:.3g} ± "
+                     f"{fit.pressure_err_Pa:.2g} Pa ({fit.status})")
     fig2 = None
-    if scan:
+    if scan and fit.pressure_Pa is not None:
+        # the joint objective's terms along α (at the fitted Π) and along Π (at the fitted α)
+        fig2, axes = plt.subplots(1, 2, figsize=(10, 4), constrained_layout=True)
+        for ax, axis, suffix, at in ((axes[0], "alpha", "", fit.alpha),
+                                     (axes[1], "pressure_Pa", " (pressure)", fit.pressure_Pa)):
+            x = scan[axis]
+            if not len(x):
+                continue
+            for key, label in (("total", "total"), ("distance", "distribution W/τ"),
+                               ("force_balance", "force balance")):
+                ax.plot(x, scan["loss"][key + suffix], "o-", label=label)
+            ax.axvline(at, color="k", ls=":", label="fit")
+            ax.set_yscale("log")
+            ax.set_xlabel("α" if axis == "alpha" else "Π (Pa)")
+            ax.set_ylabel("loss (each term in units of its noise)")
+            ax.legend(frameon=False)
+        axes[0].set_title(f"along α at Π = {fit.pressure_Pa:.3g} Pa")
+        axes[1].set_title(f"along Π at α = {fit.alpha:.3f}")
+    elif scan:
         fig2, ax = plt.subplots(figsize=(6, 4), constrained_layout=True)
         for model, losses in scan["loss"].items():
             ls = np.asarray(losses)

@@ -17,6 +17,10 @@ simulated packing, so that the comparison with the paper's n = 0.9 is like for l
   along the line of centres) measured by its part inside the volume (``cut_facets``), kept when
   it covers at least ``detection_limit_voxels`` voxels: a plane of normal n̂ and area A crosses
   N_vox = A Σ_k v_k |n̂_k| / (v_x v_y v_z) voxels of sides v.
+* **located centres** — each droplet seen is located with an error of ``centre_error_um`` per
+  axis (its facets' directions carry it; the force balance uses them); the droplets wholly
+  inside the volume by their measured centre and radius are those whose every facet can be
+  seen (``Observation.balanced``).
 * **errors** — on the area, the voxel grid's counting error sd = √(P h³ / 12) for a disc of
   perimeter P on a grid of spacing h = √(v_x v_y v_z / Σ_k v_k |n̂_k|) (the voxel's cross-section
   in the facet's plane, so a facet tilted towards the optical axis z is seen through the coarser
@@ -46,12 +50,13 @@ written once for NumPy and jax.numpy, and the error draws), ``record`` (the imag
 ``observe`` and its fits).
 """
 
-from .model import _inside_fraction, area_sd, draws, measure, visible_fraction, voxel_count
-from .record import (Observation, Window, candidates, facets, lsq_fit, observe, seen_contacts,
-                     window)
+from .model import (_inside_fraction, area_sd, centre_draws, draws, measure, visible_fraction,
+                    voxel_count)
+from .record import (Observation, Window, candidates, facets, located, lsq_fit, observe,
+                     seen_contacts, wholly_inside, window)
 from .settings import FORCE_MODELS, MICROSCOPES, Microscope, load_microscope
 
 __all__ = ["Microscope", "MICROSCOPES", "FORCE_MODELS", "Observation", "Window",
            "load_microscope", "observe", "window", "facets", "candidates", "measure",
-           "visible_fraction", "voxel_count", "area_sd", "draws", "seen_contacts", "lsq_fit",
-           "_inside_fraction"]
+           "visible_fraction", "voxel_count", "area_sd", "draws", "centre_draws", "seen_contacts",
+           "located", "wholly_inside", "lsq_fit", "_inside_fraction"]

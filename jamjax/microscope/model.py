@@ -10,7 +10,7 @@ import numpy as np
 
 from .settings import Microscope
 
-__all__ = ["visible_fraction", "voxel_count", "area_sd", "measure", "draws"]
+__all__ = ["visible_fraction", "voxel_count", "area_sd", "measure", "draws", "centre_draws"]
 
 
 def _inside_fraction(xp, t):
@@ -109,3 +109,13 @@ def draws(m: Microscope, i, j, n: int):
     one per droplet (N = n): a contact keeps its error when others open or close, and the same
     packing is always seen the same way."""
     return _normals(m.seed, 1, i, j), _normals(m.seed, 2, np.arange(n), 0)
+
+
+def centre_draws(m: Microscope, n: int, d: int) -> np.ndarray:
+    """The located centres' errors (n, d) in µm: ``centre_error_um`` per axis times a standard
+    normal keyed by (droplet, axis)."""
+    sd = np.asarray(m.centre_error_um, float)[:d]
+    if not np.any(sd):
+        return np.zeros((n, d))
+    z = _normals(m.seed, 3, np.repeat(np.arange(n), d), np.tile(np.arange(d), n))
+    return z.reshape(n, d) * sd

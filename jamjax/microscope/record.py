@@ -14,11 +14,11 @@ import numpy as np
 from .. import observables as obs
 from ..scene import SceneError
 from ..results import Packing
-from .model import draws, measure
+from .model import centre_draws, draws, measure
 from .settings import Microscope, load_microscope
 
 __all__ = ["Window", "window", "Observation", "facets", "candidates", "seen_contacts",
-           "observe", "lsq_fit"]
+           "observe", "lsq_fit", "located", "wholly_inside"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -43,6 +43,11 @@ class Window:
             if cut:
                 inside &= (u[..., k] >= 0) & (u[..., k] < self.width[k])
         return inside
+
+    @property
+    def wraps(self) -> tuple[bool, ...]:
+        """The axes along which the volume is the whole periodic box (minimum images apply)."""
+        return tuple(p and not c for p, c in zip(self.periodic, self.cut))
 
 
 def _axes(values, d: int, key: str) -> np.ndarray:
@@ -102,6 +107,11 @@ class Observation:
     phi_seen: float
     phi_seen_union: float
     all_forces: np.ndarray        # f/⟨f⟩ of every force-bearing contact of the packing
+    positions_um: np.ndarray      # (M, d) located centres of the droplets seen (volume frame)
+    radii_um: np.ndarray          # (M,) their measured radii
+    facet_i: np.ndarray           # (F,) the facets' droplets, indices into the M seen
+    facet_j: np.ndarray
+    balanced: np.ndarray          # (M,) droplet wholly inside the volume (measured values)
 
     @property
     def n_droplets_seen(self) -> int:
@@ -110,6 +120,12 @@ class Observation:
     @property
     def n_forces_seen(self) -> int:
         return int(self.contacts.size)
+
+    @property
+    def n_droplets_balanced(self) -> int:
+        """Droplets wholly inside the volume, by their measured centre and radius: those whose
+        facets the force balance can sum (``jamjax.force_balance``)."""
+        return int(np.sum(self.balanced))
 
     @property
     def forces_per_droplet(self) -> float:
@@ -135,6 +151,7 @@ class Observation:
             "lsq_bins": self.microscope.lsq_bins,
             "lsq_range_fbar": [0.0, self.microscope.lsq_range_fbar],
             "phi_seen": self.phi_seen, "phi_seen_union": self.phi_seen_union,
+            "n_droplets_balanced": self.n_droplets_balanced,
             "mean_force_N": float(np.mean(self.force_N)) if self.force_N.size else None,
             "volume_seen_um": self.window.width, "volume_origin_um": self.window.origin,
             "volume_cut_axes": list(self.window.cut),
@@ -144,10 +161,19 @@ class Observation:
         }
 
     def arrays(self) -> dict[str, np.ndarray]:
-        """observed.npz: the table ``jamjax fit-alpha`` reads (area µm², reduced_radius µm,
-        force N), and the facets' contact indices, true values and voxels."""
+        """observed.npz (SPEC §3, "Observations"): per facet seen area µm², reduced_radius µm,
+        force N and the droplets ``i``, ``j`` (indices into the droplets seen); per droplet seen
+        ``positions`` µm (located centres, in the volume's frame: inside ``origin_um`` +
+        [0, ``volume_um``)) and ``radii`` µm (measured); the volume, ``periodic`` (the axes
+        along which it is a periodic packing's whole box); and the facets' contact indices,
+        true values and voxels."""
         return {"area": self.area_um2, "reduced_radius": self.reduced_radius_um,
-                "force": self.force_N, "contact": self.contacts, "true_area": self.true_area_um2,
+                "force": self.force_N, "i": self.facet_i, "j": self.facet_j,
+                "positions": self.positions_um, "radii": self.radii_um,
+                "volume_um": np.asarray(self.window.width, float),
+                "origin_um": np.asarray(self.window.origin, float),
+                "periodic": np.asarray(self.window.wraps, bool),
+                "contact": self.contacts, "true_area": self.true_area_um2,
                 "true_force": self.true_force_N, "voxels": self.voxels,
                 "units": np.array("force N, area um^2, lengths um")}
 
@@ -177,6 +203,34 @@ def candidates(p: Packing, m: Microscope, win: Window | None = None):
     _, centre = facets(p, win)
     keep &= win.contains(centre)
     return seen, np.flatnonzero(keep)
+
+
+def located(p: Packing, m: Microscope, win: Window | None = None):
+    """The droplets as the locator reports them: (centres in window coordinates (N, d) µm,
+    radii (N,) µm). The true centre plus ``centre_error_um``, wrapped along the axes the volume
+    wraps and kept inside it along the cut ones (a locator reports centres in the volume it
+    searched); the radius plus ``radius_error_um``."""
+    win = win or window(p, m)
+    ell = p.units.length_um
+    box = p.box * ell
+    u = win.coordinates(p.positions * ell, box) + centre_draws(m, p.n, p.dim)
+    for k in range(p.dim):
+        if win.wraps[k]:
+            u[:, k] = np.mod(u[:, k], box[k])
+        elif win.cut[k]:
+            u[:, k] = np.clip(u[:, k], 0.0, np.nextafter(win.width[k], 0.0))
+    _, z_radius = draws(m, np.zeros(0, int), np.zeros(0, int), p.n)
+    return u, p.radii * ell + m.radius_error_um * z_radius
+
+
+def wholly_inside(u, radii, win: Window) -> np.ndarray:
+    """Droplets (centres u (N, d) in window coordinates, radii (N,)) whose sphere lies inside
+    the volume along every axis it cuts."""
+    inside = np.ones(len(radii), bool)
+    for k, cut in enumerate(win.cut):
+        if cut:
+            inside &= (u[:, k] - radii >= 0) & (u[:, k] + radii <= win.width[k])
+    return inside
 
 
 def _measured(p: Packing, m: Microscope, win: Window):
@@ -222,9 +276,15 @@ def observe(p: Packing, microscope: str | Path | Mapping | Microscope = "paper",
     fit = obs.fit_gamma(force)
     lsq = lsq_fit(force, m.lsq_bins, m.lsq_range_fbar, start=fit.n)
     phi, phi_union = _phi_seen(p, win, _axes(m.voxel_um, p.dim, "voxel_um"))
+    u, r = located(p, m, win)
+    order = np.flatnonzero(seen)
+    rank = np.full(p.n, -1)
+    rank[order] = np.arange(order.size)
     return Observation(m, win, seen, sel, area[detected], rt[detected], force,
                        c.area[sel] * ell**2, c.force[sel] * p.units.force_N, voxels[detected],
-                       int(idx.size), fit, lsq, phi, phi_union, obs.normalized_forces(p))
+                       int(idx.size), fit, lsq, phi, phi_union, obs.normalized_forces(p),
+                       win.origin + u[order], r[order], rank[c.i[sel]], rank[c.j[sel]],
+                       wholly_inside(u[order], r[order], win))
 
 
 def lsq_fit(forces, bins: int = 20, range_fbar: float = 4.0, start: float = 0.5):

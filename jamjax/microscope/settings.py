@@ -39,6 +39,9 @@ class Microscope:
     * ``area_relative_error = 0``: no calibration error (the paper quotes none);
     * ``radius_error_um = 0.03``: the centre-finding's "sub-voxel accuracy", a tenth of a
       lateral voxel (the paper gives no figure);
+    * ``centre_error_um = (0.03, 0.03, 0.037)``: the located centres' error per axis, a tenth of
+      a voxel, the same sub-voxel accuracy (an assumption: the paper gives no figure); only the
+      force balance (``jamjax.force_balance``) uses centres, through the facets' directions;
     * ``cut_facets = true``: a facet crossing the volume's edge is measured by its inside part;
     * ``forces = "princen"``: f = σ A / R̃ on the measured values, as the paper did;
     * ``force_bearing_only = false``: an image cannot tell a rattler's contact from a loaded
@@ -57,6 +60,7 @@ class Microscope:
     area_error: float = 1.0
     area_relative_error: float = 0.0
     radius_error_um: float = 0.03
+    centre_error_um: tuple[float, ...] = (0.03, 0.03, 0.037)
     cut_facets: bool = True
     forces: str = "princen"
     force_bearing_only: bool = False
@@ -72,8 +76,11 @@ class Microscope:
                                              lo=0.0, what=" (µm)"))
         check(self, "origin_um", number_list(f + "origin_um", list(self.origin_um), length=None,
                                               lo=None, what=" (µm)"))
+        check(self, "centre_error_um", number_list(f + "centre_error_um",
+                                                    list(self.centre_error_um), length=None,
+                                                    lo=0.0, lo_open=False, what=" (µm)"))
         for key, n in (("volume_um", self.volume_um), ("voxel_um", self.voxel_um),
-                       ("origin_um", self.origin_um)):
+                       ("origin_um", self.origin_um), ("centre_error_um", self.centre_error_um)):
             if len(n) not in (2, 3):
                 raise SceneError(f"{f}{key} = {list(n)}: expected 2 or 3 values (one per axis)")
         check(self, "depth_um", number(f + "depth_um", self.depth_um, lo=0.0, lo_open=False,
@@ -100,7 +107,8 @@ class Microscope:
     @property
     def exact(self) -> bool:
         """No measurement error at all (areas and radii as they are)."""
-        return self.area_error == 0 and self.area_relative_error == 0 and self.radius_error_um == 0
+        return (self.area_error == 0 and self.area_relative_error == 0
+                and self.radius_error_um == 0 and not any(self.centre_error_um))
 
     def updated(self, overrides: Mapping[str, Any]) -> Microscope:
         """A copy with keys changed; keys may be given as ``key`` or ``microscope.key``."""
@@ -140,7 +148,8 @@ MICROSCOPES: dict[str, Microscope] = {
     "paper": Microscope(),
     "ideal": Microscope(name="ideal", volume_um=(INF, INF, INF), depth_um=0.0,
                         detection_limit_voxels=0.0, area_error=0.0, radius_error_um=0.0,
-                        cut_facets=False, forces="true", force_bearing_only=True),
+                        centre_error_um=(0.0, 0.0, 0.0), cut_facets=False, forces="true",
+                        force_bearing_only=True),
 }
 
 
