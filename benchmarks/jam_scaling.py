@@ -17,6 +17,19 @@ at ``--lammps-time-cap`` s — to its criteria max_i |F_i| < 1e-10 σ⟨R⟩ and
 p̂ = 1e-3). Its final state is re-checked by jamjax's own analysis; its peak memory is the
 LAMMPS worker process's. ``--no-jamjax`` runs only the LAMMPS leg (the jamjax rows stay).
 
+The two criteria in one unit (σ⟨R⟩, the force unit of both codes here: LAMMPS' harmonic/cut
+with K = π/2 is f = π δ): jamjax's run.tolerance is relative, max_i |F_i| < tol ⟨f⟩ with
+⟨f⟩ = 3.2e-3 at p̂ = 1.02e-3 (10 Pa; 3.3 p̂ at every pressure measured), i.e. 3.2e-11 at the
+default 1e-8, and |P/Π − 1| < tol; LAMMPS' ftol = 1e-10 is absolute (``min_modify norm max``:
+max_i |F_i|), 3.1e-8 ⟨f⟩ at 10 Pa, 3.9e-7 ⟨f⟩ at P* = 1e-4 and 3.0e-6 ⟨f⟩ at p̂ = 1e-5, with
+|P/Π − 1| < 1e-5. ``--criterion lammps`` jams jamjax to LAMMPS' criteria (the last stage's
+``force_tolerance`` = 1e-10 and ``pressure_tolerance`` = 1e-5, run.tolerance 0.1 ftol/(3.3 p̂)
+so that the absolute criterion is the one that stops it, as benchmarks/lammps_peer.py's
+``relax``); rows are kept per criterion. ``--threads K`` jams
+on K threads (``run.threads``; the child pinned to cores --core … --core + K − 1) and
+``--lammps-np K`` runs LAMMPS' leg as ``mpirun -np K`` on the same cores; rows are kept per
+thread count (benchmarks/threads.py pairs 1 and K in one run).
+
     python benchmarks/jam_scaling.py --n 2000 4000 8000 16000 --pressure-pa 10 --restarts
     python benchmarks/jam_scaling.py --n 2000 8000 16000 --pressure-pa 10 --lammps --no-jamjax
     python benchmarks/jam_scaling.py --replot
@@ -54,11 +67,31 @@ FIGURE = FIGURES / "jam_scaling.png"
 JAM_CAP = 5_000_000     # steps: far above any jam measured here (10⁵: 911 301)
 
 
-def _scene(n, pressure_pa, seed, max_steps=JAM_CAP):
+CRITERIA = ("jamjax", "lammps")    # --criterion: jamjax's default run.tolerance, or LAMMPS'
+
+
+def _scene(n, pressure_pa, seed, max_steps=JAM_CAP, threads=1, criterion="jamjax"):
     from jamjax.scene import load_scene
-    return load_scene("bidisperse", overrides={"particles.n": n, "state.pressure_Pa": pressure_pa,
-                                               "run.seed": seed, "run.backend": "numba",
-                                               "run.max_steps": max_steps})
+    over = {"particles.n": n, "state.pressure_Pa": pressure_pa, "run.seed": seed,
+            "run.backend": "numba", "run.max_steps": max_steps, "run.threads": threads}
+    if criterion == "lammps":      # 0.1 of ftol/⟨f⟩: the absolute criterion decides
+        from lammps_driver import FTOL, MEAN_FORCE_PER_P, PA_PER_PHAT
+        over["run.tolerance"] = 0.1 * FTOL / (MEAN_FORCE_PER_P * pressure_pa / PA_PER_PHAT)
+    return load_scene("bidisperse", overrides=over)
+
+
+def _criterion_keywords(criterion):
+    """jamjax.jam's keywords for a criterion: LAMMPS' absolute max|F| and its |P/Π − 1|."""
+    if criterion != "lammps":
+        return {}
+    from lammps_driver import FTOL, PTOL
+    return {"force_tolerance": FTOL, "pressure_tolerance": PTOL}
+
+
+def row_key(r):
+    """The key a row is merged by: (N, Π, seed, threads, criterion)."""
+    return (r["n"], r["pressure_Pa"], r["seed"], r.get("threads", 1),
+            r.get("criterion", "jamjax"))
 
 
 def _restarts(n, pressure_pa, seed):
@@ -91,12 +124,19 @@ def _restarts(n, pressure_pa, seed):
     return out
 
 
-def child(n, pressure_pa, seed, restarts, progress=False, probe_steps=None):
+def child(n, pressure_pa, seed, restarts, progress=False, probe_steps=None, threads=1,
+          criterion="jamjax"):
     import resource
     import warnings
 
     import jamjax
+    from jamjax.backends.numba import THREADS_MIN_N
     jamjax.jam(_scene(64, pressure_pa, seed), progress=False)      # compile
+    if threads > 1:     # the threaded passes compile at a size that uses them
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", jamjax.JamWarning)
+            jamjax.jam(_scene(THREADS_MIN_N, pressure_pa, seed, 20, threads), progress=False)
+    kw = _criterion_keywords(criterion)
     probing = probe_steps is not None   # a probe: the step cap is the point
     with warnings.catch_warnings():
         if probing:
@@ -108,9 +148,15 @@ def child(n, pressure_pa, seed, restarts, progress=False, probe_steps=None):
                 jamjax.jam(_scene(n, pressure_pa, seed, 1), progress=False)
                 fixed = time.perf_counter() - t0
         t0 = time.perf_counter()
-        p = jamjax.jam(_scene(n, pressure_pa, seed, probe_steps or JAM_CAP), progress=progress)
+        p = jamjax.jam(_scene(n, pressure_pa, seed, probe_steps or JAM_CAP, threads, criterion),
+                       progress=progress, **kw)
     wall = time.perf_counter() - t0
+    import hashlib
     row = dict(n=n, pressure_Pa=pressure_pa, p_hat=p.pressure_target, seed=seed,
+               threads=threads, criterion=criterion, max_force=float(p.force_residual
+                                                                     * _mean_force(p)),
+               force_residual=p.force_residual, pressure_residual=p.pressure_residual,
+               positions_sha1=hashlib.sha1(np.ascontiguousarray(p.positions)).hexdigest(),
                steps=p.steps, wall_s=wall, converged=p.converged,
                stages=[dict(pressure_reduced=h["pressure_reduced"], steps=h["steps"])
                        for h in p.history],
@@ -124,8 +170,14 @@ def child(n, pressure_pa, seed, restarts, progress=False, probe_steps=None):
     print(json.dumps(row))
 
 
-def lammps_leg(n, pressure_pa, seed, core, time_cap):
-    """LAMMPS' secant-CG reference from jamjax's random start (module docstring)."""
+def _mean_force(p):
+    f = np.asarray(p.contacts.force)
+    return float(np.mean(f)) if f.size else 0.0
+
+
+def lammps_leg(n, pressure_pa, seed, core, time_cap, ranks=1):
+    """LAMMPS' secant-CG reference from jamjax's random start (module docstring); ``ranks`` > 1:
+    ``mpirun -np ranks`` on cores ``core`` … ``core + ranks − 1``."""
     import math
     import shutil
     import tempfile
@@ -143,11 +195,12 @@ def lammps_leg(n, pressure_pa, seed, core, time_cap):
         types = write_data_file(work / "start.data", pos, float(box[0]), radii)
         job = lammps_job("secant", work / "start.data", types, core, P_target=p_hat, ptol=PTOL,
                          particle_volume=float(np.sum(4.0 / 3.0 * math.pi * radii**3)),
-                         maxiter=5_000_000, max_evals=60, time_cap=time_cap)
-        r = run_lammps(job, work, f"secant_n{n}", time_cap)
+                         maxiter=5_000_000, max_evals=60, time_cap=time_cap,
+                         cores=_cores(core, ranks))
+        r = run_lammps(job, work, f"secant_n{n}", time_cap, ranks=ranks)
         out = {k: r.get(k) for k in ("ok", "error", "converged", "wall_s", "iterations",
                                      "evaluations", "n_minimisations", "process_wall_s",
-                                     "peak_rss_MiB", "version")}
+                                     "peak_rss_MiB", "version", "mpi_ranks")}
         out["minimisations"] = [dict(phi=e.get("phi"), iterations=e.get("iterations"),
                                      evaluations=e.get("evaluations"), P=e.get("P"))
                                 for e in r.get("evals", [])]
@@ -168,12 +221,20 @@ def _median_by_n(points):
     return ns, [float(np.median([v for m, v in points if m == n])) for n in ns]
 
 
+def _groups(rows):
+    """The rows by (Π, criterion, threads)."""
+    keys = sorted({(r["pressure_Pa"], r.get("criterion", "jamjax"), r.get("threads", 1))
+                   for r in rows})
+    return [(k, [r for r in rows if (r["pressure_Pa"], r.get("criterion", "jamjax"),
+                                      r.get("threads", 1)) == k]) for k in keys]
+
+
 def table(rows):
-    """Per pressure and N: medians (and ranges) over the seeds, jamjax beside LAMMPS, and the
-    exponents of least-squares fits of the medians against N."""
-    for p_pa in sorted({r["pressure_Pa"] for r in rows}):
-        sub = [r for r in rows if r["pressure_Pa"] == p_pa]
-        print(f"\nΠ = {p_pa:g} Pa (p̂ = {sub[0]['p_hat']:.2e}); medians over seeds [range]")
+    """Per pressure, criterion, thread count and N: medians (and ranges) over the seeds,
+    jamjax beside LAMMPS, and the exponents of least-squares fits of the medians against N."""
+    for (p_pa, crit, threads), sub in _groups(rows):
+        print(f"\nΠ = {p_pa:g} Pa (p̂ = {sub[0]['p_hat']:.2e}), jamjax to {crit}'s criterion on "
+              f"{threads} thread(s); medians over seeds [range]")
         print(f"{'N':>6} {'seeds':>5} | {'jamjax steps':>24} {'time s':>8} {'ns/dr-step':>10} "
               f"{'MiB':>5} | {'LAMMPS CG its':>14} {'evals':>8} {'time s':>8} {'MiB':>5} | "
               f"{'jamjax/LAMMPS':>13}")
@@ -205,14 +266,13 @@ def table(rows):
                 print(f"  {label} ∝ N^{_fit(ns, med):.2f} (medians, N = {ns[0]}–{ns[-1]})")
 
 
-def plot(rows):
+def plot(rows, figure=FIGURE):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     fig, axes = plt.subplots(1, 3, figsize=(14, 4.4))
-    for p_pa in sorted({r["pressure_Pa"] for r in rows}):
-        sub = [r for r in rows if r["pressure_Pa"] == p_pa]
-        tag = f"p̂ = {sub[0]['p_hat']:.0e}"
+    for (p_pa, crit, threads), sub in _groups([r for r in rows if r.get("threads", 1) == 1]):
+        tag = f"p̂ = {sub[0]['p_hat']:.0e}" + ("" if crit == "jamjax" else ", LAMMPS' criterion")
         lam = [r for r in sub if r.get("lammps", {}).get("criteria_met")]
         series = [
             (0, f"jamjax, {tag}", "o-", [(r["n"], r["wall_s"]) for r in sub]),
@@ -246,20 +306,30 @@ def plot(rows):
     title = "; ".join(m if len(machines) == 1 else
                       f"{m}: N = {', '.join(f'{n:,}' for n in sorted(ns))}"
                       for m, ns in machines.items())
-    save_figure(fig, FIGURE, title + ("\n(jamjax's times from different machines: compare "
+    save_figure(fig, figure, title + ("\n(jamjax's times from different machines: compare "
                                       "ratios within one N)" if len(machines) > 1 else ""))
 
 
-def _run_child(args, n, p_pa, extra):
-    """One N's jam in its own subprocess pinned to ``--core``: its row, with the machine."""
-    cmd = [sys.executable, __file__, "--child", str(n), str(p_pa), "--seed", str(args.seed)]
+def _cores(core, k):
+    """``k`` cores from ``core`` on (wrapping round the machine's)."""
+    import os
+    return [(core + i) % (os.cpu_count() or 1) for i in range(k)]
+
+
+def _run_child(args, n, p_pa, extra, threads=None, criterion=None):
+    """One N's jam in its own subprocess pinned to ``--core`` (``threads`` cores from it): its
+    row, with the machine."""
+    threads = args.threads if threads is None else threads
+    criterion = args.criterion if criterion is None else criterion
+    cmd = [sys.executable, __file__, "--child", str(n), str(p_pa), "--seed", str(args.seed),
+           "--threads", str(threads), "--criterion", criterion]
     cmd += extra + (["--progress"] if args.progress else [])
     if sys.platform.startswith("linux"):
-        cmd = ["taskset", "-c", str(args.core)] + cmd
+        cmd = ["taskset", "-c", ",".join(map(str, _cores(args.core, threads)))] + cmd
     out = subprocess.run(cmd, stdout=subprocess.PIPE, text=True, check=True,
                          stderr=None if args.progress else subprocess.PIPE)
     row = json.loads(out.stdout.strip().splitlines()[-1])
-    row["machine"] = describe("one core")
+    row["machine"] = describe("one core" if threads == 1 else f"{threads} cores")
     return row
 
 
@@ -298,6 +368,12 @@ def main():
     ap.add_argument("--no-jamjax", action="store_true", help="the LAMMPS leg only")
     ap.add_argument("--progress", action="store_true",
                     help="jamjax's progress bar on stderr (for the long runs)")
+    ap.add_argument("--criterion", choices=CRITERIA, default="jamjax",
+                    help="jamjax's own run.tolerance (default) or LAMMPS' criteria (max|F| < "
+                         "1e-10, |P/Π − 1| < 1e-5) for jamjax's jam")
+    ap.add_argument("--threads", type=int, default=1, help="jamjax's run.threads (default 1)")
+    ap.add_argument("--lammps-np", type=int, default=1,
+                    help="LAMMPS' MPI ranks (mpirun -np; default 1, serial)")
     ap.add_argument("--replot", action="store_true")
     ap.add_argument("--probe-steps", type=int, default=None,
                     help="no jam: the first K steps only (module docstring)")
@@ -308,7 +384,7 @@ def main():
     args = ap.parse_args()
     if args.child:
         return child(int(args.child[0]), float(args.child[1]), args.seed, args.restarts,
-                     args.progress, args.probe_steps)
+                     args.progress, args.probe_steps, args.threads, args.criterion)
     if args.probe_steps:
         args.results = args.probes
         args.probes = results_file(args, "jam_scaling_probes.json")
@@ -318,8 +394,8 @@ def main():
     if not args.replot:
         for p_pa in args.pressure_pa:
             for n in args.n:
-                key = (n, p_pa, args.seed)
-                old = [r for r in rows if (r["n"], r["pressure_Pa"], r["seed"]) == key]
+                key = (n, p_pa, args.seed, args.threads, args.criterion)
+                old = [r for r in rows if row_key(r) == key]
                 if args.no_jamjax:
                     if not old:
                         raise SystemExit(f"--no-jamjax: no jamjax row for N = {n}, {p_pa} Pa yet")
@@ -336,18 +412,21 @@ def main():
                         print("          restarts per stage:",
                               [(s["steps"], s["restarts"]) for s in row["restart_stages"]])
                 if args.lammps:
-                    lam = lammps_leg(n, p_pa, args.seed, args.core, args.lammps_time_cap)
-                    lam["machine"] = describe("one core")
+                    lam = lammps_leg(n, p_pa, args.seed, args.core, args.lammps_time_cap,
+                                     args.lammps_np)
+                    lam["machine"] = describe("one core" if args.lammps_np == 1
+                                              else f"{args.lammps_np} cores")
                     row["lammps"] = lam
                     print(f"          LAMMPS secant-CG: {lam.get('iterations')} CG iterations, "
                           f"{lam.get('evaluations')} force evaluations, "
                           f"{lam.get('wall_s') or float('nan'):8.1f} s, criteria met: "
                           f"{lam.get('criteria_met')}, {lam.get('peak_rss_MiB') or 0:.0f} MiB"
                           + (f" ({lam['error']})" if lam.get("error") else ""), flush=True)
-                merge_row(results, row, lambda r: (r["n"], r["pressure_Pa"], r["seed"]))
+                merge_row(results, row, row_key)
     rows = json.loads(results.read_text())["runs"]
     table(rows)
-    plot(rows)
+    # a figure for another --results beside it, not over the docs' own
+    plot(rows, FIGURE if args.results is None else args.results.with_suffix(".png"))
 
 
 if __name__ == "__main__":

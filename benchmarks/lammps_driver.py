@@ -2,7 +2,9 @@
 module (one serial process per job), the fixed-volume minimisers, the secant loop on φ around
 fixed-volume CG (the fixed-pressure reference), ``fix box/relax``, and the data file of the
 common random start. ``python benchmarks/lammps_driver.py JOB.json`` runs one job (the worker
-that lammps_peer.py starts with LD_LIBRARY_PATH set).
+that lammps_peer.py starts with LD_LIBRARY_PATH set); ``run_lammps(..., ranks=k)`` runs it as
+``mpirun -np k`` (the ``lammps[mpi]`` wheel's MPICH): every rank runs the same driver on the same
+global numbers (thermo, the log after a collective sync), rank 0 writes the results.
 """
 
 from __future__ import annotations
@@ -66,6 +68,9 @@ class _Lammps:
                  "thermo_modify norm no"]
         self.lmp.commands_list(cmds)
         self.version = self.lmp.version()
+        self.size = int(self.lmp.extract_setting("world_size"))
+        if self.size > 1:       # a collective evaluation: every rank reads the log after it
+            self.lmp.command("variable jamjax_sync equal count(all)")
 
     def minimize(self, style: str, ftol: float, maxiter: int, timeout_s: float | None) -> dict:
         lmp = self.lmp
@@ -84,6 +89,8 @@ class _Lammps:
 
     def _last_stats(self) -> dict:
         self.lmp.flush_buffers()
+        if self.size > 1:       # rank 0 has flushed the log once this returns on any rank
+            self.lmp.extract_variable("jamjax_sync")
         with open(self.log, encoding="utf-8", errors="replace") as fh:
             fh.seek(self._log_pos)
             text = fh.read()
@@ -126,11 +133,14 @@ class _Lammps:
                          f"z final 0 {L:.17g} remap units box")
 
     def state(self) -> tuple[np.ndarray, np.ndarray]:
+        boxlo, boxhi = self.lmp.extract_box()[:2]
+        box = np.asarray(boxhi) - np.asarray(boxlo)
+        if self.size > 1:       # every rank's atoms, by id, on every rank
+            x = np.ctypeslib.as_array(self.lmp.gather_atoms("x", 1, 3)).reshape(-1, 3)
+            return x.copy() - np.asarray(boxlo), box
         n = int(self.lmp.extract_setting("nlocal"))
         ids = np.array(self.lmp.numpy.extract_atom("id"), copy=True)[:n]
         x = np.array(self.lmp.numpy.extract_atom("x"), copy=True)[:n]
-        boxlo, boxhi = self.lmp.extract_box()[:2]
-        box = np.asarray(boxhi) - np.asarray(boxlo)
         return (x[np.argsort(ids)] - np.asarray(boxlo)), box
 
     def close(self):
@@ -228,8 +238,12 @@ def _box_relax(sim: _Lammps, job: dict, style: str) -> dict:
 
 def worker(job_path: str) -> int:
     job = json.loads(Path(job_path).read_text())
-    if job.get("core") is not None and hasattr(os, "sched_setaffinity"):
-        os.sched_setaffinity(0, {int(job["core"])})
+    rank = int(os.environ.get("PMI_RANK", "0"))         # MPICH's rank of this process
+    cores = job.get("cores") or ([job["core"]] if job.get("core") is not None else [])
+    if cores and hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, {int(cores[rank % len(cores)])})
+    if rank:                # rank 0 writes the results; the others, beside them
+        job = dict(job, out=f"{job['out']}.rank{rank}")
     t0 = time.perf_counter()
     out: dict = {"task": job["task"]}
     try:
@@ -323,14 +337,19 @@ def _lammps_env() -> dict:
     return env
 
 
-def run_lammps(job: dict, workdir: Path, name: str, timeout: float) -> dict:
-    """Run one LAMMPS job in a fresh process; adds the process's whole wall time."""
+def run_lammps(job: dict, workdir: Path, name: str, timeout: float, ranks: int = 1) -> dict:
+    """Run one LAMMPS job in a fresh process (``ranks`` > 1: ``mpirun -np ranks``, rank r on
+    ``job["cores"][r]`` where given); adds the whole wall time and the ranks."""
     job = dict(job, out=str(workdir / f"{name}.json"), log=str(workdir / f"{name}.log"))
     path = workdir / f"{name}.job.json"
     path.write_text(json.dumps(job))
+    cmd = [sys.executable, str(Path(__file__).resolve()), str(path)]
+    if ranks > 1:
+        mpirun = Path(sys.executable).parent / "mpirun"
+        cmd = [str(mpirun) if mpirun.exists() else "mpirun", "-np", str(ranks)] + cmd
     t0 = time.perf_counter()
     try:
-        proc = subprocess.run([sys.executable, str(Path(__file__).resolve()), str(path)],
+        proc = subprocess.run(cmd,
                               env=_lammps_env(), capture_output=True, text=True,
                               timeout=timeout + 120)
     except subprocess.TimeoutExpired:
@@ -342,6 +361,7 @@ def run_lammps(job: dict, workdir: Path, name: str, timeout: float) -> dict:
         tail = (proc.stderr or proc.stdout or "").strip().splitlines()[-3:]
         return {"ok": False, "error": f"LAMMPS process exited {proc.returncode}: {' | '.join(tail)}"}
     out["process_wall_s"] = wall
+    out["mpi_ranks"] = ranks
     return out
 
 

@@ -17,9 +17,12 @@ volume) or at run.initial_volume_fraction = 0.45 (fixed pressure) — written as
 Same force criterion: max_i |F_i| < ftol = 1e-10 (absolute, σ⟨R⟩). jamjax's ``relax`` takes it
 as ``force_tolerance``; its relative criterion max|F|/⟨f⟩ < run.tolerance is OR-ed with it, so
 run.tolerance is set *below* ftol/⟨f⟩ (1e-13 at fixed volume, 0.1·ftol/(3.3 p̂) at fixed
-pressure) so that the absolute criterion is the one that stops it. ``jamjax.jam`` has no
-absolute criterion: it runs with run.tolerance = 0.5·ftol/(3.3 p̂), which bounds both
-max|F|/⟨f⟩ and |P/P_t − 1| (stricter than LAMMPS' 1e-5 on the pressure). Every final state, from
+pressure) so that the absolute criterion is the one that stops it. ``jamjax.jam`` and the
+whole-process leg (the CLI, which takes no absolute criterion) run with run.tolerance =
+0.5·ftol/(3.3 p̂), which bounds both max|F|/⟨f⟩ and |P/P_t − 1| (stricter than LAMMPS' 1e-5 on
+the pressure); ``--jamjax-criterion jamjax`` runs them at jamjax's default run.tolerance = 1e-8
+instead (1e-10 = 3.9e-7 ⟨f⟩ at P* = 1e-4, measured, and ~3.9e-8 ⟨f⟩ at P* = 1e-3: the default
+is ~39x and ~4x stricter on the force, 1000x on the pressure). Every final state, from
 both codes, is re-checked by the same code: ``jamjax.packing_from_positions`` and
 ``jamjax.observables`` (φ, Z without rattlers, max per-particle |F|, virial P).
 
@@ -311,6 +314,9 @@ def run_benchmark(args) -> dict:
     res["warmup"]["fixed_volume"] = bench.warm_up(sv, args.seeds[0])
     tol_relax = {p: max(1e-13, 0.1 * FTOL / (MEAN_FORCE_PER_P * p_hat_of(p))) for p in args.pressures}
     tol_jam = {p: max(1e-13, 0.5 * FTOL / (MEAN_FORCE_PER_P * p_hat_of(p))) for p in args.pressures}
+    if args.jamjax_criterion == "jamjax":     # jamjax's own default instead of LAMMPS'
+        tol_jam = {p: float(bench.base.run.tolerance) for p in args.pressures}
+    res["config"]["jamjax_criterion"] = args.jamjax_criterion
     res["config"]["jamjax_relax_tolerance"] = {f"{p:g}": tol_relax[p] for p in args.pressures}
     res["config"]["jamjax_jam_tolerance"] = {f"{p:g}": tol_jam[p] for p in args.pressures}
     if args.pressures:
@@ -435,6 +441,10 @@ def main(argv=None) -> int:
     ap.add_argument("--rerun-threshold", type=float, default=1.0, help="re-time a jamjax call "
                     "that compiled for longer than this many seconds and > 5 %% of its wall time "
                     "(default 1.0)")
+    ap.add_argument("--jamjax-criterion", choices=("lammps", "jamjax"), default="lammps",
+                    help="jamjax's jam and whole-process legs to LAMMPS' criteria (default: "
+                         "run.tolerance = 0.5 ftol/(3.3 p̂), inside both of LAMMPS' bounds) or "
+                         "to jamjax's default run.tolerance (1e-8 of ⟨f⟩ and of Π)")
     ap.add_argument("--no-boxrelax", action="store_true")
     ap.add_argument("--no-whole-process", action="store_true")
     ap.add_argument("--no-warm-cache", action="store_true",

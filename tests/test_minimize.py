@@ -243,3 +243,20 @@ def test_a_tolerance_at_the_floor_stops_as_stalled():
         p = jamjax.jam(scene, progress=False)
     assert not p.converged and "stalled" in p.status and p.steps < 150_000
     assert 1.35e-8 < float(np.max(obs.net_force_residual(p))) < 2e-7
+
+
+def test_jam_to_another_codes_absolute_criteria():
+    """jamjax.jam(force_tolerance=F, pressure_tolerance=p) stops the last stage where
+    max_i |F_i| < F (σ⟨R⟩) and |P/Π − 1| < p — LAMMPS' ftol and its secant loop's pressure
+    criterion — as the analysis of the packing confirms, sooner than the relative criterion
+    alone (run.tolerance 1e-11) would have."""
+    scene = jamjax.Scene.preset("bidisperse").updated(
+        {"particles.n": 128, "state.pressure_Pa": 10.0, "run.tolerance": 1e-11,
+         "run.backend": "numba"})
+    strict = jamjax.jam(scene, progress=False)
+    loose = jamjax.jam(scene, progress=False, force_tolerance=1e-10, pressure_tolerance=1e-5)
+    assert strict.converged and loose.converged and loose.steps < strict.steps
+    f = np.linalg.norm(obs.net_forces(loose), axis=-1)
+    assert f.max() < 1e-10 and abs(obs.pressure(loose) / loose.pressure_target - 1) < 1e-5
+    assert loose.force_residual > 1e-11        # the absolute criterion stopped it
+    assert strict.force_residual < 1e-11

@@ -276,7 +276,7 @@ def _force_pass(v, fpos, bdof, fs, s, raw, stats, box, box_ref, radii, prm, iprm
     the Aux (P, ⟨f⟩, max |F|, U, contacts) and FIRE's F·v, v·v, F·F (the box's first, as in
     jax's tree order) into ``fs``; returns the three products. With ``work`` (``threaded``)
     the same numbers by the threaded passes."""
-    if work[10].shape[0] > 0:
+    if work[7].shape[0] > 0:
         return _force_pass_threaded(v, fpos, bdof, fs, s, raw, stats, box, box_ref, radii,
                                     prm, iprm, pairs, shift, mass, dims, work)
     n = s.shape[0]
@@ -419,7 +419,7 @@ def _move(x, v, fpos, s, ref_s, box, box_ref, c_v, c_f, dt, back, max_step, dims
     # the boxes' entries in locals: the loop's stores could alias them for all the compiler knows
     r0, r1, r2 = box_ref[0], box_ref[1], box_ref[dim - 1]
     l0, l1, l2 = box[0], box[1], box[dim - 1]
-    cmax = work[10]
+    cmax = work[7]
     if cmax.shape[0] > 0:
         _move_threaded(x, v, fpos, s, ref_s, r0, r1, r2, l0, l1, l2, c_v, c_f, dt, back,
                        max_step, free2, work[0], cmax, dims)
@@ -546,12 +546,13 @@ def max_displacement(s, box, ref_s):
 # Threaded passes (``run.threads`` > 1): the same numbers as the serial ones, to the bit, on any
 # number of threads. The droplets are cut into chunks of consecutive labels and the pair list,
 # sorted by its first index with i < j (``prune``'s order), into the pairs of each chunk's
-# droplets; a chunk's pairs are handled by one of numba's threads (``numba.prange`` over
-# chunks: each chunk writes only its own rows and its own entry of the per-chunk arrays).
-#   * Each droplet's force is summed in list order, as ``pair_forces`` sums it: a pair whose j
-#     lies in a later chunk ("crossing") is computed first, by its own pass; then each chunk
-#     starts each of its droplets' force from its crossing pairs from earlier chunks (in list
-#     order: they all precede its own pairs), and goes through its own pairs in order.
+# droplets; a chunk is handled by one of numba's threads (``numba.prange`` over chunks: each
+# chunk writes only its own droplets' rows, its own pairs' records and its own entry of the
+# per-chunk arrays). Two parallel launches a step: the update, then the forces.
+#   * Each droplet's force is summed in list order, as ``pair_forces`` sums it: its chunk first
+#     adds the pairs (i, m) that reach it from earlier chunks ("crossing" pairs, which all
+#     precede its own pairs in the list; the chunk of i computes the same pair too, to the bit),
+#     then goes through its own pairs in order.
 #   * The virial, Σ f and Σ f δ over pairs, and FIRE's F·v, v·v, F·F over droplets, are summed
 #     in one serial loop each, in the serial kernels' order, from per-pair records (adding a
 #     non-touching pair's 0.0 changes no bit: every term is ≥ +0).
@@ -564,16 +565,16 @@ _pjit = numba.njit(parallel=True, cache=True, nogil=True, error_model="numpy")
 def serial_work(dim: int) -> tuple:
     """``fire_run``'s ``work`` for the serial passes: empty arrays of the threaded ones' types."""
     ints = np.zeros(0, np.int64)
-    return (ints, ints, np.zeros(0, np.uint8), ints, ints, ints, ints, np.zeros((0, dim)),
-            np.zeros((0, dim + 2)), ints, np.zeros(0))
+    return (ints, ints, np.zeros(0, np.uint8), ints, ints, np.zeros((0, dim + 2)), ints,
+            np.zeros(0))
 
 
 def threaded_work(pairs: np.ndarray, n: int, dim: int, chunks: int) -> tuple | None:
     """``fire_run``'s ``work`` for the threaded passes over the listed ``pairs`` (2, P), or
     None where the list is not in ``prune``'s order (every slot a pair i < j, sorted by i):
     chunk bounds in droplets and in pairs, which pairs cross chunks, the crossing pairs per
-    chunk and per droplet j, and the per-pair records (crossing force; virial terms, f, f δ),
-    per-chunk contact counts and maxima."""
+    droplet j, the per-pair records (virial terms, f, f δ), per-chunk contact counts and
+    maxima."""
     i, j = pairs[0].astype(np.int64), pairs[1].astype(np.int64)
     p = i.size
     if p and not (np.all(i < j) and np.all(i >= 0) and np.all(j < n)
@@ -588,12 +589,11 @@ def threaded_work(pairs: np.ndarray, n: int, dim: int, chunks: int) -> tuple | N
     klo = np.searchsorted(i, lo).astype(np.int64)
     owner = np.repeat(np.arange(chunks), np.diff(lo))
     cross = owner[i] != owner[j] if p else np.zeros(0, bool)
-    ks = np.flatnonzero(cross).astype(np.int64)                   # by chunk of i, in order
-    xlo = np.searchsorted(ks, klo).astype(np.int64)
+    ks = np.flatnonzero(cross).astype(np.int64)
     by_j = ks[np.argsort(j[ks], kind="stable")]                   # per droplet j, in order
     jlo = np.searchsorted(j[by_j], np.arange(n + 1)).astype(np.int64)
-    return (lo, klo, cross.astype(np.uint8), ks, xlo, by_j, jlo, np.zeros((p, dim)),
-            np.zeros((p, dim + 2)), np.zeros(chunks, np.int64), np.zeros(chunks))
+    return (lo, klo, cross.astype(np.uint8), by_j, jlo, np.zeros((p, dim + 2)),
+            np.zeros(chunks, np.int64), np.zeros(chunks))
 
 
 @numba.njit(inline="always", cache=True, error_model="numpy")
@@ -617,105 +617,102 @@ def _move_threaded(x, v, fpos, s, ref_s, r0, r1, r2, l0, l1, l2, c_v, c_f, dt, b
 
 
 @numba.njit(inline="always", cache=True, error_model="numpy")
-def _pair_record(k, s, pairs, shift, listed, dim, l0, l1, l2, radii, equal, r_eq, alpha, unit,
-                 soft, vrec):
-    """Pair ``k``'s force f_ij (f_ij = 0: not in contact) and its record in ``vrec``
-    (f_ij,a x_ij,a, f, f δ; zeros when not in contact)."""
+def _pair_vector(k, s, pairs, shift, listed, dim, l0, l1, l2, radii, equal, r_eq, alpha, unit,
+                 soft):
+    """Pair ``k``'s (f, δ, f_ij, x_ij) as ``pair_forces`` computes them; f = 0 when the two do
+    not touch (then f_ij = 0), x_ij = 0 for coincident centres (pushed apart along +x)."""
     i = np.uint64(pairs[0, k])
     j = np.uint64(pairs[1, k])
-    for a in range(dim + 2):
-        vrec[k, a] = 0.0
     x0, x1, x2, r2, contact, rt = _separation(s, i, j, k, shift, listed, dim, l0, l1, l2,
                                               radii, equal, r_eq)
-    if not r2 < contact * contact:
-        return 0.0, 0.0, 0.0
+    if not r2 < contact * contact:     # (the crossing pairs of ``_chunk_pairs``)
+        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
     r = math.sqrt(r2)
     delta = contact - r
     f = _contact_force(delta, contact, rt, alpha, unit, soft)
     if not f > 0.0:
-        return 0.0, 0.0, 0.0
-    vrec[k, dim] = f
-    vrec[k, dim + 1] = f * delta
-    if not r > 0.0:      # coincident centres: pushed apart along +x
-        return f, 0.0, 0.0
+        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    if not r > 0.0:
+        return f, delta, f, 0.0, 0.0, 0.0, 0.0, 0.0
     g = f / r
-    f0 = g * x0
-    f1 = g * x1
-    f2 = g * x2
-    vrec[k, 0] = f0 * x0
-    vrec[k, 1] = f1 * x1
-    if dim == 3:
-        vrec[k, 2] = f2 * x2
-    return f0, f1, f2
+    return f, delta, g * x0, g * x1, g * x2, x0, x1, x2
 
 
 @_pjit
-def _crossing_pairs(s, box, radii, alpha, unit, soft, pairs, shift, ks, xlo, xrec, vrec, dims):
-    """The crossing pairs' forces into ``xrec`` and their records into ``vrec``, by chunk."""
-    dim = len(dims)
-    equal = radii.ndim == 0
-    listed = shift.ndim == 2
-    l0, l1, l2 = box[0], box[1], box[dim - 1]
-    r_eq = radii[()] if equal else 0.0
-    for c in numba.prange(xlo.shape[0] - 1):
-        for e in range(xlo[c], xlo[c + 1]):
-            k = ks[e]
-            f0, f1, f2 = _pair_record(k, s, pairs, shift, listed, dim, l0, l1, l2, radii, equal,
-                                      r_eq, alpha, unit, soft, vrec)
-            xrec[k, 0] = f0
-            xrec[k, 1] = f1
-            if dim == 3:
-                xrec[k, 2] = f2
-
-
-@_pjit
-def _chunk_pairs(s, box, radii, alpha, unit, soft, pairs, shift, lo, klo, cross, by_j, jlo, xrec,
+def _chunk_pairs(s, box, radii, alpha, unit, soft, pairs, shift, lo, klo, cross, by_j, jlo,
                  vrec, raw, fpos, q0, q1, q2, counts, cmax, scale, dims):
-    """Each chunk's droplet forces into ``raw``: from its crossing pairs from earlier chunks,
-    then its own pairs in list order (section comment); the internal pairs' records into
-    ``vrec``; with ``scale``, also the generalised forces F L/L_ref into ``fpos`` and each
-    chunk's largest |F|² into ``cmax``."""
+    """Each chunk's droplet forces into ``raw``: the crossing pairs that reach them from
+    earlier chunks, then its own pairs in list order (section comment); its pairs' records
+    (f_ij,a x_ij,a, f, f δ; zeros when not in contact) into ``vrec``, its contacts into
+    ``counts``; with ``scale``, also the generalised forces F L/L_ref into ``fpos`` and its
+    largest |F|² into ``cmax``."""
     dim = len(dims)
     equal = radii.ndim == 0
     listed = shift.ndim == 2
     l0, l1, l2 = box[0], box[1], box[dim - 1]
     r_eq = radii[()] if equal else 0.0
     for c in numba.prange(counts.shape[0]):
-        for m in range(lo[c], lo[c + 1]):
-            f0 = 0.0
-            f1 = 0.0
-            f2 = 0.0
-            for e in range(jlo[m], jlo[m + 1]):
-                k = by_j[e]
-                f0 -= xrec[k, 0]
-                f1 -= xrec[k, 1]
-                if dim == 3:
-                    f2 -= xrec[k, 2]
-            raw[m, 0] = f0
-            raw[m, 1] = f1
+        for m in range(np.uint64(lo[c]), np.uint64(lo[c + 1])):
+            a0 = 0.0
+            a1 = 0.0
+            a2 = 0.0
+            for e in range(np.uint64(jlo[m]), np.uint64(jlo[m + 1])):
+                k = np.uint64(by_j[e])
+                f, delta, f0, f1, f2, x0, x1, x2 = _pair_vector(
+                    k, s, pairs, shift, listed, dim, l0, l1, l2, radii, equal, r_eq, alpha,
+                    unit, soft)
+                if f > 0.0:
+                    a0 -= f0
+                    a1 -= f1
+                    a2 -= f2
+            raw[m, 0] = a0
+            raw[m, 1] = a1
             if dim == 3:
-                raw[m, 2] = f2
+                raw[m, 2] = a2
         nc = 0
-        for k in range(klo[c], klo[c + 1]):
+        for k in range(np.uint64(klo[c]), np.uint64(klo[c + 1])):
             i = np.uint64(pairs[0, k])
-            if cross[k]:
-                f0 = xrec[k, 0]
-                f1 = xrec[k, 1]
-                f2 = xrec[k, 2] if dim == 3 else 0.0
-            else:
-                f0, f1, f2 = _pair_record(k, s, pairs, shift, listed, dim, l0, l1, l2, radii,
-                                          equal, r_eq, alpha, unit, soft, vrec)
-                j = np.uint64(pairs[1, k])
-                raw[j, 0] -= f0
-                raw[j, 1] -= f1
-                if dim == 3:
-                    raw[j, 2] -= f2
+            j = np.uint64(pairs[1, k])
+            x0, x1, x2, r2, contact, rt = _separation(s, i, j, k, shift, listed, dim, l0, l1,
+                                                      l2, radii, equal, r_eq)
+            f = 0.0
+            delta = 0.0
+            if r2 < contact * contact:
+                r = math.sqrt(r2)
+                delta = contact - r
+                f = _contact_force(delta, contact, rt, alpha, unit, soft)
+            if not f > 0.0:     # the record of a pair not in contact: zeros
+                for a in range(dim + 2):
+                    vrec[k, a] = 0.0
+                continue
+            nc += 1
+            if r > 0.0:
+                g = f / r
+                f0 = g * x0
+                f1 = g * x1
+                f2 = g * x2
+            else:       # coincident centres: pushed apart along +x (x_ij taken as 0)
+                f0 = f
+                f1 = 0.0
+                f2 = 0.0
+                x0 = 0.0
+                x1 = 0.0
+                x2 = 0.0
+            vrec[k, 0] = f0 * x0
+            vrec[k, 1] = f1 * x1
+            if dim == 3:
+                vrec[k, 2] = f2 * x2
+            vrec[k, dim] = f
+            vrec[k, dim + 1] = f * delta
             raw[i, 0] += f0
             raw[i, 1] += f1
             if dim == 3:
                 raw[i, 2] += f2
-            if vrec[k, dim] > 0.0:
-                nc += 1
+            if not cross[k]:
+                raw[j, 0] -= f0
+                raw[j, 1] -= f1
+                if dim == 3:
+                    raw[j, 2] -= f2
         counts[c] = nc
         if scale:
             cmax[c] = _scale_rows(raw, fpos, q0, q1, q2, lo[c], lo[c + 1], dim)
@@ -773,19 +770,17 @@ def _scale_threaded(raw, fpos, q0, q1, q2, lo, cmax, dims):
 def _force_pass_threaded(v, fpos, bdof, fs, s, raw, stats, box, box_ref, radii, prm, iprm, pairs,
                          shift, mass, dims, work):
     """``_force_pass`` by the threaded passes (section comment)."""
-    lo, klo, cross, ks, xlo, by_j, jlo, xrec, vrec, counts, cmax = work
+    lo, klo, cross, by_j, jlo, vrec, counts, cmax = work
     n = s.shape[0]
     dim = len(dims)
     alpha = prm[P_ALPHA]
     unit = iprm[I_UNIT] != 0
-    soft = iprm[I_LAW] != 0
     q0 = box[0] / box_ref[0]
     q1 = box[1] / box_ref[1]
     q2 = box[dim - 1] / box_ref[dim - 1]
     column = iprm[I_COLUMN] != 0
-    _crossing_pairs(s, box, radii, alpha, unit, soft, pairs, shift, ks, xlo, xrec, vrec, dims)
-    _chunk_pairs(s, box, radii, alpha, unit, soft, pairs, shift, lo, klo, cross, by_j, jlo, xrec,
-                 vrec, raw, fpos, q0, q1, q2, counts, cmax, not column, dims)
+    _chunk_pairs(s, box, radii, alpha, unit, iprm[I_LAW] != 0, pairs, shift, lo, klo, cross,
+                 by_j, jlo, vrec, raw, fpos, q0, q1, q2, counts, cmax, not column, dims)
     _pair_sums(vrec, counts, stats, alpha, dim)
     if column:
         column_terms(s, box, radii, alpha, unit, prm[P_HEIGHT], prm[P_BOND], raw, stats, dims)

@@ -87,10 +87,13 @@ def run_protocol(scene: Scene, problem: Problem, setups, schedules, s0, box0, ra
 
 
 def jam(scene: Scene | str, key=None, *, backend: str | None = None,
-        progress: bool | None = None) -> Packing:
+        progress: bool | None = None, force_tolerance: float = 0.0,
+        pressure_tolerance: float | None = None) -> Packing:
     """Minimise one packing of ``scene`` from its random start; ``key`` is a JAX PRNG key or an
     int seed (default: ``scene.run.seed``), ``backend`` overrides ``run.backend``. Returns a
-    :class:`Packing` in reduced units (``packing.units`` converts).
+    :class:`Packing` in reduced units (``packing.units`` converts). ``force_tolerance`` and
+    ``pressure_tolerance`` apply to the last stage as in :func:`relax` (another code's absolute
+    criterion: LAMMPS' ``minimize`` ftol is max_i |F_i| in its force unit).
 
     Example::
 
@@ -105,7 +108,9 @@ def jam(scene: Scene | str, key=None, *, backend: str | None = None,
     p_hat = st.units.reduced_pressure(scene.state.pressure_Pa) if scene.fixed_pressure else None
     if scene.column:
         p_hat = 0.5 * bottom_pressure(st)
-    result = run_protocol(scene, problem, [st], [sch.schedule_of(scene, p_hat)], st.s0[None],
+    schedule = sch.schedule_of(scene, p_hat)._replace(force_tol=force_tolerance,
+                                                      pressure_tol=pressure_tolerance)
+    result = run_protocol(scene, problem, [st], [schedule], st.s0[None],
                           st.box0[None], batch_radii([st]),
                           label=scene.name, progress=progress, backend=backend)
     return to_packing(scene, st, result, 0, time.perf_counter() - t0, p_hat)
