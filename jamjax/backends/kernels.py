@@ -99,6 +99,18 @@ def _contact_force(delta, contact, rt, alpha, unit, soft):
     return _princen_force(delta) if unit else _overlap_force(delta, rt, alpha)
 
 
+@numba.njit(inline="always", cache=True, error_model="numpy")
+def _pair_stats(stats, v0, v1, v2, fdsum, fsum, nc, alpha, dim):
+    """``pair_forces``' stats: the virial W_aa, U = Σ f δ / (α + 1), Σ f and the contacts."""
+    stats[0] = v0
+    stats[1] = v1
+    if dim == 3:
+        stats[2] = v2
+    stats[dim] = _overlap_energy(fdsum, 1.0, alpha)
+    stats[dim + 1] = fsum
+    stats[dim + 2] = nc
+
+
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def pair_forces(s, box, radii, alpha, unit, soft, pairs, shift, force, stats, dims):
     """Contact forces of the listed pairs (``physics.pairs.forces_and_virial``): ``force``
@@ -168,13 +180,7 @@ def pair_forces(s, box, radii, alpha, unit, soft, pairs, shift, force, stats, di
         else:   # coincident centres: pushed apart along +x
             force[i, 0] += f
             force[j, 0] -= f
-    stats[0] = v0
-    stats[1] = v1
-    if dim == 3:
-        stats[2] = v2
-    stats[dim] = _overlap_energy(fdsum, 1.0, alpha)
-    stats[dim + 1] = fsum
-    stats[dim + 2] = nc
+    _pair_stats(stats, v0, v1, v2, fdsum, fsum, nc, alpha, dim)
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
@@ -721,11 +727,7 @@ def _chunk_pairs(s, box, radii, alpha, unit, soft, pairs, shift, lo, klo, cross,
 @numba.njit(inline="always", cache=True, error_model="numpy")
 def _pair_sums(vrec, counts, stats, alpha, dim):
     """The virial, U and Σ f of ``pair_forces`` from the pair records, summed in list order."""
-    v0 = 0.0
-    v1 = 0.0
-    v2 = 0.0
-    fsum = 0.0
-    fdsum = 0.0
+    v0 = v1 = v2 = fsum = fdsum = 0.0
     for k in range(vrec.shape[0]):
         v0 += vrec[k, 0]
         v1 += vrec[k, 1]
@@ -736,13 +738,7 @@ def _pair_sums(vrec, counts, stats, alpha, dim):
     nc = 0
     for c in range(counts.shape[0]):
         nc += counts[c]
-    stats[0] = v0
-    stats[1] = v1
-    if dim == 3:
-        stats[2] = v2
-    stats[dim] = _overlap_energy(fdsum, 1.0, alpha)
-    stats[dim + 1] = fsum
-    stats[dim + 2] = nc
+    _pair_stats(stats, v0, v1, v2, fdsum, fsum, nc, alpha, dim)
 
 
 @numba.njit(inline="always", cache=True, error_model="numpy")

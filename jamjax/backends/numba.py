@@ -92,6 +92,34 @@ class _Replica:
     work: tuple = ()       # kernels.fire_run's buffers: threaded_work, or serial_work's empty ones
 
 
+def _tbb_findable() -> None:
+    """Where numba has not started its threads yet and the ``tbb`` wheel's libtbb sits in this
+    environment's lib/ (``pip install tbb``; numba's tbb layer looks for it on the loader's
+    path only), load it, so that numba's own first choice of layer, tbb, is found: its parallel
+    launches cost ~1-3 µs here, OpenMP's (libgomp's default wait policy) ~60 µs and its
+    workqueue's ~30-70 µs, against a step of ~0.2 ms at N = 8 000 (benchmarks/threads.py). A
+    layer the user chose (NUMBA_THREADING_LAYER) or one numba already runs is left alone."""
+    import ctypes
+    import os
+    import sys
+
+    import numba
+
+    try:
+        numba.threading_layer()
+        return                       # numba's threads run already: its layer is chosen
+    except ValueError:
+        pass
+    if numba.config.THREADING_LAYER not in ("default", "tbb", "safe"):
+        return
+    lib = os.path.join(sys.prefix, "lib", "libtbb.so.12")
+    if os.path.exists(lib):
+        try:
+            ctypes.CDLL(lib, mode=ctypes.RTLD_GLOBAL)
+        except OSError:
+            pass
+
+
 def _pool_size() -> int:
     """The threads numba's pool has (NUMBA_NUM_THREADS; read without starting the pool)."""
     import numba
@@ -283,6 +311,7 @@ class NumbaEngine:
             return
         import numba
 
+        _tbb_findable()
         before = numba.get_num_threads()
         lock = _LAUNCH if numba.threading_layer() == "workqueue" else contextlib.nullcontext()
         with lock:
