@@ -10,25 +10,31 @@ from __future__ import annotations
 import numpy as np
 
 from .neighbors.cells import periodic_pairs
+from .neighbors.tilted import check_range, tilted_pairs
+from .physics import box as boxes
 from .physics import law as contact_law
 from .physics.units import Units
 from .results import Contacts, Packing, WallContacts
 
-__all__ = ["find_contacts", "packing_from_positions", "wall_contacts", "external_forces"]
+__all__ = ["find_contacts", "packing_from_positions", "wall_contacts", "external_forces", "wrap"]
 
 
 def find_contacts(positions, radii, box, alpha, law_name: str = "princen") -> Contacts:
-    """Touching pairs of droplets in a periodic orthorhombic box (reduced units), their forces
-    under the named law with exponent α (f ∝ δ^α)."""
+    """Touching pairs of droplets in a periodic box (reduced units): side lengths (d,), or an
+    upper-triangular box matrix (d, d) (triclinic, ``physics.box``); their forces under the
+    named law with exponent α (f ∝ δ^α)."""
     positions = np.asarray(positions, np.float64)
     radii = np.broadcast_to(np.asarray(radii, np.float64), positions.shape[:1])
     box = np.asarray(box, np.float64)
-    wrapped = np.mod(positions, box)
-    wrapped = np.where(wrapped >= box, wrapped - box, wrapped)  # mod can round up to L
-    pairs = periodic_pairs(wrapped, box, 2.0 * float(radii.max())).astype(np.int64)
-    i, j = pairs[:, 0], pairs[:, 1]
-    branch = wrapped[j] - wrapped[i]
-    branch -= box * np.round(branch / box)
+    if box.ndim == 2:
+        i, j, branch = _tilted_branches(positions, radii, box)
+    else:
+        wrapped = np.mod(positions, box)
+        wrapped = np.where(wrapped >= box, wrapped - box, wrapped)  # mod can round up to L
+        pairs = periodic_pairs(wrapped, box, 2.0 * float(radii.max())).astype(np.int64)
+        i, j = pairs[:, 0], pairs[:, 1]
+        branch = wrapped[j] - wrapped[i]
+        branch -= box * np.round(branch / box)
     distance = np.linalg.norm(branch, axis=-1)
     overlap = radii[i] + radii[j] - distance
     keep = overlap > 0      # periodic_pairs' (i, j) order is kept
@@ -39,11 +45,31 @@ def find_contacts(positions, radii, box, alpha, law_name: str = "princen") -> Co
     return Contacts(i, j, branch, distance, overlap, rt, force, contact_law.contact_area(overlap, rt))
 
 
+def _tilted_branches(positions, radii, box):
+    """(i, j, branch r_j − r_i) of the pairs within contact range in a box matrix."""
+    reach = 2.0 * float(radii.max())
+    check_range(box, reach)
+    s = boxes.fractional(positions, box)
+    pairs = tilted_pairs(s, box, reach).astype(np.int64)
+    i, j = pairs[:, 0], pairs[:, 1]
+    return i, j, boxes.minimum_image(s[j] - s[i], box)
+
+
+def wrap(positions, box) -> np.ndarray:
+    """Positions wrapped into the periodic box: [0, L) per axis, or H [0, 1)^d for a box matrix."""
+    positions = np.asarray(positions, np.float64)
+    if np.ndim(box) == 2:
+        s = np.mod(boxes.fractional(positions, box), 1.0)
+        return boxes.cartesian(np.where(s >= 1.0, 0.0, s), box)
+    return np.mod(positions, box)
+
+
 def packing_from_positions(positions, radii, box, *, alpha: float | None = None,
                            law: str = "princen", exponent: float | None = None,
                            epsilon: float = 1.0, units: Units | None = None, **meta) -> Packing:
-    """A Packing from reduced-unit positions (N, d), radii (N,) or (), and box (d,) or ()
-    (any consistent length unit; ``units`` converts it to SI, default ⟨R⟩ = 1 µm and
+    """A Packing from reduced-unit positions (N, d), radii (N,) or (), and box (d,) or (), or
+    an upper-triangular box matrix (d, d) for a triclinic box (columns the box vectors, LAMMPS
+    and HOOMD's convention; ``physics.box``) (any consistent length unit; ``units`` converts it to SI, default ⟨R⟩ = 1 µm and
     σ = 9.8e-3 N/m), with its contacts and energy.
 
     ``law = "princen"`` (default): the force-law exponent ``alpha`` (default 1), forces in σ⟨R⟩.
@@ -53,7 +79,7 @@ def packing_from_positions(positions, radii, box, *, alpha: float | None = None,
     positions = np.asarray(positions, np.float64)
     n, d = positions.shape
     radii = np.broadcast_to(np.asarray(radii, np.float64), (n,)).copy()
-    box = np.broadcast_to(np.asarray(box, np.float64), (d,)).copy()
+    box = boxes.check_box(box, d).copy()
     law_name = law
     alpha = _force_exponent(law_name, alpha, exponent)
     contacts = find_contacts(positions, radii, box, alpha, law_name)
@@ -61,7 +87,7 @@ def packing_from_positions(positions, radii, box, *, alpha: float | None = None,
         if law_name != "soft_sphere":
             raise ValueError("epsilon: the soft-sphere law's energy scale; Princen's law has none")
         contacts = contacts._replace(force=contacts.force * float(epsilon))
-    wrapped = np.mod(positions, box)
+    wrapped = wrap(positions, box)
     units = units or Units(1.0, 9.8e-3)
     energy = float(np.sum(contact_law.overlap_energy(contacts.force, contacts.overlap, alpha)))
     return Packing(wrapped, radii, box, float(alpha), units, contacts, energy=energy,

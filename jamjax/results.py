@@ -40,9 +40,10 @@ class Packing:
     """A (jammed) packing in reduced units, with how it was obtained.
 
     Attributes:
-      positions: (N, d) droplet centres, wrapped into [0, L).
+      positions: (N, d) droplet centres, wrapped into [0, L) (a box matrix: H [0, 1)^d).
       radii: (N,) radii.
-      box: (d,) box side lengths.
+      box: (d,) box side lengths, or a triclinic box's upper-triangular matrix (d, d), its
+        columns the box vectors (LAMMPS and HOOMD-blue's convention; ``physics.box``).
       alpha: force-law exponent α of f ∝ δ^α (Princen's α; for the soft sphere a − 1).
       units: reduced ↔ SI conversion.
       contacts: every touching pair.
@@ -99,7 +100,26 @@ class Packing:
 
     @property
     def volume(self) -> float:
+        if self.box.ndim == 2:
+            return float(np.prod(np.diagonal(self.box)))
         return float(np.prod(self.box))
+
+    @property
+    def triclinic(self) -> bool:
+        """Whether the box is a matrix (a triclinic box), not side lengths."""
+        return self.box.ndim == 2
+
+    @property
+    def box_matrix(self) -> np.ndarray:
+        """The box as a (d, d) matrix (diag(L) for side lengths)."""
+        return self.box if self.box.ndim == 2 else np.diag(self.box)
+
+    @property
+    def fractional(self) -> np.ndarray:
+        """Fractional positions s ∈ [0, 1)^d, r = H s."""
+        if self.box.ndim == 2:
+            return np.mod(self.positions @ np.linalg.inv(self.box).T, 1.0)
+        return np.mod(self.positions / self.box, 1.0)
 
     @property
     def fixed_pressure(self) -> bool:

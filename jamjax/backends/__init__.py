@@ -34,6 +34,8 @@ def numba_unsupported(problem: Problem, dtype) -> str | None:
         return f"it is float64 only, not {np.dtype(dtype).name} (run.precision)"
     if problem.dim not in (2, 3):
         return f"it handles 2D and 3D, not {problem.dim}D"
+    if problem.tilted:
+        return "a box matrix (state.box = 'triclinic', a sheared box) is the jax engine's"
     try:
         import numba  # noqa: F401
     except ImportError:

@@ -29,6 +29,7 @@ from .._x64 import x64
 from ..minimize.fire import FireState, damped_step, fire_init, fire_step
 from ..minimize.problem import UNJAMMED_FORCE, Params, Problem, Status, box_mass, residuals
 from ..neighbors import device
+from ..physics import box as boxes
 from ..physics import law
 from ..physics.pairs import forces_and_virial
 from ..physics.walls import column_forces
@@ -50,11 +51,12 @@ class Aux(NamedTuple):
     max_force: jax.Array
     energy: jax.Array
     n_contacts: jax.Array
+    deviatoric: jax.Array | None = None   # triclinic: max_ab |σ_ab − P δ_ab|, else None
 
 
 class Replica(NamedTuple):
     fire: FireState
-    box_ref: jax.Array    # (d,) L_ref
+    box_ref: jax.Array    # (d,) L_ref, or (d, d) H_ref (Problem.tilted)
     status: jax.Array     # () int32 Status
 
 
@@ -69,15 +71,53 @@ class JaxState(NamedTuple):
 
 
 def _mass(problem: Problem, box_ref):
+    if problem.tilted:
+        return box_mass(problem.box_mass, jnp.prod(jnp.diagonal(box_ref)))
     return box_mass(problem.box_mass, jnp.prod(box_ref))
+
+
+def deformation(problem: Problem, xb, mass):
+    """T of a box matrix H = T H_ref from the box coordinates ``xb`` (``minimize.problem``)."""
+    d = problem.dim
+    if problem.box_dof == "none":
+        return jnp.eye(d, dtype=mass.dtype)
+    if problem.box_dof == "isotropic":
+        return jnp.exp(xb[0] / mass) * jnp.eye(d, dtype=xb.dtype)
+    rows, cols = boxes.upper_indices(d)
+    values = jnp.concatenate([jnp.exp(xb[:d] / mass), xb[d:] / mass])
+    return jnp.zeros((d, d), xb.dtype).at[rows, cols].set(values)
 
 
 def coordinates(problem: Problem, x, box_ref):
     """(fractional positions, box) from FIRE's coordinates."""
+    if problem.tilted:
+        s = x["pos"] @ jnp.linalg.inv(box_ref).T
+        return s, deformation(problem, x["box"], _mass(problem, box_ref)) @ box_ref
     s = x["pos"] / box_ref
     if problem.n_box == 0:
         return s, box_ref
     return s, box_ref * jnp.exp(x["box"] / _mass(problem, box_ref))
+
+
+def _tilted_generalised(problem: Problem, params: Params, res, box, box_ref):
+    """(−∂H/∂pos, −∂H/∂box, P, max_ab |σ_ab − P δ_ab|) in a box matrix (``minimize.problem``):
+    −∂H/∂pos = F_i T and −∂H/∂T = (W − Π V I) T⁻ᵀ, taken along the box coordinates."""
+    d, mass = problem.dim, _mass(problem, box_ref)
+    T = box @ jnp.linalg.inv(box_ref)
+    volume = jnp.prod(jnp.diagonal(box))
+    W = res.virial
+    pressure = law.virial_pressure(jnp.trace(W), d, volume)
+    deviatoric = jnp.max(jnp.abs(W / volume - pressure * jnp.eye(d, dtype=W.dtype)))
+    if problem.box_dof == "none":
+        f_box = jnp.zeros(0, W.dtype)
+    elif problem.box_dof == "isotropic":
+        f_box = law.box_force(jnp.trace(W)[None], d, params.pressure, volume) / mass
+    else:
+        G = (W - params.pressure * volume * jnp.eye(d, dtype=W.dtype)) @ jnp.linalg.inv(T).T
+        rows, cols = boxes.upper_indices(d)
+        chain = jnp.concatenate([jnp.diagonal(T), jnp.ones(len(rows) - d, W.dtype)])
+        f_box = G[rows, cols] * chain / mass
+    return res.force @ T, f_box, pressure, deviatoric
 
 
 def force_fn(problem: Problem, params: Params, box_ref, idx, unit_alpha=None):
@@ -85,6 +125,12 @@ def force_fn(problem: Problem, params: Params, box_ref, idx, unit_alpha=None):
     def force(x):
         s, box = coordinates(problem, x, box_ref)
         res = forces_and_virial(s, box, params.radii, params.alpha, idx, unit_alpha, problem.law)
+        if problem.tilted:
+            f_pos, f_box, pressure, dev = _tilted_generalised(problem, params, res, box, box_ref)
+            aux = Aux(pressure, res.force_sum / jnp.maximum(res.n_contacts, 1.0),
+                      jnp.sqrt(jnp.max(jnp.sum(res.force**2, axis=-1))), res.energy,
+                      res.n_contacts, dev if problem.box_dof == "triclinic" else None)
+            return {"pos": f_pos, "box": f_box}, aux
         if problem.column is not None:
             f_ext, u_ext, f_wall, n_wall = column_forces(s, box, params.radii, params.alpha,
                                                          problem.column, unit_alpha)
@@ -127,7 +173,7 @@ def status_of(problem: Problem, rep: Replica, params: Params):
     """The new status of a running replica (``minimize.problem``'s convergence test)."""
     aux = rep.fire.aux
     res_f, res_p = residuals(aux.max_force, aux.mean_force, aux.n_contacts, aux.pressure,
-                             params.pressure, problem.n_box, jnp)
+                             params.pressure, problem.n_box, jnp, aux.deviatoric)
     finite = jnp.isfinite(aux.energy) & jnp.isfinite(aux.max_force) & jnp.isfinite(aux.pressure)
     converged = (((res_f < params.tol) | (aux.max_force < params.force_tol))
                  & (res_p < params.pressure_tol))
@@ -142,8 +188,10 @@ def status_of(problem: Problem, rep: Replica, params: Params):
 
 def init_replica(problem: Problem, s, box, params: Params) -> Replica:
     """A replica at rest at (s, box); its forces are computed when a run starts."""
-    x = {"pos": s * box, "box": jnp.zeros(problem.n_box, s.dtype)}
-    aux = Aux(*(jnp.zeros((), s.dtype) for _ in Aux._fields))
+    x = {"pos": s @ box.T if problem.tilted else s * box,
+         "box": jnp.zeros(problem.n_box, s.dtype)}
+    aux = Aux(*(jnp.zeros((), s.dtype) for _ in Aux._fields[:5]),
+              jnp.zeros((), s.dtype) if problem.box_dof == "triclinic" else None)
     zeros = jax.tree_util.tree_map(jnp.zeros_like, x)
     fire = fire_init(x, zeros, aux, params.dt_max, problem.fire)
     return Replica(fire, box, jnp.asarray(Status.RUNNING, jnp.int32))
@@ -355,12 +403,16 @@ class JaxEngine:
     @x64
     def start(self, s, box, radii, params: Params) -> JaxState:
         pb = self.problem
+        if pb.tilted and np.ndim(box) == 2:     # side lengths given for a box matrix
+            box = np.stack([np.diag(b) for b in np.asarray(box, np.float64)])
         s, box, radii = self._device(s), self._device(box), self._device(radii)
         p = self._params(params, radii)
         shrink = 1.0
         if pb.n_box:   # a random start densifies to φ ≈ 0.64–0.7: size the lists for that
             r = np.broadcast_to(np.asarray(radii, np.float64), (s.shape[0], pb.n))
-            phi0 = np.sum(law.sphere_volume(r, pb.dim), axis=1) / np.prod(np.asarray(box), axis=1)
+            v = np.asarray(box)
+            v = np.prod(np.diagonal(v, axis1=1, axis2=2) if pb.tilted else v, axis=1)
+            phi0 = np.sum(law.sphere_volume(r, pb.dim), axis=1) / v
             shrink = min(1.0, float(np.max(phi0)) / EXPECTED_PHI) ** (1.0 / pb.dim)
         pl = device.allocate(pb.pairs, s, box, radii, shrink=shrink, slack=START_SLACK,
                              inner_slack=INNER_SLACK)
@@ -385,7 +437,8 @@ class JaxEngine:
         target = np.asarray(state.params.pressure)
         res_f, res_p = residuals(np.asarray(aux.max_force), np.asarray(aux.mean_force),
                                  np.asarray(aux.n_contacts), np.asarray(aux.pressure), target,
-                                 self.problem.n_box, np)
+                                 self.problem.n_box, np,
+                                 None if aux.deviatoric is None else np.asarray(aux.deviatoric))
         _, box = _state_fn(self.problem)(state.reps)
         return Report(np.asarray(reps.fire.step, np.int64), np.asarray(reps.status, np.int64),
                       res_f, res_p, np.asarray(aux.mean_force, np.float64),

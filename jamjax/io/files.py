@@ -20,6 +20,7 @@ import numpy as np
 
 from .. import observables as obs
 from ..contacts import wall_contacts
+from ..physics import box as boxes
 from ..physics import law
 from ..results import Packing
 
@@ -148,7 +149,8 @@ def atomic_directory(path: str | Path, *, force: bool = False,
 def write_contacts(p: Packing, path: str | Path) -> None:
     """contacts.npz: per contact i, j, force (N), area (µm²), branch (µm, from i to j),
     overlap, distance and reduced_radius (µm), force_bearing; per droplet positions, radii (µm),
-    rattler; and box (µm), sigma (N/m; a soft sphere's ε/⟨R⟩²), alpha (f ∝ δ^α), law,
+    rattler; and box (µm: side lengths (d,), or the upper-triangular box matrix (d, d) of a
+    triclinic box, its columns the box vectors), sigma (N/m; a soft sphere's ε/⟨R⟩²), alpha (f ∝ δ^α), law,
     pressure_Pa."""
     u = p.units
     c = p.contacts
@@ -190,7 +192,8 @@ def _wall_arrays(p: Packing) -> dict:
 def write_gsd(p: Packing, path: str | Path) -> None:
     """The packing as one GSD frame (HOOMD schema; OVITO and freud read it) in µm.
 
-    Positions are centred in the box ([−L/2, L/2)); droplets are typed by size class; the
+    Positions are centred in the box ([−L/2, L/2); a triclinic box: H (s − 1/2), with HOOMD's
+    tilt factors xy = H_xy/Ly, xz = H_xz/Lz, yz = H_yz/Lz in the box); droplets are typed by size class; the
     contacts are bonds, with their force (N) and area (µm²) as per-bond log data and the net
     force on each droplet as per-particle log data; a column logs its walls' z
     (``column/wall_z_um``).
@@ -200,14 +203,20 @@ def write_gsd(p: Packing, path: str | Path) -> None:
     ell = p.units.length_um
     frame = gsd.hoomd.Frame()
     box = p.box * ell
-    if p.dim == 2:
+    if p.triclinic:    # HOOMD's tilt factors xy, xz, yz; positions about the box's centre
+        frame.configuration.box = boxes.hoomd_box(box)
+        frame.configuration.dimensions = p.dim
+        centre = boxes.cartesian(np.full(p.dim, 0.5), box)
+    elif p.dim == 2:
         frame.configuration.box = [box[0], box[1], 0, 0, 0, 0]
         frame.configuration.dimensions = 2
     else:
         frame.configuration.box = [box[0], box[1], box[2], 0, 0, 0]
         frame.configuration.dimensions = 3
+    if not p.triclinic:
+        centre = box / 2
     pos = np.zeros((p.n, 3), np.float32)
-    pos[:, : p.dim] = p.positions * ell - box / 2
+    pos[:, : p.dim] = p.positions * ell - centre
     frame.particles.N = p.n
     frame.particles.position = pos
     frame.particles.diameter = (2 * p.radii * ell).astype(np.float32)

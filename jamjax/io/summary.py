@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 
 from .. import observables as obs
+from ..physics import box as boxes
 from ..results import Packing
 from .files import atomic_write, to_json
 
@@ -78,6 +79,8 @@ def summary(p: Packing) -> dict[str, Any]:
         "versions": _versions(),
         "machine": f"{platform.machine()}, {os.cpu_count()} CPUs, {platform.system()}",
     }
+    if p.triclinic:    # box_um is the box matrix; HOOMD's [Lx, Ly, Lz, xy, xz, yz] beside it
+        out["box_hoomd"] = boxes.hoomd_box(p.box * u.length_um)
     if p.law == "soft_sphere":
         out["exponent"] = p.exponent                      # a of U = (ε/a)(1 − r/σ_ij)^a
         out["epsilon_J"] = p.epsilon * u.energy_J         # ε

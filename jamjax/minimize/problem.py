@@ -13,7 +13,16 @@ with L_ref the box at the start of the stage. Their generalised forces are
 −∂H/∂pos = F_i L/L_ref (≈ the real force on droplet i) and −∂H/∂box = ``law.box_force``/M;
 they vanish exactly at force balance and P = Π.
 
-Convergence: max_i |F_i| / ⟨f⟩ < tol (⟨f⟩ the mean contact force) and |P/Π − 1| < tol; at fixed
+A box given as a matrix (``Problem.tilted``: a triclinic box, ``physics.box``) is deformed as
+H = T H_ref, with pos = H_ref s and r = T pos, so −∂H/∂pos = Tᵀ F_i. T is the identity (a
+fixed box), e^{x/M} I (``isotropic``: the shape, and with it a shear strain xy/Ly, kept) or,
+for ``triclinic``, upper-triangular with T_aa = e^{x_aa/M} and T_ab = x_ab/M (a < b; d(d+1)/2
+coordinates in ``box.upper_indices``' order). With the virial tensor W,
+−∂H/∂T = (W − Π V I) T⁻ᵀ: its upper triangle vanishes only where W = Π V I, an isotropic
+stress, and on the diagonal of a diagonal T it is ``law.box_force``.
+
+Convergence: max_i |F_i| / ⟨f⟩ < tol (⟨f⟩ the mean contact force) and |P/Π − 1| < tol (a
+triclinic box also max_ab |σ_ab − P δ_ab| / Π < tol: the deviatoric stress below Π tol); at fixed
 volume only the first, and a state whose mean contact force falls below ``UNJAMMED_FORCE``
 (σ⟨R⟩) is converged and unjammed. A replica also stops on a non-finite force (diverged) or its
 step cap.
@@ -33,7 +42,7 @@ __all__ = ["Status", "Params", "Problem", "FireConfig", "UNJAMMED_FORCE", "box_m
            "INTEGRATORS", "residuals"]
 
 UNJAMMED_FORCE = 1e-12
-BOX_DOFS = ("none", "isotropic", "orthorhombic")
+BOX_DOFS = ("none", "isotropic", "orthorhombic", "triclinic")
 INTEGRATORS = ("fire", "damped_md")
 
 
@@ -89,7 +98,8 @@ class Problem:
 
     Attributes:
       n, dim: droplets and dimension.
-      box_dof: ``"none"`` (fixed volume), ``"isotropic"`` or ``"orthorhombic"``.
+      box_dof: ``"none"`` (fixed volume), ``"isotropic"``, ``"orthorhombic"`` or
+        ``"triclinic"`` (the box's shape relaxes too).
       pairs: the pair lists (``neighbors.lists.ListSpec``).
       column: a column's walls and body force, else None (not built at all).
       integrator: ``"fire"`` or ``"damped_md"`` (Newtonian dynamics with Stokes drag).
@@ -97,6 +107,9 @@ class Problem:
       fire: FIRE's constants.
       box_mass: c in M = √(c V_ref).
       law: the contact law, ``"princen"`` or ``"soft_sphere"`` (``physics.law``).
+      tilted: the box is an upper-triangular matrix (d, d), not side lengths (d,); implied by
+        ``"triclinic"``, and allowed with ``"none"`` and ``"isotropic"`` (a sheared box at
+        fixed volume or at fixed pressure with its shape kept).
     """
 
     n: int
@@ -109,8 +122,11 @@ class Problem:
     fire: FireConfig = FireConfig()
     box_mass: float = 0.35
     law: str = "princen"
+    tilted: bool = False
 
     def __post_init__(self):
+        if self.box_dof == "triclinic" and not self.tilted:
+            object.__setattr__(self, "tilted", True)
         if self.law not in LAWS:
             raise ValueError(f"law = {self.law!r}: one of {', '.join(LAWS)}")
         if self.law != "princen" and self.column is not None:
@@ -120,11 +136,16 @@ class Problem:
             raise ValueError(f"box_dof = {self.box_dof!r}: one of {', '.join(BOX_DOFS)}")
         if self.integrator not in INTEGRATORS:
             raise ValueError(f"integrator = {self.integrator!r}: one of {', '.join(INTEGRATORS)}")
+        if self.tilted and (self.box_dof == "orthorhombic" or self.column is not None):
+            raise ValueError("a box matrix (tilted) relaxes as 'none', 'isotropic' or "
+                             "'triclinic', and is not a column's")
 
     @property
     def n_box(self) -> int:
-        """Number of box coordinates: 0, 1 (isotropic) or d (orthorhombic)."""
-        return {"none": 0, "isotropic": 1, "orthorhombic": self.dim}[self.box_dof]
+        """Number of box coordinates: 0, 1 (isotropic), d (orthorhombic) or d(d+1)/2
+        (triclinic)."""
+        return {"none": 0, "isotropic": 1, "orthorhombic": self.dim,
+                "triclinic": self.dim * (self.dim + 1) // 2}[self.box_dof]
 
     @property
     def terms(self) -> tuple[str, ...]:
@@ -141,11 +162,14 @@ class Problem:
         return tuple(out)
 
 
-def residuals(max_force, mean_force, n_contacts, pressure, target, n_box, xp):
+def residuals(max_force, mean_force, n_contacts, pressure, target, n_box, xp, deviatoric=None):
     """(force residual max|F|/⟨f⟩, pressure residual |P/Π − 1|) of states, in the array module
     ``xp`` (NumPy on the host, jax.numpy in the JAX engine). No contacts: 0 if nothing moves a
-    droplet, else infinite."""
+    droplet, else infinite. ``deviatoric``: a triclinic box's largest |σ_ab − P δ_ab|, then the
+    pressure residual is max_ab |σ_ab/Π − δ_ab|."""
     res_f = xp.where(n_contacts > 0, max_force / xp.maximum(mean_force, 1e-300),
                      xp.where(max_force > 0, xp.inf, 0.0))
     res_p = xp.abs(pressure / target - 1.0) if n_box else xp.zeros_like(res_f)
+    if deviatoric is not None:
+        res_p = xp.maximum(res_p, deviatoric / target)
     return res_f, res_p

@@ -25,6 +25,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..physics import box as boxes
 from ..physics.pairs import pair_geometry
 from .lists import ERROR_INNER, ERROR_OUTER, ListSpec, bucket, list_margin
 
@@ -38,7 +39,7 @@ class DeviceLists(NamedTuple):
 
     inner: jax.Array        # (2, M) pairs i < j; N marks an empty slot
     ref_s: jax.Array        # (N, d) positions at the last inner build
-    ref_box: jax.Array      # (d,)
+    ref_box: jax.Array      # (d,), or (d, d) a box matrix
     outer_s: jax.Array      # (N, d) positions at the last outer build
     outer_box: jax.Array
     error: jax.Array        # () int32: 0, or ERROR_* bits (reallocate)
@@ -48,6 +49,10 @@ class DeviceLists(NamedTuple):
 
 def _margin(spec: ListSpec, s, box, ref_s, ref_box, skin):
     ds = s - ref_s
+    if jnp.ndim(box) == 2:     # a box matrix: its smallest stretch since the build bounds ρ
+        ds = (ds - jnp.round(ds)) @ box.T
+        m = jnp.sqrt(jnp.max(jnp.sum(ds * ds, axis=-1)))
+        return list_margin(m, boxes.smallest_stretch(box, ref_box, jnp), skin, spec.contact_max)
     ds = (ds - jnp.round(ds)) * box
     m = jnp.sqrt(jnp.max(jnp.sum(ds * ds, axis=-1)))
     return list_margin(m, jnp.min(box / ref_box), skin, spec.contact_max)
@@ -173,7 +178,10 @@ def allocate(spec: ListSpec, s, box, radii, *, shrink: float = 1.0, slack: float
         return DeviceLists(inner, s, box, s, box, zeros, zeros + i.size, None)
     sized = box * shrink
     # the template is the replica with the smallest box: it has the coarsest fractional cells
-    t = int(np.argmin(np.min(np.asarray(sized), axis=1)))
+    if jnp.ndim(box) == 3:      # box matrices: their perpendicular widths
+        t = int(np.argmin([np.min(boxes.perpendicular_widths(b)) for b in np.asarray(sized)]))
+    else:
+        t = int(np.argmin(np.min(np.asarray(sized), axis=1)))
     extra = 0
     while True:
         with warnings.catch_warnings():

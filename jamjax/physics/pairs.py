@@ -1,7 +1,8 @@
-"""The contact law over a list of pairs in a periodic orthorhombic box, in JAX (the reference).
+"""The contact law over a list of pairs in a periodic box, in JAX (the reference).
 
-Positions are fractional, s ∈ [0, 1)^d, and the box is given by its side lengths L (shape (d,)):
-r_ij = (s_i − s_j − round(s_i − s_j)) · L. Pairs are index arrays ``(2, M)``; an index equal to
+Positions are fractional, s ∈ [0, 1)^d, and the box is given by its side lengths L (shape (d,)),
+r_ij = (s_i − s_j − round(s_i − s_j)) · L, or by an upper-triangular box matrix H (d, d), a
+triclinic box, r_ij = H (s_i − s_j − round(s_i − s_j)) (``physics.box``). Pairs are index arrays ``(2, M)``; an index equal to
 N marks an empty slot of a padded list. The law itself is ``jamjax.physics.law``; ``law`` (a
 static Python string, one of ``law.LAWS``) picks Princen's (length scale R̃) or the soft
 sphere's (length scale σ_ij = R_i + R_j), both f ∝ δ^α.
@@ -94,7 +95,7 @@ def pair_geometry(s, box, radii, pairs) -> PairGeometry:
 
     Args:
       s: (N, d) fractional positions.
-      box: (d,) box side lengths.
+      box: (d,) box side lengths, or a (d, d) upper-triangular box matrix.
       radii: () for equal droplets (no per-pair R̃ is formed) or (N,) radii.
       pairs: (2, M) int indices; the value N marks an empty slot.
     """
@@ -102,7 +103,10 @@ def pair_geometry(s, box, radii, pairs) -> PairGeometry:
     i, j = pairs[0], pairs[1]
     valid = (i < n) & (j < n) & (i != j)
     ds = s[i] - s[j]
-    dr = (ds - jnp.round(ds)) * box
+    if jnp.ndim(box) == 2:     # triclinic: r = H s (columns of H are the box vectors)
+        dr = (ds - jnp.round(ds)) @ box.T
+    else:
+        dr = (ds - jnp.round(ds)) * box
     r2 = jnp.sum(dr * dr, axis=-1)
     nonzero = r2 > 0
     r = jnp.where(nonzero, jnp.sqrt(jnp.where(nonzero, r2, 1.0)), 0.0)
@@ -126,7 +130,8 @@ class ForceResult(NamedTuple):
     """Forces and stress of a configuration (reduced units)."""
 
     force: jax.Array          # (N, d) net force on each droplet, −∂U/∂r_i
-    virial: jax.Array         # (d,) W_aa = Σ_pairs f r_a r_a / r  (V σ_aa)
+    virial: jax.Array         # (d,) W_aa = Σ_pairs f r_a r_a / r  (V σ_aa); a box matrix:
+    #                           (d, d) W_ab = Σ_pairs f r_a r_b / r
     energy: jax.Array         # () U
     force_sum: jax.Array      # () Σ_contacts f
     n_contacts: jax.Array     # () number of pairs with f > 0
@@ -137,8 +142,9 @@ def forces_and_virial(s, box, radii, alpha, pairs, unit_alpha=None,
     """Net forces, diagonal virial, energy and contact-force sum in one pass over the pairs.
     ``unit_alpha``, ``law_name``: see ``pair_force``.
 
-    The virial gives the pressure P = Σ_a W_aa / (d V) = −∂U/∂V and −∂U/∂ln L_a = W_aa.
-    Two droplets at the same point repel along +x (the force is −∇U everywhere else).
+    The virial gives the pressure P = Σ_a W_aa / (d V) = −∂U/∂V and −∂U/∂ln L_a = W_aa; in a
+    triclinic box (``box`` a matrix) it is the whole tensor W (d, d), and −∂U/∂F = W F⁻ᵀ for
+    a deformation H = F H_ref at fixed fractional positions. Two droplets at the same point repel along +x (the force is −∇U everywhere else).
     """
     n = s.shape[0]
     g = pair_geometry(s, box, radii, pairs)
@@ -153,6 +159,9 @@ def forces_and_virial(s, box, radii, alpha, pairs, unit_alpha=None,
     j = jnp.where(g.valid, pairs[1], n)
     force = (jax.ops.segment_sum(fvec, i, num_segments=n + 1)
              - jax.ops.segment_sum(fvec, j, num_segments=n + 1))[:n]
-    virial = jnp.sum(fvec * g.dr, axis=0)
+    if jnp.ndim(box) == 2:
+        virial = jnp.einsum("pa,pb->ab", fvec, g.dr)
+    else:
+        virial = jnp.sum(fvec * g.dr, axis=0)
     u = jnp.sum(law.overlap_energy(f, jnp.maximum(g.delta, 0.0), alpha))
     return ForceResult(force, virial, u, jnp.sum(f), jnp.sum(f > 0).astype(s.dtype))

@@ -43,7 +43,7 @@ class Schedule(NamedTuple):
 
 class BatchResult(NamedTuple):
     s: np.ndarray          # (B, N, d) fractional positions
-    box: np.ndarray        # (B, d)
+    box: np.ndarray        # (B, d), or (B, d, d) box matrices
     status: np.ndarray     # (B,) Status
     steps: np.ndarray      # (B,) total steps over all stages
     res_f: np.ndarray
@@ -104,7 +104,8 @@ def _stage_params(schedules, k: int, remaining, radii) -> Params:
 
 def minimise(engine: Engine, schedules: Sequence[Schedule], s, box, radii, dtype, *,
              label: str, progress: bool | None) -> BatchResult:
-    """Minimise a batch: s (B, N, d) fractional, box (B, d), radii () / (N,) / (B, N)."""
+    """Minimise a batch: s (B, N, d) fractional, box (B, d) (or (B, d, d) box matrices),
+    radii () / (N,) / (B, N)."""
     B, n = len(schedules), engine.problem.n
     n_stages = max(len(sc.stages) for sc in schedules)
     max_steps = np.array([sc.max_steps for sc in schedules], np.int64)
@@ -131,8 +132,8 @@ def minimise(engine: Engine, schedules: Sequence[Schedule], s, box, radii, dtype
             state = engine.run(state, chunk)
             rep = engine.report(state)
             residual = np.maximum(rep.res_f, rep.res_p)
-            floor = resolution_floor(dtype, np.max(rep.box, axis=1), rep.mean_force, alpha,
-                                     engine.problem.law)
+            floor = resolution_floor(dtype, np.max(rep.box.reshape(B, -1), axis=1),
+                                     rep.mean_force, alpha, engine.problem.law)
             best, since, stuck = stall_watch(best, since, residual, rep.steps, floor)
             stalled = (rep.status == Status.RUNNING) & stuck
             status = rep.status

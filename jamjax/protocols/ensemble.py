@@ -216,8 +216,7 @@ def relax_ensemble(scene: Scene | str, packings: Sequence[Packing], *,
     stage at the scene's target, no continuation; radii, units and seeds are kept."""
     scene = load_scene(scene)
     t0 = time.perf_counter()
-    setups = [Setup(p.units, p.radii, np.mod(p.positions / p.box, 1.0), p.box, p.seed)
-              for p in packings]
+    setups = [Setup(p.units, p.radii, p.fractional, p.box, p.seed) for p in packings]
     problem = problem_of(scene, *setups)
     p_hat = [s.units.reduced_pressure(scene.state.pressure_Pa) if scene.fixed_pressure else None
              for s in setups]

@@ -16,6 +16,7 @@ import numpy as np
 from ..contacts import packing_from_positions
 from ..scene import Scene, SceneError, load_scene
 from ..minimize.problem import Problem, Status
+from ..physics import box as boxes
 from ..physics import law
 from ..results import Packing
 from . import schedule as sch
@@ -120,8 +121,10 @@ def relax(scene: Scene | str, positions_um, box_um, radii_um, *, backend: str | 
           progress: bool | None = None, force_tolerance: float = 0.0,
           pressure_tolerance: float | None = None) -> Packing:
     """Minimise from a given configuration (one FIRE stage at the scene's target, no
-    continuation): positions (N, d), box side lengths (d,) or scalar, radii (N,), all in µm.
-    The scene's particle count and dimension must match; its size distribution is not used.
+    continuation): positions (N, d), box side lengths (d,) or scalar, or an upper-triangular
+    box matrix (d, d) (a triclinic or sheared box: it then relaxes as state.box says, its
+    shape kept unless 'triclinic'), radii (N,), all in µm. The scene's particle count and
+    dimension must match; its size distribution is not used.
 
     ``force_tolerance`` (reduced, σ⟨R⟩) also accepts max_i |F_i| below it as force balance, and
     ``pressure_tolerance`` replaces run.tolerance for |P/Π − 1| — as other codes' absolute
@@ -137,15 +140,23 @@ def relax(scene: Scene | str, positions_um, box_um, radii_um, *, backend: str | 
         raise SceneError(f"positions: shape {positions.shape} does not match particles.n = {n} "
                          f"and run.dimension = {dim}")
     radii_um = np.broadcast_to(np.asarray(radii_um, np.float64), (n,))
-    box_um = np.broadcast_to(np.asarray(box_um, np.float64), (dim,))
-    if not (np.all(np.isfinite(positions)) and np.all(radii_um > 0) and np.all(box_um > 0)):
+    try:
+        box_um = boxes.check_box(box_um, dim, "box_um")
+    except ValueError as err:
+        raise SceneError(str(err)) from None
+    if not (np.all(np.isfinite(positions)) and np.all(radii_um > 0)):
         raise SceneError("positions/radii/box: must be finite, with positive radii and box")
-    if scene.fixed_pressure and scene.state.box == "isotropic" and np.ptp(box_um) > 0:
+    if (scene.fixed_pressure and scene.state.box == "isotropic" and box_um.ndim == 1
+            and np.ptp(box_um) > 0):
         raise SceneError("box: an isotropic box must be cubic; use state.box = 'orthorhombic'")
     mean_um = float(np.mean(radii_um))
     units = scene.material.units(mean_um)
     radii = radii_um / mean_um
-    st = Setup(units, radii, np.mod(positions / box_um, 1.0), box_um / mean_um, None)
+    box = box_um / mean_um
+    if scene.fixed_pressure and scene.state.box == "triclinic" and box.ndim == 1:
+        box = np.diag(box)
+    s0 = np.mod(boxes.fractional(positions, box_um), 1.0)
+    st = Setup(units, radii, s0, box, None)
     problem = problem_of(scene, st)
     p_hat = units.reduced_pressure(scene.state.pressure_Pa) if scene.fixed_pressure else None
     schedule = sch.schedule_of(scene, p_hat, continuation=False)._replace(
@@ -187,7 +198,7 @@ def to_packing(scene: Scene, st: Setup, r: BatchResult, b: int, wall: float,
     status = int(r.status[b])
     text = _status_text(status, int(r.steps[b]), float(r.res_f[b]), float(r.res_p[b]))
     packing = packing_from_positions(
-        r.s[b] * r.box[b], st.radii, r.box[b], units=st.units,
+        boxes.cartesian(r.s[b], r.box[b]), st.radii, r.box[b], units=st.units,
         **scene.material.law_keywords(),
         pressure_target=p_hat if scene.fixed_pressure else None,
         volume_fraction_target=scene.state.volume_fraction, column=st.column,

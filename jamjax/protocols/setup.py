@@ -101,7 +101,7 @@ class Setup(NamedTuple):
     units: Units
     radii: np.ndarray          # (N,)
     s0: np.ndarray             # (N, d) fractional start
-    box0: np.ndarray           # (d,)
+    box0: np.ndarray           # (d,), or (d, d) a box matrix
     seed: int | None
     column: ColumnTerms | None = None
 
@@ -266,6 +266,10 @@ def problem_of(scene: Scene, *setups: Setup) -> Problem:
     if method == "auto":
         method = "dense" if n <= DENSE_MAX_N else "cell_list"
     box_dof = "none" if not scene.fixed_pressure else scene.state.box
+    tilted = box_dof == "triclinic" or any(np.ndim(s.box0) == 2 for s in setups)
+    if tilted and box_dof == "orthorhombic":
+        raise SceneError("state.box = 'orthorhombic': a box matrix (a sheared or triclinic box) "
+                         "relaxes as 'isotropic' or 'triclinic'")
     column = None
     if scene.column:
         if len(setups) != 1:
@@ -274,7 +278,7 @@ def problem_of(scene: Scene, *setups: Setup) -> Problem:
         column = setups[0].column
     fire = FireConfig(a_start=scene.run.fire_alpha_start)
     return Problem(n, dim, box_dof, ListSpec(method, n, dim, contact_max), column=column,
-                   law=scene.material.law, fire=fire)
+                   law=scene.material.law, fire=fire, tilted=tilted)
 
 
 def engine_of(scene: Scene, problem: Problem, backend: str | None = None, **options):

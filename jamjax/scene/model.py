@@ -56,7 +56,7 @@ PRECISION_FLOOR = {"float64": 1e-13, "float32": 1e-5}
 BACKENDS = ("auto", "jax", "numba")
 PROTOCOLS = ("fire", "damped_md")
 PAIR_METHODS = ("auto", "cell_list", "dense")
-BOXES = ("isotropic", "orthorhombic")
+BOXES = ("isotropic", "orthorhombic", "triclinic")
 GSD_MODES = ("final", "none")
 PRESETS = ("bidisperse", "polydisperse", "experiment", "monodisperse", "centrifuge")
 
@@ -220,8 +220,10 @@ class Material:
 class State:
     """The state: fixed osmotic pressure ``pressure_Pa`` (Pa), fixed ``volume_fraction``, or a
     column under a body force ``body_force_g`` (in g = 9.80665 m/s²: 1 for creaming, 6000 for a
-    centrifuge) — exactly one of the three. ``box`` = ``isotropic`` or ``orthorhombic`` (fixed
-    pressure only).
+    centrifuge) — exactly one of the three. ``box`` (fixed pressure only) = ``isotropic`` (the
+    volume relaxes), ``orthorhombic`` (the three side lengths) or ``triclinic`` (the whole box
+    matrix, its shape too: the stress converges to isotropic, deviatoric stress below
+    run.tolerance × Π; the packing's box is then an upper-triangular matrix).
 
     A column is periodic in x (and y) with side ``column_width_um`` (default: a cube's side at
     φ = 0.64 for the droplets' volume) and has flat walls at the bottom and top of z; the body
