@@ -124,20 +124,20 @@ def plot_force_network(p: Packing, path: str | Path | None = None, threshold: fl
         fig = plt.figure(figsize=(7, 6.2), constrained_layout=True)
         ax = fig.add_subplot(projection="3d")
         ax.add_collection3d(Line3DCollection(segments, colors=cmap(norm(fk)), linewidths=widths))
-        L = p.box * ell
+        lo, L = _box_extent(p, ell)
         if p.column is not None:   # up to the top wall, not the gap above it
             L = L.copy()
             L[-1] = p.column.height * ell
-        ax.set_xlim(0, L[0]), ax.set_ylim(0, L[1]), ax.set_zlim(0, L[2])
-        ax.set_box_aspect(L)
+        ax.set_xlim(lo[0], L[0]), ax.set_ylim(lo[1], L[1]), ax.set_zlim(lo[2], L[2])
+        ax.set_box_aspect(L - lo)
         ax.set_zlabel("z (µm)")
     else:
         from matplotlib.collections import LineCollection
 
         fig, ax = plt.subplots(figsize=(7, 6.2), constrained_layout=True)
         ax.add_collection(LineCollection(segments, colors=cmap(norm(fk)), linewidths=widths))
-        L = p.box * ell
-        ax.set_xlim(0, L[0]), ax.set_ylim(0, L[1])
+        lo, L = _box_extent(p, ell)
+        ax.set_xlim(lo[0], L[0]), ax.set_ylim(lo[1], L[1])
         ax.set_aspect("equal")
     ax.set_xlabel("x (µm)")
     ax.set_ylabel("y (µm)")
@@ -146,6 +146,15 @@ def plot_force_network(p: Packing, path: str | Path | None = None, threshold: fl
     ax.set_title(f"force network, f > {threshold:g}⟨f⟩ ({int(keep.sum())} of {c.n} contacts)\n"
                  + _title(p), fontsize=10)
     return _save(fig, path, plt)
+
+
+def _box_extent(p: Packing, ell: float):
+    """(lower, upper) corners of the box's bounding box in µm: (0, L), or a triclinic box's
+    parallelepiped's."""
+    if not p.triclinic:
+        return np.zeros(p.dim), p.box * ell
+    corners = np.array(np.meshgrid(*[[0.0, 1.0]] * p.dim)).reshape(p.dim, -1).T @ p.box.T * ell
+    return corners.min(axis=0), corners.max(axis=0)
 
 
 def _save(fig, path, plt):
