@@ -11,11 +11,12 @@ Princen forces). Fits (4 other replicas, seeds 0–3, start 1.25):
   ``areas`` model);
 * at the last α_true: through ``paper`` with the scene's Π wrong by a factor 2 either way (the
   experiment's Π is uncertain; the areas fix α mostly through their scale against σ and Π), and
-  with Π fitted too (``fit_pressure=True``), started from 2 Π.
+  with Π fitted too (``fit_pressure=True``: the droplets' force balance pins α), started from
+  2 Π. benchmarks/joint_fit.py tabulates the joint fit over a grid of (α, Π).
 
 Prints a table and writes benchmarks/results/<machine>/microscope_inference.json.
 
-    python benchmarks/microscope_inference.py [--n 500]        # ~25 min on 2 cores
+    python benchmarks/microscope_inference.py [--n 500]        # ~10 min on this machine
     python benchmarks/microscope_inference.py --only joint       # only the joint fits, added
                                                                   # to the stored table
 """
@@ -47,6 +48,7 @@ def main():
     import jamjax
     from jamjax import inference
     from jamjax import microscope as mic
+    from jamjax.observations import Observed
 
     scene = jamjax.Scene.preset("experiment").updated({"particles.n": args.n})
     rows = []
@@ -57,9 +59,7 @@ def main():
     for alpha_true in args.alphas:
         truth = jamjax.ensemble(scene.updated({"material.alpha": alpha_true}), [100, 101, 102, 103])
         seen = [mic.observe(p, "paper") for p in truth]
-        observed = inference.Observed(*(np.concatenate([getattr(o, k) for o in seen])
-                                        for k in ("force_N", "area_um2", "reduced_radius_um")),
-                                      len(seen))
+        observed = Observed.from_observation(seen, 9.8e-3)
         start = scene.updated({"material.alpha": 1.25})
         cases = [("through paper", start, "paper", False),
                  ("ignoring the microscope", start, None, False)]

@@ -179,9 +179,10 @@ def fit_force_balance(positions_um, radii_um, box_um, i, j, area_um2, *,
     noisy areas (a whole periodic packing, or a simulation). It does not remove — and can make
     worse — the bias of missing facets: a droplet with a partner outside an imaging volume, or
     a facet below a detection limit, is out of balance by that facet's whole force, a residual
-    that grows with α quite unlike area noise (through the paper's microscope, on droplets wholly
-    inside the volume, the naive α' is 0.1–0.2 high and this estimate 2–3.5). Nor errors in the
-    directions (centres) or radii. For observed data use ``alpha_naive`` measured like for like
+    that grows with α quite unlike area noise (through the paper's microscope, on the droplets
+    wholly inside the volume, this estimate gives 2.0–3.5 for packings at α = 1 and 1.5:
+    ``python benchmarks/joint_fit.py balance``). Nor does it remove errors in the directions
+    (located centres) or the radii. For observed data use ``alpha_naive`` measured like for like
     on simulated packings seen through the same microscope (``jamjax.inference.fit_alpha(...,
     fit_pressure=True)``), where every one of these biases cancels."""
     balance = _Balance(positions_um, radii_um, box_um, i, j, area_um2)

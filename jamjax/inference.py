@@ -56,8 +56,10 @@ droplet misses depend on the overlaps), and W fixes Π only given α. Minimised 
 keeps its best point.
 
 **Errors.** Cov(θ) = K⁻¹ C K⁻¹ (θ = ln α, ln Π): K the curvature of L by finite differences of
-its gradient, C the covariance of ∇L over bootstrap resamples of the observed facets and the
-simulated replicas (W) and of the droplets (α'), both sampling noises counted.
+its gradient, C the covariance of ∇L under the sampling of the data and of the replicas — for W
+from the packing-to-packing spread of the quantiles of more packings jammed at the fit, for α'
+from a bootstrap over droplets (``_sandwich``). Over a grid of (α, Π) the truth lies within 2σ
+as often as it should (docs/paper.md, benchmarks/joint_fit.py).
 """
 
 from __future__ import annotations
@@ -87,7 +89,7 @@ from .results import Packing
 from .scene import Scene, SceneError, load_scene
 
 __all__ = ["Observed", "load_observed", "FitResult", "fit_alpha", "alpha_loss", "loss_scan",
-           "loss_and_grads", "loss_and_grad", "simulated_values", "joint_curvature",
+           "loss_and_grads", "loss_and_grad", "simulated_values", "joint_curvature", "Selection",
            "scale_by_secant", "scale_by_bfgs", "ForceBalanceFit", "fit_force_balance",
            "OBSERVATIONS", "ALPHA_RANGE"]
 
@@ -431,11 +433,6 @@ def _tangents(spec, batch, target, alpha, a_star, dy, dalpha):
     return jax.jvp(f, (batch.y, alpha), (dy, dalpha))
 
 
-@jax.jit
-def _w2_grad(v, w, q_obs, levels):
-    return jax.grad(_w2)(v, w, q_obs, levels)
-
-
 @functools.partial(jax.jit, static_argnums=0)
 def _facet_values(spec, batch, target, alpha):
     """Scaled values (R, F) and the numpy-side balance inputs of every replica."""
@@ -753,7 +750,7 @@ def fit_alpha(observed: Observed, scene: Scene | str, *, observation: str = "are
               replicas: int = 4, seed: int | None = None, learning_rate: float = 0.1,
               max_iterations: int = 40, alpha_tol: float = 2e-3, tolerance: float = 1e-10,
               microscope=None, fit_pressure: bool = False, progress: bool = False,
-              log=None, pressure_tol: float = 2e-3) -> FitResult:
+              log=None, pressure_tol: float = 2e-3, error_replicas: int = 12) -> FitResult:
     """Fit α (and with ``fit_pressure`` Π) to the observations (module docstring).
 
     The scene gives Π, the size distribution and σ; its ``material.alpha`` (and
@@ -768,7 +765,8 @@ def fit_alpha(observed: Observed, scene: Scene | str, *, observation: str = "are
     and it sets the observation model. ``fit_pressure`` needs the droplets seen (positions,
     radii, facets' i, j: ``observed.npz`` of ``jamjax observe`` or a dataset directory): the
     force balance pins α. The gradient allows isotropic box changes only. ``learning_rate``
-    is the first trust radius in ln α and ln Π (0.1 to 0.5)."""
+    is the first trust radius in ln α and ln Π (0.1 to 0.5). ``error_replicas``: packings
+    jammed at the fit (other seeds) for the error bars' sampling noise (``_sandwich``)."""
     scene = load_scene(scene)
     if not scene.fixed_pressure:
         raise SceneError("state: fit-alpha needs a fixed-pressure scene (state.pressure_Pa)")
@@ -799,6 +797,7 @@ def fit_alpha(observed: Observed, scene: Scene | str, *, observation: str = "are
     scene = scene.updated({"run.tolerance": min(scene.run.tolerance, tolerance)})
     base = seed if seed is not None else scene.run.seed
     t = time.perf_counter()
+    scene = scene.updated({"run.seed": base})
     ens = ensemble(scene, list(range(base, base + replicas)), progress=progress)
     timing["first_ensemble_s"] = time.perf_counter() - t
     if not all(p.converged for p in ens):
@@ -862,7 +861,7 @@ def fit_alpha(observed: Observed, scene: Scene | str, *, observation: str = "are
     K, Kw = fitter.hessian(result.theta, packings, "curvature at the fit")
     timing["curvature_s"] += time.perf_counter() - t
     t = time.perf_counter()
-    cov, fb_sim_err = _sandwich(state, fitter, K, result.theta)
+    cov, fb_sim_err = _sandwich(state, fitter, K, result.theta, error_replicas)
     timing["errors_s"] += time.perf_counter() - t
     sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
     sd = np.where(np.diag(cov) > 0, sd, np.nan)
@@ -897,6 +896,7 @@ def _prepare(observed, scene, observation, microscope, fit_pressure, packings, s
     sigma = scene.material.interfacial_tension_N_per_m
     prob = _make_problem(observed, observation, sigma, microscope, balance=fit_pressure)
     fitter = _Fitter(scene, prob, sigma, fit_pressure, say, progress, timing)
+    fitter.seed = scene.run.seed
     first = fitter.state(packings)
     tau = _w2_noise(prob, first.n_facets)
     if fit_pressure:
@@ -920,44 +920,56 @@ def _balance_bootstrap_var(bal: _Balance, rows: np.ndarray, n_boot: int = N_BOOT
     return float(np.var(boots, ddof=1))
 
 
-def _sandwich(state: _State, fitter: _Fitter, K: np.ndarray, theta):
+def _sandwich(state: _State, fitter: _Fitter, K: np.ndarray, theta, error_replicas: int):
     """Cov(θ) = K⁻¹ C K⁻¹ (module docstring) and the bootstrap error of α'_sim (joint fit).
 
-    C: the covariance of ∇θ W/τ over resamples of the observed values and of the replicas
-    (∇ = Σ_c ∂W/∂v_c · dv_c/dθ, the total derivatives dv/dθ from one linear solve per replica
-    and parameter), plus that of the force-balance term, 4 v/s⁴ J Jᵀ with J = dα'_sim/dθ and
-    v the variance of α'_sim − α'_obs (the two bootstraps taken as independent)."""
+    C, the covariance of ∇θ L under the sampling of the data and of the replicas:
+
+    * the distribution term, to first order δ∇θ W = (2/K) Σ_k ∂Q_k/∂θ (δQ_sim,k − δQ_obs,k),
+      with ∂Q/∂θ the pooled quantiles' total derivatives (one linear solve per replica and
+      parameter). A packing's quantiles δQ vary from packing to packing by more than a
+      resample of its facets says (at N = 1000 the mean seen area's spread over seeds is 1.45x
+      its facet bootstrap error: the packing as a whole fluctuates too), so their covariance
+      comes from ``error_replicas`` more packings jammed at the fit (other seeds), as many
+      independent packings as the data: Cov(δQ_sim − δQ_obs) = (1/R + 1/D) Cov₁, D the data's
+      facets over a packing's;
+    * the force-balance term, 4 v/s⁴ J Jᵀ with J = dα'_sim/dθ and v the variance of
+      α'_sim − α'_obs, each from a bootstrap over droplets (over seeds α' scatters by 0.86x its
+      droplet bootstrap error: droplets are nearly independent there);
+
+    the two taken as independent."""
     prob = fitter.prob
-    alpha, _ = fitter.params(theta)
+    alpha, P = fitter.params(theta)
     a = jnp.asarray(alpha)
     a_star = jnp.asarray(state.a_star)
     dirs = [(jnp.stack([dy_dalpha(st) for st in state.sts]) * alpha, a)]
     if fitter.free_pressure:
         dirs.append((jnp.stack([dy_dpressure(st) * st.pressure for st in state.sts]),
                      jnp.zeros_like(a)))
-    dv, da = [], []
+    values, *_ = _facet_values(state.spec, state.batch, state.target, a)
+    v = values.reshape(-1)
+    w = state.batch.weight.reshape(-1)
+    levels = jnp.asarray(prob.levels)
+    dq, da = [], []
     for dy, dalpha in dirs:
         (_, _), (dv_k, da_k) = _tangents(state.spec, state.batch, state.target, a, a_star, dy,
                                          dalpha)
-        dv.append(np.asarray(dv_k))
+        dq.append(np.asarray(_quantile_tangent(v, w, levels, dv_k.reshape(-1))))
         da.append(float(da_k))
-    values, *_ = _facet_values(state.spec, state.batch, state.target, a)
-    values = np.asarray(values)
-    weight = np.asarray(state.batch.weight)
-    R = values.shape[0]
-    rng = np.random.default_rng(0)
-    levels = jnp.asarray(prob.levels)
-    grads = []
-    bar = _bar(N_BOOT, "error bars", fitter.progress)
-    for _ in range(N_BOOT):
-        pick = rng.integers(0, R, R)
-        q_b = jnp.asarray(np.quantile(rng.choice(prob.values, prob.values.size), prob.levels))
-        g = np.asarray(_w2_grad(jnp.asarray(values[pick].reshape(-1)),
-                                jnp.asarray(weight[pick].reshape(-1)), q_b, levels))
-        grads.append([float(g @ d[pick].reshape(-1)) / prob.tau for d in dv])
-        bar.update()
-    bar.close()
-    C = np.atleast_2d(np.cov(np.asarray(grads).T))
+    dq = np.stack(dq, axis=1)                                   # (K, parameters)
+    # per-packing quantiles of packings jammed afresh at the fit
+    sc = fitter.scene.updated({"material.alpha": alpha, "state.pressure_Pa": P})
+    seeds = [fitter.seed + 10_000 + k for k in range(error_replicas)]
+    extra = ensemble(sc, seeds, progress=fitter.progress).packings
+    ok = [p for p in extra if p.converged]
+    xs = _State(ok, dataclasses.replace(prob, alpha_obs=None), fitter.sigma)
+    xv = np.asarray(_facet_values(xs.spec, xs.batch, xs.target, jnp.asarray(alpha))[0])
+    xw = np.asarray(xs.batch.weight) > 0
+    Q = np.stack([np.quantile(xv[r][xw[r]], prob.levels) for r in range(len(ok))])
+    dg = 2.0 / prob.levels.size * (Q - Q.mean(axis=0)) @ dq       # (packings, parameters)
+    per_packing = float(np.mean(xw.sum(axis=1)))
+    D = prob.values.size / per_packing
+    C = np.atleast_2d(np.cov(dg.T)) * (1.0 / len(state.sts) + 1.0 / D) / prob.tau**2
     sim_err = None
     if prob.balance:
         bal, rows = state.sim_balance()
@@ -972,6 +984,12 @@ def _sandwich(state: _State, fitter: _Fitter, K: np.ndarray, theta):
     except np.linalg.LinAlgError:
         return np.full_like(K, np.nan), sim_err
     return Kinv @ C @ Kinv, sim_err
+
+
+@jax.jit
+def _quantile_tangent(v, w, levels, dv):
+    """d Q(u_k) along the values' tangent dv (the quantiles of the values with weight 1)."""
+    return jax.jvp(lambda x: _quantiles(x, w, levels), (v,), (dv,))[1]
 
 
 @x64
@@ -998,18 +1016,22 @@ def joint_curvature(packings: Sequence[Packing], observed: Observed, scene: Scen
 def loss_scan(packings: Sequence[Packing], observed: Observed, scene: Scene,
               alphas: Sequence[float], microscope=None, *, pressures: Sequence[float] = (),
               fit_pressure: bool = False, weights: tuple[float, float] | None = None,
-              progress: bool = False) -> dict:
-    """The loss along α at the scene's Π (identifiability): of both observation models, or of
-    the one a ``microscope`` sets (key ``"<model> through <name>"``). With ``fit_pressure`` the
-    joint objective's terms (``"distance"``, W/τ; ``"force_balance"``; ``"total"``), along α
-    and, for ``pressures``, along Π at the scene's α (keys suffixed ``" (pressure)"``). The
-    packings are relaxed from one point to the next, in the order given; α is kept inside
-    :data:`ALPHA_RANGE` (points outside are dropped). ``weights``: the joint objective's
-    (τ, s²), e.g. a fit's (``FitResult.terms``); by default they are estimated here."""
+              progress: bool = False) -> dict[str, list[float]]:
+    """The loss at each α of ``alphas`` at the scene's Π (identifiability): of both observation
+    models, or of the one a ``microscope`` sets (key ``"<model> through <name>"``). With
+    ``fit_pressure``, the joint objective's terms (``"total"``, ``"distance"`` (W/τ),
+    ``"force_balance"``, and ``"alpha_force_balance_simulated"``) along α and, for
+    ``pressures``, along Π at the scene's α (keys suffixed ``" (pressure)"``). The packings
+    are relaxed from one point to the next, in the order given. α must lie inside
+    :data:`ALPHA_RANGE`. ``weights``: the joint objective's (τ, s²), e.g. a fit's
+    (``FitResult.terms``); by default they are estimated here."""
     scene = load_scene(scene)
     sigma = scene.material.interfacial_tension_N_per_m
     lo, hi = ALPHA_RANGE
-    alphas = [float(a) for a in alphas if lo - 1e-12 <= a <= hi + 1e-12]
+    outside = [a for a in alphas if not lo - 1e-12 <= a <= hi + 1e-12]
+    if outside:
+        raise SceneError(f"loss_scan: alpha = {outside[0]:g} lies outside [{lo:g}, {hi:g}] "
+                         "(inference.ALPHA_RANGE: relaxations there take 10-100x the steps)")
     m = None
     if microscope is not None:
         from .microscope import load_microscope
@@ -1029,27 +1051,24 @@ def loss_scan(packings: Sequence[Packing], observed: Observed, scene: Scene,
                 probs[model] = _make_problem(observed, model, sigma)
             except SceneError:
                 pass
-    points = [("alpha", a, scene.updated({"material.alpha": a})) for a in alphas]
-    points += [("pressure", P, scene.updated({"state.pressure_Pa": float(P)})) for P in pressures]
-    out: dict[str, list] = {"alpha": alphas, "pressure_Pa": [float(P) for P in pressures],
-                            "loss": {}}
+    points = [("", scene.updated({"material.alpha": float(a)})) for a in alphas]
+    points += [(" (pressure)", scene.updated({"state.pressure_Pa": float(P)})) for P in pressures]
+    out: dict[str, list] = {}
     bar = _bar(len(points), "loss scan", progress)
-    current, last_axis = list(packings), None
-    for axis, _, sc in points:
-        if axis != last_axis:
-            current, last_axis = list(packings), axis
+    current, last = list(packings), None
+    for suffix, sc in points:
+        if suffix != last:
+            current, last = list(packings), suffix
         current = list(relax_ensemble(sc, current, progress=progress))
-        suffix = "" if axis == "alpha" else " (pressure)"
         for name, prob in probs.items():
-            st = _State(current, prob, sigma)
-            v, w2, a_sim = st.value()
+            v, w2, a_sim = _State(current, prob, sigma).value()
             if fit_pressure:
                 for key, x in (("total", v), ("distance", w2 / prob.tau),
                                ("force_balance", (a_sim - prob.alpha_obs) ** 2 / prob.fb_var),
                                ("alpha_force_balance_simulated", a_sim)):
-                    out["loss"].setdefault(key + suffix, []).append(x)
+                    out.setdefault(key + suffix, []).append(x)
             else:
-                out["loss"].setdefault(name + suffix, []).append(v)
+                out.setdefault(name + suffix, []).append(v)
         bar.update()
     bar.close()
     return out

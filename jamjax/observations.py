@@ -143,17 +143,21 @@ class Observed:
 
     def balance(self) -> _Balance:
         """The force-balance residual of these droplets and facets (``jamjax.force_balance``):
-        directions between located centres, minimum images along periodic axes."""
+        directions between located centres, minimum images along periodic axes; only the
+        force-bearing facets where the input marks them (as the simulated side uses)."""
         if not self.has_droplets:
             self.balanced()                     # the one-line refusal
-        b = np.zeros((self.i.size, self.positions_um.shape[1]))
-        facet_set = self.droplet_set[self.i]
+        keep = (np.ones(self.i.size, bool) if self.force_bearing is None
+                else np.asarray(self.force_bearing, bool))
+        i, j = self.i[keep], self.j[keep]
+        b = np.zeros((i.size, self.positions_um.shape[1]))
+        facet_set = self.droplet_set[i]
         for s, vol in enumerate(self.volumes):
             mine = facet_set == s
-            b[mine] = branches(self.positions_um, self.i[mine], self.j[mine],
-                               np.asarray(vol.size_um), np.asarray(vol.periodic))
-        rt = law.reduced_radius(self.radii_um[self.i], self.radii_um[self.j])
-        return _Balance.from_branches(b, rt, self.i, self.j, self.area_um2, self.radii_um.size)
+            b[mine] = branches(self.positions_um, i[mine], j[mine], np.asarray(vol.size_um),
+                               np.asarray(vol.periodic))
+        rt = law.reduced_radius(self.radii_um[i], self.radii_um[j])
+        return _Balance.from_branches(b, rt, i, j, self.area_um2[keep], self.radii_um.size)
 
     def force_balance(self, n_boot: int = N_BOOT, bounds=(0.3, 3.0)):
         """(α', its bootstrap standard error over the droplets used, the number used): α'
@@ -177,7 +181,7 @@ def _positive(name: str, values: np.ndarray, where: str, what: str = "") -> None
     bad = ~(np.isfinite(values) & (values > 0))
     if np.any(bad):
         k = int(np.flatnonzero(bad)[0])
-        raise SceneError(f"{where}: {name}[{k}] = {values[k]!r}: must be a positive finite "
+        raise SceneError(f"{where}: {name}[{k}] = {float(values[k])!r}: must be a positive finite "
                          f"number{what}")
 
 
@@ -187,7 +191,7 @@ def _check_droplets(where: str, positions, radii, vol: Volume, label=None) -> No
     names = DROPLET_COLUMNS[: vol.dim]
     for k in range(radii.size):
         for a in range(vol.dim):
-            x = positions[k, a]
+            x = float(positions[k, a])
             lo, hi = vol.origin_um[a], vol.origin_um[a] + vol.size_um[a]
             if not math.isfinite(x):
                 raise SceneError(f"{label(k, names[a])} = {x!r}: not a finite number (µm)")
@@ -195,7 +199,7 @@ def _check_droplets(where: str, positions, radii, vol: Volume, label=None) -> No
                 raise SceneError(f"{label(k, names[a])} = {x:g}: the droplet's centre lies "
                                  f"outside the imaging volume [{lo:g}, {hi:g}] µm along that "
                                  "axis (volume_um, origin_um)")
-        r = radii[k]
+        r = float(radii[k])
         if not (math.isfinite(r) and r > 0):
             raise SceneError(f"{label(k, 'radius_um')} = {r!r}: must be a positive finite "
                              "number (µm)")
@@ -219,7 +223,7 @@ def _check_facets(where: str, i, j, area, m: int, label=None) -> None:
                              f"{key[1]} is listed twice (first as facet {seen[key]})")
         seen[key] = k
         if area is not None:
-            x = area[k]
+            x = float(area[k])
             if not (math.isfinite(x) and x > 0):
                 raise SceneError(f"{label(k, 'area_um2')} = {x!r}: a facet area must be a "
                                  "positive finite number (µm²)")
@@ -295,11 +299,14 @@ def _parse(data: dict, where: str) -> dict:
                 raise SceneError(f"{where}: {key} has {len(v)} values; positions are {d}D")
         _positive("volume_um", np.asarray(size), where, " (µm)")
         vol = Volume(size, origin, periodic)
-        _check_droplets(where, pos, radii, vol)
+        axis = {c: k for k, c in enumerate(DROPLET_COLUMNS[:d])}
+        _check_droplets(where, pos, radii, vol, label=lambda k, col: (
+            f"{where}: radii[{k}]" if col == "radius_um" else f"{where}: positions[{k}, {axis[col]}]"))
         area = part["area_um2"]
         if area is not None and area.size != i.size:
             raise SceneError(f"{where}: area has {area.size} values for {i.size} facets (i, j)")
-        _check_facets(where, i, j, area, radii.size)
+        _check_facets(where, i, j, area, radii.size, label=lambda k, col: (
+            f"{where}: {'area' if col == 'area_um2' else col}[{k}]"))
         if part["reduced_radius_um"] is None:
             part["reduced_radius_um"] = law.reduced_radius(radii[i], radii[j])
         part.update(positions_um=pos, radii_um=radii, i=i, j=j, volume=vol)

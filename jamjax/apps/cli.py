@@ -340,9 +340,10 @@ def _scan(args, fit, observed, scene, m, say, progress):
         + (f" and the pressure in [{pressures[0]:.4g}, {pressures[-1]:.4g}] Pa"
            if len(pressures) else ""))
     weights = None if fit.terms is None else (fit.terms["tau"], fit.terms["force_balance_variance"])
-    return inference.loss_scan(fit.packings, observed, at, alphas, m, pressures=pressures,
+    loss = inference.loss_scan(fit.packings, observed, at, alphas, m, pressures=pressures,
                                fit_pressure=fit.pressure_Pa is not None, weights=weights,
                                progress=progress)
+    return {"alpha": alphas.tolist(), "pressure_Pa": [float(P) for P in pressures], "loss": loss}
 
 
 def _sweep(args) -> int:
