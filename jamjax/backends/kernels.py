@@ -26,6 +26,7 @@ from ..physics import law
 __all__ = ["pair_forces", "column_terms", "fire_run", "refresh", "prune", "max_displacement"]
 
 _jit = numba.njit(inline="always", cache=True, error_model="numpy")
+_pjit = numba.njit(parallel=True, cache=True, nogil=True, error_model="numpy")  # threaded
 _overlap_force = _jit(law.overlap_force)
 _princen_force = _jit(law.princen_force)
 _soft_sphere_force = _jit(law.soft_sphere_force)
@@ -495,6 +496,38 @@ def fire_run(x, v, fpos, bdof, fs, st, s, raw, stats, box, box_ref, ref_s, ref_b
     st[S_COMPLETE] = complete
 
 
+@numba.njit(inline="always", cache=True, error_model="numpy")
+def _within(s, box, radii, equal, r_eq, i, j, skin, dim):
+    """Whether droplets i and j are closer than R_i + R_j + ``skin`` (``prune``'s test)."""
+    r2 = 0.0
+    for a in range(dim):
+        x = s[i, a] - s[j, a]
+        x = (x - np.rint(x)) * box[a]
+        r2 += x * x
+    r = math.sqrt(r2) if r2 > 0.0 else 0.0
+    contact = 2.0 * r_eq if equal else radii[i] + radii[j]
+    return contact - r > -skin
+
+
+@numba.njit(inline="always", cache=True, error_model="numpy")
+def _list_pair(s, i, j, slot, idx, shift, dim):
+    """Pair (i, j) into list slot ``slot``, with its periodic image −rint(s_i − s_j)."""
+    idx[0, slot] = i
+    idx[1, slot] = j
+    for a in range(dim):
+        shift[a, slot] = -np.rint(s[i, a] - s[j, a])
+
+
+@numba.njit(inline="always", cache=True, error_model="numpy")
+def _pad(idx, shift, count, n, dim):
+    """List slots from ``count`` on: empty (index N, image 0)."""
+    for k in range(min(count, idx.shape[1]), idx.shape[1]):
+        idx[0, k] = n
+        idx[1, k] = n
+        for a in range(dim):
+            shift[a, k] = 0.0
+
+
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def prune(s, box, radii, outer, skin, idx, shift):
     """The pairs of ``outer`` (2, P) closer than R_i + R_j + ``skin``, in order, into the first
@@ -503,6 +536,7 @@ def prune(s, box, radii, outer, skin, idx, shift):
     overflowed)."""
     n, dim = s.shape
     equal = radii.ndim == 0
+    r_eq = radii[()] if equal else 0.0
     cap = idx.shape[1]
     count = 0
     for k in range(outer.shape[1]):
@@ -510,26 +544,60 @@ def prune(s, box, radii, outer, skin, idx, shift):
         j = outer[1, k]
         if _empty_slot(i, j, n):
             continue
-        r2 = 0.0
-        for a in range(dim):
-            x = s[i, a] - s[j, a]
-            x = (x - np.rint(x)) * box[a]
-            r2 += x * x
-        r = math.sqrt(r2) if r2 > 0.0 else 0.0
-        contact = 2.0 * radii[()] if equal else radii[i] + radii[j]
-        if contact - r > -skin:
+        if _within(s, box, radii, equal, r_eq, i, j, skin, dim):
             if count < cap:
-                idx[0, count] = i
-                idx[1, count] = j
-                for a in range(dim):
-                    shift[a, count] = -np.rint(s[i, a] - s[j, a])
+                _list_pair(s, i, j, count, idx, shift, dim)
             count += 1
-    for k in range(min(count, cap), cap):
-        idx[0, k] = n
-        idx[1, k] = n
-        for a in range(dim):
-            shift[a, k] = 0.0
+    _pad(idx, shift, count, n, dim)
     return count
+
+
+def prune_threaded(s, box, radii, outer, skin, idx, shift, chunks):
+    """``prune`` by chunks of the outer list on numba's threads: the same list, to the bit."""
+    n, dim = s.shape
+    keep = np.empty(outer.shape[1], np.uint8)
+    counts = np.zeros(max(1, chunks), np.int64)
+    _prune_marks(s, box, radii, outer, skin, keep, counts)
+    start = np.zeros(counts.size + 1, np.int64)
+    np.cumsum(counts, out=start[1:])
+    count = int(start[-1])
+    if count <= idx.shape[1]:
+        _prune_fill(s, outer, keep, start, idx, shift)
+    _pad(idx, shift, count, n, dim)
+    return count
+
+
+@_pjit
+def _prune_marks(s, box, radii, outer, skin, keep, counts):
+    """Which outer pairs ``prune`` keeps, by chunk; each chunk's count."""
+    n, dim = s.shape
+    equal = radii.ndim == 0
+    r_eq = radii[()] if equal else 0.0
+    chunks = counts.shape[0]
+    for c in numba.prange(chunks):
+        lo, hi = c * outer.shape[1] // chunks, (c + 1) * outer.shape[1] // chunks
+        m = 0
+        for k in range(lo, hi):
+            i = outer[0, k]
+            j = outer[1, k]
+            keep[k] = (not _empty_slot(i, j, n)) and _within(s, box, radii, equal, r_eq, i, j,
+                                                             skin, dim)
+            m += keep[k]
+        counts[c] = m
+
+
+@_pjit
+def _prune_fill(s, outer, keep, start, idx, shift):
+    """The kept pairs of each chunk into the list from the chunk's first slot ``start[c]``."""
+    dim = s.shape[1]
+    chunks = start.shape[0] - 1
+    for c in numba.prange(chunks):
+        lo, hi = c * outer.shape[1] // chunks, (c + 1) * outer.shape[1] // chunks
+        slot = start[c]
+        for k in range(lo, hi):
+            if keep[k]:
+                _list_pair(s, outer[0, k], outer[1, k], slot, idx, shift, dim)
+                slot += 1
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
@@ -565,9 +633,6 @@ def max_displacement(s, box, ref_s):
 #   * max |F|² and the largest displacement: per chunk, then over chunks (a maximum).
 # The serial loops bound the speed-up (Amdahl: ~4 ns per droplet-step at N = 8 000).
 
-_pjit = numba.njit(parallel=True, cache=True, nogil=True, error_model="numpy")
-
-
 def serial_work(dim: int) -> tuple:
     """``fire_run``'s ``work`` for the serial passes: empty arrays of the threaded ones' types."""
     ints = np.zeros(0, np.int64)
@@ -575,31 +640,74 @@ def serial_work(dim: int) -> tuple:
             np.zeros(0))
 
 
-def threaded_work(pairs: np.ndarray, n: int, dim: int, chunks: int) -> tuple | None:
+def threaded_work(pairs: np.ndarray, n: int, dim: int, chunks: int,
+                  old: tuple | None = None) -> tuple | None:
     """``fire_run``'s ``work`` for the threaded passes over the listed ``pairs`` (2, P), or
     None where the list is not in ``prune``'s order (every slot a pair i < j, sorted by i):
     chunk bounds in droplets and in pairs, which pairs cross chunks, the crossing pairs per
-    droplet j, the per-pair records (virial terms, f, f δ), per-chunk contact counts and
-    maxima."""
-    i, j = pairs[0].astype(np.int64), pairs[1].astype(np.int64)
-    p = i.size
-    if p and not (np.all(i < j) and np.all(i >= 0) and np.all(j < n)
-                  and np.all(np.diff(i) >= 0)):
-        return None
+    droplet j, the per-pair records (virial terms, f, f δ; ``old``'s reused where large
+    enough: every step writes them all), per-chunk contact counts and maxima."""
+    p = pairs.shape[1]
     chunks = max(1, min(chunks, n))
-    # droplet bounds that split the pairs evenly (a chunk's pairs are those of its droplets)
     lo = np.empty(chunks + 1, np.int64)
-    lo[0], lo[-1] = 0, n
+    klo = np.empty(chunks + 1, np.int64)
+    cross = np.empty(p, np.uint8)
+    jlo = np.empty(n + 1, np.int64)
+    count = _chunking(pairs, n, lo, klo, cross, jlo)
+    if count < 0:
+        return None
+    by_j = np.empty(count, np.int64)
+    _crossing_by_j(pairs, cross, jlo, by_j)
+    big = old is not None and old[5].shape[0] >= p and old[5].shape[1] == dim + 2
+    vrec = old[5][:p] if big else np.empty((p, dim + 2))
+    return (lo, klo, cross, by_j, jlo, vrec, np.zeros(chunks, np.int64), np.zeros(chunks))
+
+
+@numba.njit(cache=True, nogil=True)
+def _chunking(pairs, n, lo, klo, cross, jlo):
+    """``threaded_work``'s chunks: droplet bounds ``lo`` that split the pairs evenly (a chunk's
+    pairs are those of its first droplets, ``klo``), which pairs cross chunks, and the start of
+    each droplet j's crossing pairs in ``jlo``; returns the number of crossing pairs, or −1
+    where the list is not in ``prune``'s order."""
+    p = pairs.shape[1]
+    chunks = lo.shape[0] - 1
+    for k in range(p):
+        i, j = pairs[0, k], pairs[1, k]
+        if not (0 <= i < j < n) or (k > 0 and i < pairs[0, k - 1]):
+            return -1
+    lo[0] = 0
+    lo[chunks] = n
     for c in range(1, chunks):
-        lo[c] = max(lo[c - 1], i[c * p // chunks] if p else c * n // chunks)
-    klo = np.searchsorted(i, lo).astype(np.int64)
-    owner = np.repeat(np.arange(chunks), np.diff(lo))
-    cross = owner[i] != owner[j] if p else np.zeros(0, bool)
-    ks = np.flatnonzero(cross).astype(np.int64)
-    by_j = ks[np.argsort(j[ks], kind="stable")]                   # per droplet j, in order
-    jlo = np.searchsorted(j[by_j], np.arange(n + 1)).astype(np.int64)
-    return (lo, klo, cross.astype(np.uint8), by_j, jlo, np.zeros((p, dim + 2)),
-            np.zeros(chunks, np.int64), np.zeros(chunks))
+        lo[c] = max(lo[c - 1], pairs[0, c * p // chunks] if p else c * n // chunks)
+    k = 0
+    for c in range(chunks + 1):
+        while k < p and pairs[0, k] < lo[c]:
+            k += 1
+        klo[c] = k
+    jlo[:] = 0
+    count = 0
+    c = 0
+    for k in range(p):
+        while k >= klo[c + 1]:
+            c += 1
+        cross[k] = pairs[1, k] >= lo[c + 1]
+        if cross[k]:
+            jlo[pairs[1, k] + 1] += 1
+            count += 1
+    for m in range(n):
+        jlo[m + 1] += jlo[m]
+    return count
+
+
+@numba.njit(cache=True, nogil=True)
+def _crossing_by_j(pairs, cross, jlo, by_j):
+    """The crossing pairs by droplet j, each droplet's in list order."""
+    fill = jlo[:-1].copy()
+    for k in range(pairs.shape[1]):
+        if cross[k]:
+            j = pairs[1, k]
+            by_j[fill[j]] = k
+            fill[j] += 1
 
 
 @numba.njit(inline="always", cache=True, error_model="numpy")

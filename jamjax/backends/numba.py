@@ -249,11 +249,11 @@ class NumbaEngine:
         else:
             if rep.shift.shape != (s.shape[1], rep.inner.shape[1]):
                 rep.shift = np.zeros((s.shape[1], rep.inner.shape[1]))
-            count = K.prune(s, box, rep.radii, rep.outer, skin, rep.inner, rep.shift)
+            count = self._prune_kernel(s, box, rep.radii, rep.outer, skin, rep.inner, rep.shift)
             if count > rep.inner.shape[1]:
                 cap = bucket(spec.capacity_factor * count + 16)
                 rep.inner, rep.shift = np.zeros((2, cap), np.int32), np.zeros((s.shape[1], cap))
-                K.prune(s, box, rep.radii, rep.outer, skin, rep.inner, rep.shift)
+                self._prune_kernel(s, box, rep.radii, rep.outer, skin, rep.inner, rep.shift)
             rep.live = np.ascontiguousarray(rep.inner[:, :count])
             rep.live_shift = np.ascontiguousarray(rep.shift[:, :count])
         rep.work = self._work(rep)
@@ -261,11 +261,18 @@ class NumbaEngine:
         rep.skin, rep.age = skin, 0
         rep.prm[K.P_SKIN] = skin
 
+    def _prune_kernel(self, s, box, radii, outer, skin, idx, shift) -> int:
+        if self.threads == 1:
+            return K.prune(s, box, radii, outer, skin, idx, shift)
+        return K.prune_threaded(s, box, radii, outer, skin, idx, shift,
+                                max(1, int(CHUNKS_PER_THREAD * self.threads)))
+
     def _work(self, rep: _Replica) -> tuple:
         if self.threads == 1:
             return self._serial
         work = K.threaded_work(rep.live, self.problem.n, self.problem.dim,
-                               max(1, int(CHUNKS_PER_THREAD * self.threads)))
+                               max(1, int(CHUNKS_PER_THREAD * self.threads)),
+                               rep.work if len(rep.work) == 8 else None)
         return self._serial if work is None else work
 
     def _margin(self, rep: _Replica, s, box, ref_s, ref_box, skin) -> float:
