@@ -89,6 +89,7 @@ def child_fit(case: dict) -> dict:
                n_droplets_balanced=fit.n_droplets_balanced,
                n_droplets_seen=int(sum(o.n_droplets_seen for o in seen)),
                n_facets_seen=int(sum(o.n_forces_seen for o in seen)),
+               alpha_err_data=fit.alpha_err_data, pressure_err_data_Pa=fit.pressure_err_data_Pa,
                fit_wall_s=fit_s, data_wall_s=data_s, timing=fit.timing, peak_rss_fit_MiB=rss_fit,
                identifiability_at_fit=fit.to_json().get("identifiability"))
     if case.get("curvature_at_truth", True):

@@ -343,16 +343,18 @@ def joint_section(jf) -> list[str]:
     if scaling:
         lines += ["", "**Error against the droplets seen whole** (N = 2000: the paper's volume cut "
                   "on every axis, as the experiment's was; Π = 125 Pa; 1, 2, 4 volumes of data; "
-                  "4 replicas):", "",
+                  "4 replicas). The fit's error counts the replicas' sampling too; \"from the "
+                  "data\" is the part the data's own sampling gives, the limit of many replicas "
+                  "(what the data can say):", "",
                   "| α_true | volumes | droplets seen | facets seen | droplets wholly inside | α | "
-                  "Π (Pa) | force-balance α' of the data |",
-                  "|---|---|---|---|---|---|---|---|"]
+                  "error on α from the data | Π (Pa) | error on Π from the data | status |",
+                  "|---|---|---|---|---|---|---|---|---|---|"]
         for r in sorted(scaling, key=lambda r: (r["alpha"], r["volumes"])):
             lines.append(f"| {r['alpha']:g} | {r['volumes']} | {r['n_droplets_seen']} | "
                          f"{r['n_facets_seen']} | {r['n_droplets_balanced']} | {r['alpha_fit']:.3f} ± "
-                         f"{r['alpha_err']:.3f} | {r['pressure_fit_Pa']:.0f} ± "
-                         f"{r['pressure_err_Pa']:.0f} | {r['alpha_force_balance']:.3f} ± "
-                         f"{r['alpha_force_balance_err']:.3f} |")
+                         f"{r['alpha_err']:.3f} | {r['alpha_err_data']:.3f} | "
+                         f"{r['pressure_fit_Pa']:.0f} ± {r['pressure_err_Pa']:.0f} | "
+                         f"{r['pressure_err_data_Pa']:.0f} | {r['status']} |")
         lines += ["", _paper_counts(scaling)]
     if timing:
         t = [timing[k] for k in ("known pressure", "--fit-pressure") if k in timing]
@@ -390,26 +392,30 @@ def _paper_counts(scaling) -> str:
         return ""
     by = {}
     for r in scaling:
-        by.setdefault(r["alpha"], []).append((r["n_droplets_balanced"], r["alpha_err"]))
+        by.setdefault(r["alpha"], []).append((r["n_droplets_balanced"], r["alpha_err_data"]))
     slopes = [np.polyfit(np.log([n for n, _ in v]), np.log([e for _, e in v]), 1)[0]
               for v in by.values() if len(v) > 1]
     a, b = one[1.0], one[1.5]
     text = (f"One paper-sized volume ({a['n_droplets_seen']} and {b['n_droplets_seen']} droplets "
             f"seen, {a['n_facets_seen']} and {b['n_facets_seen']} facets, against the paper's 450 "
             f"and 1234; {a['n_droplets_balanced']} and {b['n_droplets_balanced']} wholly inside) "
-            f"gives α = 1 ± {a['alpha_err']:.2f} and 1.5 ± {b['alpha_err']:.2f}, Π ± "
+            f"gives α = 1 ± {a['alpha_err']:.2f} and 1.5 ± {b['alpha_err']:.2f} with 4 replicas, "
+            f"± {a['alpha_err_data']:.2f} and ± {b['alpha_err_data']:.2f} from the data alone; Π ± "
             f"{a['pressure_err_Pa'] / a['pressure_fit_Pa']:.0%} and "
-            f"{b['pressure_err_Pa'] / b['pressure_fit_Pa']:.0%}.")
+            f"{b['pressure_err_Pa'] / b['pressure_fit_Pa']:.0%} (from the data "
+            f"{a['pressure_err_data_Pa'] / a['pressure_fit_Pa']:.0%} and "
+            f"{b['pressure_err_data_Pa'] / b['pressure_fit_Pa']:.0%}).")
     if slopes:
         k = float(np.mean(slopes))
-        z1, z15 = 0.5 / a["alpha_err"], 0.5 / b["alpha_err"]
+        z1, z15 = 0.5 / a["alpha_err_data"], 0.5 / b["alpha_err_data"]
         n1 = a["n_droplets_balanced"]
         # err(n) = err₁ (n/n₁)^k; telling 1 from 1.5 at s σ needs err(n) = 0.5/s
-        worst = max(a["alpha_err"], b["alpha_err"])
+        worst = max(a["alpha_err_data"], b["alpha_err_data"])
         need = {s: n1 * (s * worst / 0.5) ** (-1.0 / k) for s in (3, 5)}
-        text += (f" The error falls as n^{k:.2f} with the droplets n wholly inside (1 → 4 volumes). "
-                 f"So the paper's data could tell Princen's α = 1 from α = 1.5 at "
-                 f"{min(z1, z15):.1f}–{max(z1, z15):.1f}σ from its one volume; 3σ needs ≈ "
+        text += (f" The data's error falls as n^{k:.2f} with the droplets n wholly inside (1 → 4 "
+                 f"volumes). So the paper's data could tell Princen's α = 1 from α = 1.5 at "
+                 f"{min(z1, z15):.1f}–{max(z1, z15):.1f}σ from its one volume, given replicas "
+                 f"enough that theirs is small; 3σ needs ≈ "
                  f"{need[3]:.0f} droplets wholly inside ({need[3] / n1:.1f} volumes), 5σ ≈ "
                  f"{need[5]:.0f} ({need[5] / n1:.1f} volumes).")
     return text

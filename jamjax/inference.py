@@ -58,8 +58,8 @@ keeps its best point.
 **Errors.** Cov(θ) = K⁻¹ C K⁻¹ (θ = ln α, ln Π): K the curvature of L by finite differences of
 its gradient, C the covariance of ∇L under the sampling of the data and of the replicas — for W
 from the packing-to-packing spread of the quantiles of more packings jammed at the fit, for α'
-from a bootstrap over droplets (``_sandwich``). Over a grid of (α, Π) the truth lies within 2σ
-as often as it should (docs/paper.md, benchmarks/joint_fit.py).
+from a bootstrap over droplets (``_sandwich``). docs/paper.md tabulates, over a grid of (α, Π),
+how often the truth lies within 2σ of the fit (benchmarks/joint_fit.py).
 """
 
 from __future__ import annotations
@@ -589,7 +589,8 @@ def _sigma(packings, sigma=None) -> float:
 @dataclasses.dataclass(frozen=True)
 class FitResult:
     """``alpha`` ± ``alpha_err`` (and with ``fit_pressure`` ``pressure_Pa`` ±
-    ``pressure_err_Pa``, their ``correlation``): the best point found, its loss, how the search
+    ``pressure_err_Pa``, their ``correlation``; ``alpha_err_data``, ``pressure_err_data_Pa``:
+    the part the data's own sampling gives): the best point found, its loss, how the search
     ended (``status``: converged, stalled or max_iterations; ``converged`` is status ==
     "converged"), every evaluation (``history``) and, for the joint fit, the force balance's
     α' of the data (``alpha_force_balance`` ± ``alpha_force_balance_err``, over
@@ -619,12 +620,16 @@ class FitResult:
     curvature: np.ndarray | None = None
     curvature_distribution: np.ndarray | None = None
     covariance: np.ndarray | None = None
-    terms: dict | None = None
+    terms: dict | None = None           # the joint objective's terms and weights
+    alpha_err_data: float | None = None  # the errors from the data's sampling alone (the
+    pressure_err_data_Pa: float | None = None  # limit of many replicas)
 
     def to_json(self) -> dict:
         out = {"alpha": self.alpha, "alpha_err": self.alpha_err, "observation": self.observation,
                "pressure_Pa": self.pressure_Pa, "pressure_err_Pa": self.pressure_err_Pa,
                "alpha_pressure_correlation": self.correlation,
+               "alpha_err_data": self.alpha_err_data,
+               "pressure_err_data_Pa": self.pressure_err_data_Pa,
                "alpha_force_balance": self.alpha_force_balance,
                "alpha_force_balance_err": self.alpha_force_balance_err,
                "n_droplets_balanced": self.n_droplets_balanced,
@@ -861,15 +866,17 @@ def fit_alpha(observed: Observed, scene: Scene | str, *, observation: str = "are
     K, Kw = fitter.hessian(result.theta, packings, "curvature at the fit")
     timing["curvature_s"] += time.perf_counter() - t
     t = time.perf_counter()
-    cov, fb_sim_err = _sandwich(state, fitter, K, result.theta, error_replicas)
+    cov, cov_data, fb_sim_err = _sandwich(state, fitter, K, result.theta, error_replicas)
     timing["errors_s"] += time.perf_counter() - t
     sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
     sd = np.where(np.diag(cov) > 0, sd, np.nan)
-    extra = {}
+    sd_data = np.sqrt(np.abs(np.diag(cov_data)))
+    extra = {"alpha_err_data": float(alpha * sd_data[0])}
     if fit_pressure:
         corr = float(cov[0, 1] / (sd[0] * sd[1])) if np.all(sd > 0) else float("nan")
         row = best["row"]
-        extra = dict(pressure_Pa=P, pressure_err_Pa=float(P * sd[1]), correlation=corr,
+        extra.update(pressure_Pa=P, pressure_err_Pa=float(P * sd[1]), correlation=corr,
+                     pressure_err_data_Pa=float(P * sd_data[1]),
                      alpha_force_balance=prob.alpha_obs,
                      alpha_force_balance_err=prob.alpha_obs_err,
                      n_droplets_balanced=prob.n_balanced,
@@ -937,7 +944,8 @@ def _sandwich(state: _State, fitter: _Fitter, K: np.ndarray, theta, error_replic
       α'_sim − α'_obs, each from a bootstrap over droplets (over seeds α' scatters by 0.86x its
       droplet bootstrap error: droplets are nearly independent there);
 
-    the two taken as independent."""
+    the two taken as independent. Also the covariance from the data's sampling alone (the
+    limit of many replicas: what the data can say)."""
     prob = fitter.prob
     alpha, P = fitter.params(theta)
     a = jnp.asarray(alpha)
@@ -969,21 +977,22 @@ def _sandwich(state: _State, fitter: _Fitter, K: np.ndarray, theta, error_replic
     dg = 2.0 / prob.levels.size * (Q - Q.mean(axis=0)) @ dq       # (packings, parameters)
     per_packing = float(np.mean(xw.sum(axis=1)))
     D = prob.values.size / per_packing
-    C = np.atleast_2d(np.cov(dg.T)) * (1.0 / len(state.sts) + 1.0 / D) / prob.tau**2
+    C1 = np.atleast_2d(np.cov(dg.T)) / prob.tau**2
+    C, C_data = C1 * (1.0 / len(state.sts) + 1.0 / D), C1 / D
     sim_err = None
     if prob.balance:
         bal, rows = state.sim_balance()
         sim_var = _balance_bootstrap_var(bal, rows)
         sim_err = math.sqrt(sim_var)
-        J = np.asarray(da)
-        C = C + 4.0 * (prob.alpha_obs_err**2 + sim_var) / prob.fb_var**2 * np.outer(J, J)
+        JJ = 4.0 * np.outer(da, da) / prob.fb_var**2
+        C, C_data = C + JJ * (prob.alpha_obs_err**2 + sim_var), C_data + JJ * prob.alpha_obs_err**2
     try:
         if np.any(np.linalg.eigvalsh(K) <= 0):
             raise np.linalg.LinAlgError
         Kinv = np.linalg.inv(K)
     except np.linalg.LinAlgError:
-        return np.full_like(K, np.nan), sim_err
-    return Kinv @ C @ Kinv, sim_err
+        return np.full_like(K, np.nan), np.full_like(K, np.nan), sim_err
+    return Kinv @ C @ Kinv, Kinv @ C_data @ Kinv, sim_err
 
 
 @jax.jit
