@@ -11,7 +11,8 @@ environment variable is set or read. Layers, lowest first: ``physics`` (the cont
 ``scene`` (what to simulate, and its checks), ``neighbors`` and ``results`` (a Packing as plain
 data); ``minimize``; ``backends`` (the ``jax`` and ``numba`` engines) and ``contacts``;
 ``observables``; ``protocols`` (jam, relax, ensemble), ``grad``, ``theory``; the analysis
-(``mechanics``, ``column``, ``microscope``); ``inference``; ``io`` (files and plots) and ``apps``
+(``mechanics``, ``column``, ``microscope``); ``inference`` and ``aqs`` (quasistatic shear,
+``jamjax.shear``); ``io`` (files and plots) and ``apps``
 (the CLI). Imports point down the stack only (tests/test_layers.py). ``mechanics``, ``theory``,
 ``grad`` and ``inference`` (JAX's autodiff) are imported when first used, and JAX with them:
 ``jamjax.jam`` on the numba engine, its analysis and its files run without importing JAX.
@@ -27,11 +28,13 @@ from .physics.units import Units
 from .protocols import (Ensemble, JamWarning, ensemble, jam, random_start, relax, relax_ensemble,
                         sample_radii_um)
 from .results import Contacts, Packing
+from .aqs import shear
 
 __version__ = "0.1.0"
 
 __all__ = [
     "jam",
+    "shear",
     "observe",
     "Microscope",
     "relax",

@@ -27,6 +27,19 @@ along them); other zero modes mean a network that is not rigid, which ``modes`` 
 C is in the packing's stress unit (σ/⟨R⟩; ε/⟨R⟩³ for the soft sphere); ``units.pressure_Pa``
 converts it. Its major and minor symmetries are exact.
 
+**Stability under stress.** C is the expansion of the energy; a packing under a pre-stress τ
+(Cauchy, tension positive: τ = −σ with σ = ``observables.stress_tensor``) is stable to a strain
+when the Wallace (Birch) tensor
+
+    W_ijkl = C_ijkl + ¼ (τ_ik δ_jl + τ_il δ_jk + τ_jk δ_il + τ_jl δ_ik) − ½ (τ_ij δ_kl + δ_ij τ_kl)
+
+is positive on it (``wallace``; Wallace, *Thermodynamics of Crystals*, 1972; Wang, Yip et al.,
+PRB 52, 12627 (1995)): its Hessian of the enthalpy U + Π V at fixed Π, per unit volume, for an
+isotropic τ = −Π. A fluid at pressure p has C_xyxy = p/2 but W_xyxy = 0. The slope of the
+shear stress in simple shear (x displaced ∝ y, fixed volume, the droplets relaxed) is
+G_xy = C_xyxy − ¾ σ_yy + ¼ σ_xx (``simple_shear_modulus``): C_xyxy − p/2 at an isotropic
+stress, the initial slope that ``jamjax.shear`` measures.
+
 **Bulk and shear moduli** (``isotropic_moduli``, jax-md's ``extract_isotropic_moduli``):
 B = C_iijj / d² (the response to the dilation ε = I/d) and the orientation-averaged
 G = (C_ijij − C_iijj/d) / ((d − 1)(d + 2)) (for an isotropic C = λ δδ + μ (δδ + δδ), B = λ + 2μ/d
@@ -47,14 +60,15 @@ import numpy as np
 
 from . import observables as obs
 from ._x64 import x64
+from .physics import box as boxes
 from .physics import law
-from .physics.pairs import pair_energy, pair_geometry
+from .physics.pairs import pair_energy, pair_force, pair_geometry
 from .results import Packing
 
 __all__ = ["Network", "network", "contact_blocks", "hessian", "Modes", "modes",
            "density_of_states", "onset_frequency", "elastic_constants", "IsotropicModuli",
-           "isotropic_moduli", "mandel", "Moduli", "moduli", "ModuliGradients", "moduli_and_gradients",
-           "summary", "DENSE_MAX_DOF"]
+           "isotropic_moduli", "mandel", "wallace", "simple_shear_modulus", "Moduli", "moduli",
+           "ModuliGradients", "moduli_and_gradients", "summary", "DENSE_MAX_DOF"]
 
 DENSE_MAX_DOF = 3000        # method = "auto": dense linear algebra up to this many N·d
 ZERO_MODE_TOL = 1e-9        # an eigenvalue below this × the largest is a zero mode
@@ -394,6 +408,29 @@ def mandel(C) -> np.ndarray:
     return M * w[:, None] * w[None, :]
 
 
+def wallace(C, stress, xp=np):
+    """The Wallace tensor W (d, d, d, d) of elastic constants C under the stress ``stress``
+    (d, d), positive in compression as ``observables.stress_tensor`` (module docstring): the
+    stiffness that decides stability under a pre-stress; its Mandel form's smallest eigenvalue
+    is negative when some strain lowers the enthalpy. Symmetrised in (i, j), (k, l) and the
+    two pairs. ``xp``: numpy or jax.numpy."""
+    d = C.shape[0]
+    tau = -xp.asarray(stress)
+    eye = xp.eye(d, dtype=C.dtype)
+    T = 0.25 * (xp.einsum("ik,jl->ijkl", tau, eye) + xp.einsum("il,jk->ijkl", tau, eye)
+                + xp.einsum("jk,il->ijkl", tau, eye) + xp.einsum("jl,ik->ijkl", tau, eye))
+    S = 0.5 * (xp.einsum("ij,kl->ijkl", tau, eye) + xp.einsum("ij,kl->ijkl", eye, tau))
+    return C + T - S
+
+
+def simple_shear_modulus(C, stress, plane=(0, 1)):
+    """dτ_xy/dγ of simple shear in ``plane`` = (x, y) (x displaced by γ y, fixed volume, the
+    droplets relaxed): C_xyxy − ¾ σ_yy + ¼ σ_xx, with σ the stress, positive in compression
+    (module docstring); jax.numpy arrays work too."""
+    x, y = plane
+    return C[x, y, x, y] - 0.75 * stress[y, y] + 0.25 * stress[x, x]
+
+
 def isotropic_moduli(C) -> IsotropicModuli:
     """B, G and the moduli that follow from them, for C (d, d, d, d) in 2D or 3D."""
     C = np.asarray(C, np.float64)
@@ -430,6 +467,11 @@ def _moduli_jax(s, box, radii, alpha, pairs, keep, law_name: str):
     """(B, G) of a configuration in JAX, dense (``elastic_constants``' formulas): differentiable
     in positions, box and α. ``pairs`` (2, C) the contacts, ``keep`` (N,) 1 for network droplets
     (rattlers: 0; their rows are decoupled by a unit diagonal)."""
+    return _bg(_elastic_jax(s, box, radii, alpha, pairs, keep, law_name), jnp)
+
+
+def _elastic_jax(s, box, radii, alpha, pairs, keep, law_name: str):
+    """C (d, d, d, d) of a configuration in JAX, dense (``_moduli_jax``)."""
     n, d = s.shape
     geo = pair_geometry(s, box, radii, pairs)
     i, j = pairs[0], pairs[1]
@@ -452,8 +494,16 @@ def _moduli_jax(s, box, radii, alpha, pairs, keep, law_name: str):
          / jnp.sqrt(jnp.maximum(jnp.sum(keep), 1.0)))
     H = H + kbar * (T @ T.T) + jnp.diag(1.0 - alive)
     u_na = jnp.linalg.solve(H, xi)
-    C = (born - (xi.T @ u_na).reshape(d, d, d, d)) / jnp.prod(box)
-    return _bg(C, jnp)
+    return (born - (xi.T @ u_na).reshape(d, d, d, d)) / boxes.volume(box, jnp)
+
+
+def _stress_jax(s, box, radii, alpha, pairs, law_name: str):
+    """σ (d, d) of a configuration in JAX (positive in compression, ``observables``)."""
+    geo = pair_geometry(s, box, radii, pairs)
+    f = pair_force(geo.delta, geo.scale(law_name), alpha, law_name=law_name)
+    inv_r = jnp.where(geo.r > 0, 1.0 / jnp.where(geo.r > 0, geo.r, 1.0), 0.0)
+    fvec = (f * inv_r)[:, None] * geo.dr
+    return jnp.einsum("pa,pb->ab", geo.dr, fvec) / boxes.volume(box, jnp)
 
 
 class ModuliGradients(NamedTuple):
@@ -498,8 +548,9 @@ MODES_LOWEST = 300           # ... else the lowest this many, by Lanczos
 def summary(p: Packing) -> tuple[dict, Modes]:
     """The mechanics entries of summary.json (``output.mechanics = true``) and the modes for
     modes.png: bulk_modulus_Pa, shear_modulus_Pa (``isotropic_moduli``), n_zero_modes (beyond
-    the d translations), the reduced moduli, C in Pa, ω* (``onset_frequency``, reduced; only
-    from a complete spectrum) and the time it took."""
+    the d translations), the reduced moduli, C in Pa, the smallest Mandel eigenvalues of C
+    and of the Wallace tensor (``wallace``: negative, the packing is unstable to that strain),
+    ω* (``onset_frequency``, reduced; only from a complete spectrum) and the time it took."""
     import time
 
     t0 = time.perf_counter()
@@ -513,6 +564,8 @@ def summary(p: Packing) -> tuple[dict, Modes]:
         "shear_modulus_Pa": m.shear_Pa,
         "n_zero_modes": md.n_zero_modes,
         "elastic_min_eigenvalue_Pa": float(np.linalg.eigvalsh(mandel(m.C))[0]) * unit,
+        "stability_min_eigenvalue_Pa": float(np.linalg.eigvalsh(
+            mandel(wallace(m.C, obs.stress_tensor(p))))[0]) * unit,
         "bulk_modulus_reduced": m.bulk,
         "shear_modulus_reduced": m.shear,
         "elastic_constants_Pa": (m.C * unit).tolist(),

@@ -22,7 +22,7 @@ RANK = {
     "observables": 4,
     "protocols": 5, "grad": 5, "force_balance": 5, "theory": 5, "optimizers": 5,
     "mechanics": 6, "column": 6, "microscope": 6, "observations": 6,
-    "inference": 7,
+    "inference": 7, "aqs": 7,
     "io": 8,
     "apps": 9,
     "__init__": 10, "__main__": 11,

@@ -1,7 +1,8 @@
 """Command line: ``jamjax jam SCENE [--out DIR] [--set section.key=value ...]``,
 ``jamjax sweep SWEEP.toml --out DIR``, ``jamjax fit-alpha OBSERVED --scene SCENE --out DIR``,
-``jamjax observe RESULTS_DIR --out DIR [--microscope paper|ideal|FILE.toml]`` and
-``jamjax --version``.
+``jamjax observe RESULTS_DIR --out DIR [--microscope paper|ideal|FILE.toml]``,
+``jamjax shear RESULTS_DIR --strain GAMMA_MAX --steps K [--fixed volume|pressure] --out DIR``
+and ``jamjax --version``.
 
 With ``apps.sweep``, the only module that reads argv or the environment (``JAMJAX_CACHE_DIR``,
 ``XDG_CACHE_HOME``; README lists them). Errors in the input are printed as one line
@@ -113,6 +114,32 @@ def _parser() -> argparse.ArgumentParser:
     ob.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                     help="override a microscope key, e.g. --set microscope.detection_limit_voxels=4")
     ob.add_argument("--force", action="store_true")
+    sh = sub.add_parser("shear", help="shear a packing quasistatically (athermal, simple shear "
+                                      "in xy) and write its stress-strain curve")
+    sh.add_argument("results", type=Path, help="a results directory of 'jamjax jam'")
+    sh.add_argument("--strain", type=float, required=True, metavar="GAMMA_MAX",
+                    help="the largest strain (xy tilt over Ly)")
+    sh.add_argument("--steps", type=int, required=True, metavar="K",
+                    help="strain steps up to it (Δγ = GAMMA_MAX / K)")
+    sh.add_argument("--fixed", choices=["volume", "pressure"], default="volume",
+                    help="minimise each step at fixed volume (default) or at the packing's "
+                         "pressure, the box scaling isotropically")
+    sh.add_argument("--back", action="store_true",
+                    help="shear back to 0 in K more steps (reversibility, hysteresis)")
+    sh.add_argument("--keep", default=None, metavar="G1,G2,...",
+                    help="strains whose packings to write (strain_<g>/; default: the largest)")
+    sh.add_argument("--tolerance", type=float, default=None,
+                    help="force tolerance of each step (default: the scene's run.tolerance)")
+    sh.add_argument("--backend", default=None, help="engine (default: the scene's run.backend)")
+    sh.add_argument("--event-threshold", type=float, default=None, metavar="X",
+                    help="a stress drop above X times the pressure is a plastic event "
+                         "(default 1e-4)")
+    sh.add_argument("--flow-strain", type=float, default=None, metavar="G",
+                    help="the yield stress is the mean stress at strains >= G (default: half "
+                         "of --strain)")
+    sh.add_argument("--out", type=Path, required=True, help="output directory")
+    sh.add_argument("--force", action="store_true")
+    sh.add_argument("--quiet", action="store_true", help="no progress bar")
     sw = sub.add_parser("sweep", help="run a grid of scene keys x seeds (resumable)")
     sw.add_argument("sweep", type=Path, help="sweep TOML file")
     sw.add_argument("--out", type=Path, required=True, help="results directory")
@@ -153,6 +180,8 @@ def main(argv: list[str] | None = None) -> int:
         return _fit_alpha(args)
     if args.command == "observe":
         return _observe(args)
+    if args.command == "shear":
+        return _shear(args)
     t_start = time.perf_counter()
     import jamjax
     from jamjax import io
@@ -253,6 +282,55 @@ def _observe(args) -> int:
           f"(max. likelihood), {o.fit_lsq[0]:.3f} ± {o.fit_lsq[1]:.3f} (least squares, "
           f"{m.lsq_bins} bins); phi seen = {o.phi_seen:.4f}")
     return 0
+
+
+def _shear(args) -> int:
+    """``jamjax shear``: read the packing, shear it, write shear.json, shear.png, shear.gsd and
+    the packings kept."""
+    _agg()
+    t_start = time.perf_counter()
+    import jamjax
+    from jamjax import io
+    from jamjax import aqs
+    from jamjax.io.shear import write_shear
+
+    _compilation_cache()
+    try:
+        path = aqs.strain_path(args.strain, args.steps, back=args.back)
+        keep = ([float(x) for x in args.keep.split(",") if x.strip()] if args.keep
+                else [float(args.strain)])
+    except ValueError as err:
+        text = str(err)
+        return _error(text if text.startswith("--") else f"--keep = {args.keep!r}: {text}")
+    for name, value in (("--tolerance", args.tolerance), ("--event-threshold",
+                                                          args.event_threshold)):
+        if value is not None and not value > 0:
+            return _error(f"{name} = {value!r}: must be > 0")
+    if args.flow_strain is not None and not abs(args.flow_strain) <= abs(args.strain):
+        return _error(f"--flow-strain = {args.flow_strain!r}: must lie within --strain")
+    options = {} if args.event_threshold is None else {"event_threshold": args.event_threshold}
+    try:
+        packing = io.read_results(args.results)
+        with io.atomic_directory(args.out, force=args.force) as tmp, \
+                warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            result = aqs.shear(packing, path, fixed=args.fixed, keep=keep,
+                               tolerance=args.tolerance, backend=args.backend,
+                               progress=not args.quiet, **options)
+            data = write_shear(result, tmp, flow_strain=args.flow_strain, extra={
+                "results": str(args.results), "process_wall_s": time.perf_counter() - t_start,
+                "warnings": [str(w.message) for w in caught]})
+    except (jamjax.SceneError, ValueError, OSError) as err:
+        return _refused(err, args.out)
+    for w in caught:
+        print(f"jamjax: warning: {w.message}", file=sys.stderr)
+    pred = data["shear_modulus_predicted_Pa"]
+    print(f"{args.out}: {len(path)} steps at fixed {args.fixed} to γ = {args.strain:g} "
+          f"({data['wall_s']:.1f} s); G = {data['shear_modulus_Pa']:.4g} Pa"
+          + (f" (mechanics: {pred:.4g} Pa)" if pred is not None else "")
+          + f", yield stress {data['yield_stress_Pa']:.4g} ± {data['yield_stress_err_Pa']:.2g} Pa, "
+          f"{data['n_events']} plastic events")
+    return 0 if all(data["converged"]) else 1
 
 
 def _fit_alpha(args) -> int:

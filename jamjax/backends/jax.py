@@ -422,6 +422,8 @@ class JaxEngine:
     @x64
     def restage(self, state: JaxState, params: Params) -> JaxState:
         s, box = _state_fn(self.problem)(state.reps)
+        if self.problem.box_dof == "triclinic":     # tilts past half a side: the box flipped
+            s, box = (self._device(a) for a in boxes.flip_batch(np.asarray(s), np.asarray(box)))
         p = self._params(params, state.radii)
         reps = _init_fn(self.problem, jnp.ndim(state.radii) > 1)(s, box, p)
         return self._steps(state._replace(reps=reps, params=p), 0)

@@ -28,6 +28,7 @@ import numpy as np
 
 from .. import observables as obs
 from .._x64 import x64
+from ..physics import box as boxes
 from ..physics.pairs import energy, pair_force, pair_geometry
 from ..results import Packing
 
@@ -45,12 +46,16 @@ class Stationary:
     """A packing's minimum as a differentiable function of α (reduced units).
 
     ``y`` = (positions s·L0 (N·d), M ln(L/L0) (1, fixed pressure only)), flattened; ``mask`` is
-    1 for the degrees of freedom kept in the solve (non-rattlers, box) and 0 for rattlers."""
+    1 for the degrees of freedom kept in the solve (non-rattlers, box) and 0 for rattlers.
+    A box matrix H0 (a triclinic or sheared packing): positions H0 s, and the box H = T H0 with
+    T = e^{y/M} I (``n_box`` 1: the shape kept) or upper-triangular, T_aa = e^{y_aa/M},
+    T_ab = y_ab/M (``n_box`` d(d+1)/2: the shape relaxes too), as the minimiser's
+    (``minimize.problem``)."""
 
     y: jax.Array
     alpha: jax.Array
     pressure: jax.Array        # p̂ (0 at fixed volume)
-    box0: jax.Array            # (d,) reference box L0
+    box0: jax.Array            # (d,) reference box L0, or (d, d) a box matrix H0
     mass: jax.Array            # M of the box coordinate
     radii: jax.Array
     pairs: jax.Array           # (2, C) contact pairs
@@ -64,43 +69,70 @@ class Stationary:
         return dataclasses.replace(self, **kw)
 
     def unpack(self, y):
-        """(fractional positions s (N, d), box (d,)) from y."""
+        """(fractional positions s (N, d), box (d,) or (d, d)) from y."""
         pos = y[: self.n * self.dim].reshape(self.n, self.dim)
+        if self.box0.ndim == 2:
+            return pos @ jnp.linalg.inv(self.box0).T, self._deformation(y) @ self.box0
         box = self.box0 * jnp.exp(y[-1] / self.mass) if self.n_box else self.box0
         return pos / self.box0, box
+
+    def _deformation(self, y):
+        d = self.dim
+        if self.n_box == 0:
+            return jnp.eye(d, dtype=y.dtype)
+        if self.n_box == 1:
+            return jnp.exp(y[-1] / self.mass) * jnp.eye(d, dtype=y.dtype)
+        rows, cols = boxes.upper_indices(d)
+        yb = y[self.n * d:]
+        values = jnp.concatenate([jnp.exp(yb[:d] / self.mass), yb[d:] / self.mass])
+        return jnp.zeros((d, d), y.dtype).at[rows, cols].set(values)
 
     def enthalpy(self, y, alpha):
         s, box = self.unpack(y)
         H = energy(s, box, self.radii, alpha, self.pairs, self.law)
         if self.n_box:
-            H = H + self.pressure * jnp.prod(box)
+            H = H + self.pressure * boxes.volume(box, jnp)
         return H
 
 
 @x64
-def stationary_point(p: Packing, *, box_mass: float = 0.05) -> Stationary:
-    """Describe packing ``p``'s minimum for implicit differentiation."""
+def stationary_point(p: Packing, *, box_mass: float = 0.05, shape: bool | None = None
+                     ) -> Stationary:
+    """Describe packing ``p``'s minimum for implicit differentiation. At fixed pressure the box
+    responds: its volume, and its shape too for a triclinic packing jammed with state.box =
+    'triclinic' (``shape``: True or False to say otherwise; a sheared box at fixed strain keeps
+    its shape)."""
     if p.epsilon != 1.0:
         raise ValueError("stationary_point: a soft-sphere packing with epsilon != 1; make it "
                          "with epsilon = 1 (ε the energy unit)")
     n, d = p.n, p.dim
     box0 = jnp.asarray(p.box)
-    y = jnp.asarray((p.positions / p.box * p.box).reshape(-1))
     fixed_pressure = p.pressure_target is not None
-    if fixed_pressure:
-        y = jnp.concatenate([y, jnp.zeros(1)])
+    if p.triclinic:
+        if shape is None:
+            shape = p.scene is None or p.scene.state.box == "triclinic"
+        n_box = (d * (d + 1) // 2 if shape else 1) if fixed_pressure else 0
+        y = jnp.concatenate([jnp.asarray(p.positions.reshape(-1)), jnp.zeros(n_box)])
+        scale = float(np.mean(np.diagonal(p.box)))
+    else:
+        if shape:
+            raise ValueError("stationary_point: shape = True needs a triclinic packing")
+        n_box = 1 if fixed_pressure else 0
+        y = jnp.asarray((p.positions / p.box * p.box).reshape(-1))
+        if fixed_pressure:
+            y = jnp.concatenate([y, jnp.zeros(1)])
+        scale = float(np.mean(p.box))
     c = p.contacts
     # device_put, not jnp.asarray: the latter compiles a conversion for every new shape
     pairs = jax.device_put(np.stack([c.i, c.j]) if c.n else np.zeros((2, 0), int))
     rattler = obs.rattlers(p)
     mask = np.repeat(~rattler, d).astype(np.float64)
-    if fixed_pressure:
-        mask = np.concatenate([mask, [1.0]])
-    mass = float(np.sqrt(box_mass * n) * np.mean(p.box))
+    mask = np.concatenate([mask, np.ones(n_box)])
+    mass = float(np.sqrt(box_mass * n) * scale)
     return Stationary(y, jnp.asarray(float(p.alpha)),
                       jnp.asarray(p.pressure_target if fixed_pressure else 0.0), box0,
                       jnp.asarray(mass), jnp.asarray(p.radii), pairs, jnp.asarray(mask), n, d,
-                      1 if fixed_pressure else 0, p.law)
+                      n_box, p.law)
 
 
 def _project(st: Stationary, v):

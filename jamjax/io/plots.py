@@ -123,7 +123,9 @@ def plot_force_network(p: Packing, path: str | Path | None = None, threshold: fl
 
         fig = plt.figure(figsize=(7, 6.2), constrained_layout=True)
         ax = fig.add_subplot(projection="3d")
-        ax.add_collection3d(Line3DCollection(segments, colors=cmap(norm(fk)), linewidths=widths))
+        if len(segments):    # an unjammed packing has none (mplot3d cannot add an empty one)
+            ax.add_collection3d(Line3DCollection(segments, colors=cmap(norm(fk)),
+                                                 linewidths=widths))
         lo, L = _box_extent(p, ell)
         if p.column is not None:   # up to the top wall, not the gap above it
             L = L.copy()

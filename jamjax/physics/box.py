@@ -19,7 +19,7 @@ import numpy as np
 
 __all__ = ["is_matrix", "box_matrix", "volume", "cartesian", "fractional", "minimum_image",
            "perpendicular_widths", "smallest_stretch", "hoomd_box", "from_hoomd", "shear_strain",
-           "with_shear", "flip", "check_box", "upper_indices"]
+           "with_shear", "flip", "flip_batch", "check_box", "upper_indices"]
 
 
 def is_matrix(box) -> bool:
@@ -101,9 +101,11 @@ def shear_strain(box) -> float:
 
 
 def with_shear(box, d_gamma: float) -> np.ndarray:
-    """The box sheared by Δγ in xy (x displaced ∝ y: LAMMPS' ``xy`` tilt grows by Δγ Ly)."""
+    """The box sheared by Δγ in xy, H ← (I + Δγ e_x e_yᵀ) H: x displaced by Δγ y. For a box
+    without a yz tilt this is LAMMPS' ``xy`` tilt grown by Δγ Ly (``fix deform``); with one,
+    the xz tilt grows by Δγ yz as well, so that every point moves by Δγ y."""
     H = np.array(box_matrix(np.asarray(box, np.float64)))
-    H[0, 1] += d_gamma * H[1, 1]
+    H[0, :] += d_gamma * H[1, :]
     return H
 
 
@@ -121,6 +123,19 @@ def flip(box) -> tuple[np.ndarray, np.ndarray]:
                 H[:, col] -= m * H[:, row]
                 M[:, col] -= m * M[:, row]
     return H, M
+
+
+def flip_batch(s, box):
+    """``flip`` of a batch of box matrices (B, d, d), the fractional positions (B, N, d) mapped
+    and wrapped into [0, 1); unchanged (the same arrays) where no tilt exceeds half a side."""
+    s, box = np.asarray(s, np.float64), np.asarray(box, np.float64)
+    out_s, out_box = s.copy(), box.copy()
+    for b in range(box.shape[0]):
+        H, M = flip(box[b])
+        if np.any(M != np.eye(M.shape[0])):
+            u = np.mod(s[b] @ np.linalg.inv(M).T, 1.0)
+            out_s[b], out_box[b] = np.where(u >= 1.0, 0.0, u), H
+    return out_s, out_box
 
 
 def check_box(box, dim: int, what: str = "box") -> np.ndarray:
