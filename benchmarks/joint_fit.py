@@ -169,8 +169,9 @@ def timing(pin=True) -> list[dict]:
             obs.append(str(tmp / f"o{seed}" / "observed.npz"))
         for label, extra in (("known pressure", []), ("--fit-pressure", ["--fit-pressure"])):
             cmd = [*JAMJAX, "fit-alpha", *obs, "--scene", "experiment", "--set",
-                   "particles.n=1000", "--microscope", "paper", "--replicas", "4", "--scan", "9",
-                   "--out", str(tmp / label.strip("-").replace(" ", "_")), "--quiet"]
+                   "particles.n=1000", "--microscope", "paper", *extra, "--replicas", "4",
+                   "--scan", "9", "--out", str(tmp / label.strip("-").replace(" ", "_")),
+                   "--quiet"]
             full = (["taskset", "-c", str(sorted(os.sched_getaffinity(0))[0])] if pin else []) \
                 + ["/usr/bin/time", "-f", "%e %M"] + cmd
             proc = subprocess.run(full, capture_output=True, text=True)

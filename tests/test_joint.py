@@ -209,6 +209,13 @@ def test_a_csv_dataset_round_trips_to_the_same_fit(seen, tmp_path):
                                 replicas=2, max_iterations=2) for o in (from_npz, from_csv)]
     assert fits[0].alpha == fits[1].alpha and fits[0].pressure_Pa == fits[1].pressure_Pa
     assert fits[0].alpha_force_balance == fits[1].alpha_force_balance
+    # cut short, a fit says so and returns its best point, not its last
+    fit = fits[0]
+    assert fit.loss == min(h["loss"] for h in fit.history)
+    assert fit.status in ("converged", "max_iterations") and fit.converged == (
+        fit.status == "converged")
+    best = min(fit.history, key=lambda h: h["loss"])
+    assert (fit.alpha, fit.pressure_Pa) == (best["alpha"], best["pressure_Pa"])
 
 
 def _dataset(tmp_path, droplets=None, facets=None, volume=None):
