@@ -183,3 +183,27 @@ def test_triclinic_files_carry_the_box_matrix(triclinic_jam, tmp_path):
     np.testing.assert_allclose(q.box, p.box, rtol=1e-14)
     np.testing.assert_allclose(obs.stress_tensor(q), obs.stress_tensor(p), rtol=0,
                                atol=1e-10 * obs.pressure(p))
+
+
+def test_microscope_sees_a_box_matrix_as_it_sees_the_same_orthogonal_box(triclinic_jam):
+    """A packing given its box as a diagonal matrix is observed exactly as with side lengths
+    through a volume inside the box (droplets, facets, forces, φ seen); the sheared packing is
+    observed too; a volume that does not fit one periodic cell of a tilted box is refused in
+    one line."""
+    from jamjax import microscope
+
+    p = jamjax.jam(triclinic_jam.scene.updated({"state.box": "isotropic", "particles.n": 300}),
+                   2, progress=False)
+    q = jamjax.packing_from_positions(p.positions, p.radii, np.diag(p.box), units=p.units)
+    over = {"microscope.volume_um": [5.0, 6.0, 4.0], "microscope.origin_um": [3.0, 7.5, 1.0],
+            "microscope.voxel_um": [0.05, 0.05, 0.05]}
+    a, b = microscope.observe(p, "paper", over), microscope.observe(q, "paper", over)
+    assert a.n_droplets_seen == b.n_droplets_seen > 10 and a.n_forces_seen == b.n_forces_seen > 5
+    np.testing.assert_allclose(np.sort(a.force_N), np.sort(b.force_N), rtol=1e-12)
+    assert a.phi_seen == pytest.approx(b.phi_seen, rel=1e-12)
+    sheared = jamjax.aqs.shear(p, [0.1], keep=[0.1], predict=False, progress=False).packings[0.1]
+    o = microscope.observe(sheared, "paper", over)
+    assert o.n_droplets_seen > 10 and o.n_forces_seen > 5
+    with pytest.raises(jamjax.SceneError, match="one periodic cell") as err:
+        microscope.observe(triclinic_jam, "ideal")
+    assert "\n" not in str(err.value)

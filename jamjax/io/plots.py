@@ -346,7 +346,7 @@ def plot_slice(o, p: Packing, path: str | Path | None = None, *, height_um: floa
     # droplet outlines (and their periodic images that reach into the picture)
     for sx in (-1, 0, 1):
         for sy in (-1, 0, 1):
-            shift = np.array([sx, sy]) * p.box[:2] * ell
+            shift = p.box_matrix[:2, :2] @ np.array([sx, sy]) * ell
             if (sx or sy) and not all(win.periodic[:2]):
                 continue
             centre = u[:, :2] + shift

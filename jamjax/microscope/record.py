@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 
 from .. import observables as obs
+from ..physics import box as boxes
 from ..scene import SceneError
 from ..results import Packing
 from .model import centre_draws, draws, measure
@@ -33,8 +34,12 @@ class Window:
     periodic: tuple[bool, ...]
 
     def coordinates(self, x_um: np.ndarray, box_um: np.ndarray) -> np.ndarray:
-        """Window coordinates of points (…, d) in µm: periodic axes wrapped into [0, L)."""
+        """Window coordinates of points (…, d) in µm: periodic axes wrapped into [0, L); in a
+        triclinic box (``box_um`` a matrix), each point's image nearest the volume's centre."""
         u = x_um - self.origin
+        if np.ndim(box_um) == 2:
+            half = 0.5 * self.width
+            return boxes.minimum_image(boxes.fractional(u - half, box_um), box_um) + half
         return np.where(np.array(self.periodic), np.mod(u, box_um), u)
 
     def contains(self, u: np.ndarray) -> np.ndarray:
@@ -64,6 +69,8 @@ def window(p: Packing, m: Microscope) -> Window:
     box = p.box * ell
     vol = _axes(m.volume_um, d, "volume_um")
     origin = _axes(m.origin_um, d, "origin_um").copy()
+    if p.triclinic:
+        return _tilted_window(p, m, box, vol, origin)
     periodic = [True] * d
     cut = [bool(vol[k] < box[k]) for k in range(d)]
     width = np.where(cut, vol, box)
@@ -81,6 +88,22 @@ def window(p: Packing, m: Microscope) -> Window:
         width[-1] = top - bottom
         cut[-1] = True
     return Window(origin, width, tuple(cut), tuple(periodic))
+
+
+def _tilted_window(p: Packing, m: Microscope, box, vol, origin) -> Window:
+    """The volume in a triclinic (sheared) box: it must lie, with a droplet's diameter around
+    it, inside one periodic cell about its centre (each droplet then has one image in it; the
+    whole of a tilted cell is not a rectangular volume)."""
+    margin = 4.0 * float(np.max(p.radii)) * p.units.length_um
+    corners = np.array(np.meshgrid(*[[-0.5, 0.5]] * p.dim)).reshape(p.dim, -1).T
+    reach = corners * (vol + margin)
+    if not np.all(np.isfinite(vol)) or np.any(np.abs(boxes.fractional(reach, box)) >= 0.5):
+        raise SceneError(f"microscope.volume_um = {vol.tolist()}: a triclinic (sheared) box is "
+                         "imaged through a volume inside one periodic cell, a droplet diameter "
+                         f"from its faces (the box's perpendicular widths are "
+                         f"{np.round(boxes.perpendicular_widths(box), 2).tolist()} µm); set a "
+                         "smaller microscope.volume_um")
+    return Window(origin, vol.copy(), (True,) * p.dim, (False,) * p.dim)
 
 
 # --------------------------------------------------------------------------- observe
