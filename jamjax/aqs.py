@@ -92,6 +92,7 @@ class ShearResult:
     shear_modulus_predicted: float | None
     wall_s: float
     event_threshold: float = EVENT_THRESHOLD
+    backend: str = ""
 
     @property
     def first_step_modulus(self) -> float:
@@ -147,6 +148,7 @@ class ShearResult:
             "pressure_start_Pa": float(self.pressure[0] * pa),
             "box_um": (self.boxes[-1] * u.length_um).tolist(),
             "wall_s": self.wall_s,
+            "backend": self.backend,
         }
 
 
@@ -290,7 +292,8 @@ def shear(p: Packing, strains: Sequence[float], *, fixed: str = "volume", keep=N
     predicted = _predicted(p) if predict else None
     return ShearResult(path, tau, P, U, Z, phi, np.array(steps), np.array(conv, bool),
                        np.array(box_out), np.array(s_out), tuple(events), fixed, p.units,
-                       packings, G0, predicted, time.perf_counter() - t0, float(event_threshold))
+                       packings, G0, predicted, time.perf_counter() - t0, float(event_threshold),
+                       engine.name)
 
 
 def _minimise(engine, stage, radii, dtype, p: Packing, s, H, scene, target, stages=None):

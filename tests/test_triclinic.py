@@ -124,6 +124,76 @@ def test_triclinic_stress_is_isotropic_at_convergence(triclinic_jam):
     assert obs.stress_anisotropy(iso) > 1e-3
 
 
+def test_both_engines_jam_to_the_same_isotropic_stress(triclinic_jam):
+    """The numba engine's jam of the same scene and seed: converged within a few steps of the
+    JAX engine's, the same packing to 1e-9 (positions and box), its stress isotropic to the
+    tolerance."""
+    p = triclinic_jam
+    q = jamjax.jam(p.scene.updated({"run.backend": "numba"}), 1, progress=False)
+    assert q.backend == "numba" and q.converged and abs(q.steps - p.steps) < 20
+    d = np.mod(q.fractional - p.fractional + 0.5, 1.0) - 0.5
+    assert np.abs(d @ p.box.T).max() < 1e-9 and np.abs(q.box - p.box).max() < 1e-9
+    sigma = obs.stress_tensor(q)
+    assert np.abs(sigma / (np.trace(sigma) / 3) - np.eye(3)).max() < 1e-10
+
+
+ENGINE_CASES = {   # overrides, a shear strain of the start's box (0: none), positions' tolerance
+    "triclinic": ({"state.box": "triclinic"}, 0.0, 1e-9),
+    "triclinic 2D": ({"state.box": "triclinic", "run.dimension": 2}, 0.0, 1e-9),
+    # α ≠ 1: XLA's pow and libm's round differently, and FIRE amplifies it
+    "triclinic alpha 1.5": ({"state.box": "triclinic", "material.alpha": 1.5}, 0.0, 1e-8),
+    "sheared, fixed pressure": ({}, 0.15, 1e-9),
+    "sheared, fixed volume": ({"state.pressure_Pa": None}, 0.15, 1e-9),
+}
+
+
+@pytest.mark.parametrize("case", list(ENGINE_CASES))
+def test_the_same_600_step_trajectory_in_a_box_matrix(case):
+    """600 FIRE steps of N = 128 from the dilute random start, compressing at p̂ = 1e-2 (or at
+    fixed volume): the JAX engine and the numba engine's box-matrix kernels agree to 1e-9 on
+    positions and box, with the shape relaxing (triclinic) or a sheared box held in shape."""
+    from jamjax.backends.jax import JaxEngine
+    from jamjax.backends.numba_tilted import TiltedNumbaEngine
+    from jamjax.minimize.problem import Params
+    from jamjax.protocols.schedule import dt_max
+    from jamjax.protocols.setup import problem_of, setup
+
+    over, gamma, tol = ENGINE_CASES[case]
+    base = jamjax.Scene.preset("bidisperse")
+    if over.get("state.pressure_Pa", 1) is None:
+        base = jamjax.Scene.from_dict({**base.to_dict(), "state": {"volume_fraction": 0.75}})
+        over = {}
+    scene = base.updated({"particles.n": 128, "run.pairs": "cell_list", **over,
+                          **({} if not base.state.fixed_pressure else
+                             {"state.pressure_Pa": 100.0})})
+    st = setup(scene, 0)
+    box0 = boxes.with_shear(st.box0, gamma) if gamma else np.diag(st.box0)
+    st = st._replace(box0=box0)
+    problem = problem_of(scene, st)
+    assert problem.tilted
+    alpha = scene.material.force_exponent
+    params = Params(np.full(1, 1e-2), np.full(1, alpha), np.full(1, 1e-30),
+                    np.full(1, dt_max(alpha, 1e-2)), np.full(1, 10**8), st.radii, np.zeros(1),
+                    np.ones(1))
+    out = []
+    for engine in (JaxEngine(problem), TiltedNumbaEngine(problem)):
+        state = engine.run(engine.start(st.s0[None], box0[None], params.radii, params), 600)
+        assert list(engine.report(state).steps) == [600]
+        out.append(engine.positions(state))
+    (s_j, b_j), (s_n, b_n) = out
+    d = np.mod(s_n - s_j + 0.5, 1.0) - 0.5
+    np.testing.assert_allclose(d[0] @ b_j[0].T, 0.0, atol=tol)
+    np.testing.assert_allclose(b_n, b_j, atol=tol)
+    moved = np.abs(np.mod(s_j[0] - st.s0 + 0.5, 1.0) - 0.5).max()
+    assert moved > 1e-3
+    if problem.box_dof == "triclinic":
+        assert np.abs(b_j[0][np.triu_indices(scene.run.dimension, 1)]).max() > 1e-3
+    elif problem.box_dof == "isotropic":    # the shape, and the strain, kept
+        assert boxes.shear_strain(b_j[0]) == pytest.approx(gamma, rel=1e-12)
+    else:
+        np.testing.assert_array_equal(b_j[0], box0)
+
+
 def test_unstable_packing_is_stable_after_the_triclinic_relaxation():
     """32 droplets jammed at p̂ = 1e-3 in an isotropic box: the Wallace tensor (C corrected for
     the stress) and C have a negative Mandel eigenvalue (a shear that unjams it: Dagois-Bohy et

@@ -3,7 +3,8 @@
 * ``jax`` (``backends.jax``): the reference. Pure JAX, every term (contacts, box, walls, body
   force, drag), jit/vmap/grad, any device; its pair lists from jax-md, built on the device.
 * ``numba`` (``backends.numba``): the fast CPU engine, for the terms it supports: FIRE with
-  contacts, the box and a column's walls and body force, in float64.
+  contacts, the box and a column's walls and body force, in float64; a box matrix (triclinic
+  or sheared) by ``backends.numba_tilted``'s serial kernels.
 * ``auto``: numba where JAX's default device is the CPU and the problem allows it, else jax.
   Without an accelerator plugin for JAX installed the default device is the CPU, and ``auto``
   picks numba without importing JAX (``jax_default_is_cpu``).
@@ -34,8 +35,6 @@ def numba_unsupported(problem: Problem, dtype) -> str | None:
         return f"it is float64 only, not {np.dtype(dtype).name} (run.precision)"
     if problem.dim not in (2, 3):
         return f"it handles 2D and 3D, not {problem.dim}D"
-    if problem.tilted:
-        return "a box matrix (state.box = 'triclinic', a sheared box) is the jax engine's"
     try:
         import numba  # noqa: F401
     except ImportError:
@@ -77,6 +76,10 @@ def make_engine(name: str, problem: Problem, dtype, *, threads: int = 1, **optio
     engine (``run.threads``: the JAX engine's threads are XLA's), ``options`` to the JAX
     engine (``batching``)."""
     if name == "numba":
+        if problem.tilted:      # a box matrix: the serial kernels of tilted_kernels
+            from .numba_tilted import TiltedNumbaEngine
+
+            return TiltedNumbaEngine(problem, threads=threads)
         from .numba import NumbaEngine
 
         return NumbaEngine(problem, threads=threads)
