@@ -23,7 +23,8 @@ from ..minimize import problem as _problem
 from ..neighbors import lists as _lists
 from ..physics import law
 
-__all__ = ["pair_forces", "column_terms", "fire_run", "refresh", "prune", "max_displacement"]
+__all__ = ["pair_forces", "column_terms", "fire_run", "fire_run_threaded", "threaded_work",
+           "refresh", "prune", "prune_threaded", "max_displacement"]
 
 _jit = numba.njit(inline="always", cache=True, error_model="numpy")
 _pjit = numba.njit(parallel=True, cache=True, nogil=True, error_model="numpy")  # threaded
@@ -278,14 +279,10 @@ def _worse(m, f2):
 
 @numba.njit(inline="always", cache=True, error_model="numpy")
 def _force_pass(v, fpos, bdof, fs, s, raw, stats, box, box_ref, radii, prm, iprm, pairs, shift,
-                mass, dims, work):
+                mass, dims):
     """Forces at (s, box): the generalised forces (droplets: F L/L_ref; box: −∂H/∂ coordinate),
     the Aux (P, ⟨f⟩, max |F|, U, contacts) and FIRE's F·v, v·v, F·F (the box's first, as in
-    jax's tree order) into ``fs``; returns the three products. With ``work`` (``threaded``)
-    the same numbers by the threaded passes."""
-    if work[7].shape[0] > 0:
-        return _force_pass_threaded(v, fpos, bdof, fs, s, raw, stats, box, box_ref, radii,
-                                    prm, iprm, pairs, shift, mass, dims, work)
+    jax's tree order) into ``fs``; returns the three products."""
     n = s.shape[0]
     dim = len(dims)
     pair_forces(s, box, radii, prm[P_ALPHA], iprm[I_UNIT] != 0, iprm[I_LAW] != 0, pairs, shift,
@@ -346,9 +343,8 @@ def _status(fs, step, status, prm, iprm):
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def refresh(x, v, fpos, bdof, fs, st, s, raw, stats, box, box_ref, radii, prm, iprm, pairs,
-            shift, dims, work):
-    """Forces, Aux and status at the current coordinates (a fresh replica, a new list);
-    ``work`` as in ``fire_run``."""
+            shift, dims):
+    """Forces, Aux and status at the current coordinates (a fresh replica, a new list)."""
     n = x.shape[0]
     dim = len(dims)
     vref = 1.0
@@ -360,7 +356,7 @@ def refresh(x, v, fpos, bdof, fs, st, s, raw, stats, box, box_ref, radii, prm, i
         for a in range(dim):
             s[i, a] = x[i, a] / box_ref[a]
     _force_pass(v, fpos, bdof, fs, s, raw, stats, box, box_ref, radii, prm, iprm, pairs, shift,
-                mass, dims, work)
+                mass, dims)
     st[S_STATUS] = _status(fs, st[S_STEP], st[S_STATUS], prm, iprm)
 
 
@@ -417,20 +413,15 @@ def _move_droplet(i, x, v, fpos, s, ref_s, r0, r1, r2, l0, l1, l2, c_v, c_f, dt,
 
 
 @numba.njit(inline="always", cache=True, error_model="numpy")
-def _move(x, v, fpos, s, ref_s, box, box_ref, c_v, c_f, dt, back, max_step, dims, work):
+def _move(x, v, fpos, s, ref_s, box, box_ref, c_v, c_f, dt, back, max_step, dims):
     """FIRE's update of the droplets: the mixed Euler step, each droplet's displacement clipped
     to ``max_step``; their fractional positions; returns the largest displacement² since the
-    list was built (``ref_s``). With ``work``, in chunks of droplets on numba's threads."""
+    list was built (``ref_s``)."""
     free2 = (0.99 * max_step) ** 2      # a droplet moving less is not clipped (scale exactly 1)
     dim = len(dims)
     # the boxes' entries in locals: the loop's stores could alias them for all the compiler knows
     r0, r1, r2 = box_ref[0], box_ref[1], box_ref[dim - 1]
     l0, l1, l2 = box[0], box[1], box[dim - 1]
-    cmax = work[7]
-    if cmax.shape[0] > 0:
-        _move_threaded(x, v, fpos, s, ref_s, r0, r1, r2, l0, l1, l2, c_v, c_f, dt, back,
-                       max_step, free2, work[0], cmax, dims)
-        return _chunk_max(cmax)
     m2 = 0.0
     for i in range(x.shape[0]):
         m2 = _worse(m2, _move_droplet(i, x, v, fpos, s, ref_s, r0, r1, r2, l0, l1, l2, c_v, c_f,
@@ -438,9 +429,74 @@ def _move(x, v, fpos, s, ref_s, box, box_ref, c_v, c_f, dt, back, max_step, dims
     return m2
 
 
+@numba.njit(inline="always", cache=True, error_model="numpy")
+def _box_step(bdof, c_v, c_f, dt, back, mass, n_box, prm):
+    """FIRE's update of the box coordinates (the step clipped to ``P_MAX_BOX_STEP``)."""
+    for c in range(n_box):
+        vo = bdof[1, c]
+        vn = c_v * vo + c_f * bdof[2, c]
+        scale = min(1.0, prm[P_MAX_BOX_STEP] / max(abs(dt * vn) / mass, 1e-300))
+        bdof[0, c] = bdof[0, c] + back * vo + scale * dt * vn
+        bdof[1, c] = scale * vn
+
+
+@numba.njit(inline="always", cache=True, error_model="numpy")
+def _fire_box(fv, vv, ff, dt, a_mix, n_pos, step, prm, iprm, bdof, box_ref, mass, box, dims):
+    """A step's start: FIRE's power step (``_power``), the box coordinates' update and the new
+    box; returns ``_power``'s values."""
+    dt, a_mix, n_pos, c_v, c_f, back = _power(fv, vv, ff, dt, a_mix, n_pos, step, prm, iprm)
+    _box_step(bdof, c_v, c_f, dt, back, mass, iprm[I_N_BOX], prm)
+    _box_of(bdof, box_ref, mass, iprm[I_N_BOX], box, dims)
+    return dt, a_mix, n_pos, c_v, c_f, back
+
+
+@numba.njit(inline="always", cache=True, error_model="numpy")
+def _list_broken(m2, box, ref_box, prm, iprm, dims):
+    """Whether the inner list may miss a touching pair (``neighbors.lists.list_margin``)."""
+    if iprm[I_DENSE] != 0:
+        return False
+    rho = box[0] / ref_box[0]
+    for a in range(1, len(dims)):
+        rho = min(rho, box[a] / ref_box[a])
+    return not _list_margin(math.sqrt(m2), rho, prm[P_SKIN], prm[P_CONTACT_MAX]) > 0.0
+
+
+@numba.njit(inline="always", cache=True, error_model="numpy")
+def _fire_end(fs, step, taken, status, m2, box, ref_box, prm, iprm, dims):
+    """A step's end: the counters, then either the list no longer holds every pair that can
+    touch (complete = 0: stop, the status as it was) or the new status."""
+    step += 1
+    taken += 1
+    if _list_broken(m2, box, ref_box, prm, iprm, dims):
+        return step, taken, status, 0
+    return step, taken, _status(fs, step, status, prm, iprm), 1
+
+
+@numba.njit(inline="always", cache=True, error_model="numpy")
+def _fire_state(fs, st, box_ref, prm, dims):
+    """FIRE's state at the start of a call: dt, a, n_pos, step, status, the box mass and the
+    last force pass's F·v, v·v, F·F."""
+    vref = 1.0
+    for a in range(len(dims)):
+        vref *= box_ref[a]
+    return (fs[F_DT], fs[F_A], st[S_NPOS], st[S_STEP], st[S_STATUS],
+            _box_mass(prm[P_BOX_MASS], vref), fs[F_FV], fs[F_VV], fs[F_FF])
+
+
+@numba.njit(inline="always", cache=True, error_model="numpy")
+def _fire_save(fs, st, dt, a_mix, n_pos, step, status, taken, complete):
+    fs[F_DT] = dt
+    fs[F_A] = a_mix
+    st[S_NPOS] = n_pos
+    st[S_STEP] = step
+    st[S_STATUS] = status
+    st[S_TAKEN] = taken
+    st[S_COMPLETE] = complete
+
+
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def fire_run(x, v, fpos, bdof, fs, st, s, raw, stats, box, box_ref, ref_s, ref_box, radii, prm,
-             iprm, pairs, shift, dims, work):
+             iprm, pairs, shift, dims):
     """Up to ``iprm[I_BUDGET]`` FIRE 2.0 steps of one replica in place (``minimize.fire``'s
     ``fire_step`` with ``Problem``'s generalised forces, step limits and status), stopping when
     the replica stops or its inner list may no longer hold every touching pair
@@ -449,51 +505,21 @@ def fire_run(x, v, fpos, bdof, fs, st, s, raw, stats, box, box_ref, ref_s, ref_b
     Degrees of freedom: x = s·L_ref (N, d), and the box coordinates M ln(L/L_ref) in
     ``bdof`` = (x, v, F) × max(n_box, 1). Two passes over the droplets per step besides the
     pair kernel: the update (``_move``) and the force pass (``_force_pass``). ``radii``,
-    ``shift`` and ``dims`` as in ``pair_forces``; ``work``: ``threaded``'s buffers for the
-    threaded passes (the same numbers, to the bit), or ``serial_work``'s empty ones."""
-    dt = fs[F_DT]
-    a_mix = fs[F_A]
-    n_pos = st[S_NPOS]
-    step = st[S_STEP]
-    status = st[S_STATUS]
-    taken = 0
-    complete = 1
-    n_box = iprm[I_N_BOX]
-    vref = 1.0
-    for a in range(len(dims)):
-        vref *= box_ref[a]
-    mass = _box_mass(prm[P_BOX_MASS], vref)
-    fv, vv, ff = fs[F_FV], fs[F_VV], fs[F_FF]   # of the last force pass
+    ``shift`` and ``dims`` as in ``pair_forces``. ``fire_run_threaded``: the same steps on
+    numba's threads."""
+    dt, a_mix, n_pos, step, status, mass, fv, vv, ff = _fire_state(fs, st, box_ref, prm, dims)
+    taken, complete = 0, 1
     while taken < iprm[I_BUDGET] and status == RUNNING:
-        dt, a_mix, n_pos, c_v, c_f, back = _power(fv, vv, ff, dt, a_mix, n_pos, step, prm, iprm)
-        for c in range(n_box):       # the box coordinates (the step clipped), the new box
-            vo = bdof[1, c]
-            vn = c_v * vo + c_f * bdof[2, c]
-            scale = min(1.0, prm[P_MAX_BOX_STEP] / max(abs(dt * vn) / mass, 1e-300))
-            bdof[0, c] = bdof[0, c] + back * vo + scale * dt * vn
-            bdof[1, c] = scale * vn
-        _box_of(bdof, box_ref, mass, n_box, box, dims)
-        m2 = _move(x, v, fpos, s, ref_s, box, box_ref, c_v, c_f, dt, back, prm[P_MAX_STEP], dims,
-                   work)
+        dt, a_mix, n_pos, c_v, c_f, back = _fire_box(fv, vv, ff, dt, a_mix, n_pos, step, prm,
+                                                     iprm, bdof, box_ref, mass, box, dims)
+        m2 = _move(x, v, fpos, s, ref_s, box, box_ref, c_v, c_f, dt, back, prm[P_MAX_STEP], dims)
         fv, vv, ff = _force_pass(v, fpos, bdof, fs, s, raw, stats, box, box_ref, radii, prm,
-                                 iprm, pairs, shift, mass, dims, work)
-        step += 1
-        taken += 1
-        if iprm[I_DENSE] == 0:       # the list must still hold every pair that can touch
-            rho = box[0] / ref_box[0]
-            for a in range(1, len(dims)):
-                rho = min(rho, box[a] / ref_box[a])
-            if not _list_margin(math.sqrt(m2), rho, prm[P_SKIN], prm[P_CONTACT_MAX]) > 0.0:
-                complete = 0
-                break
-        status = _status(fs, step, status, prm, iprm)
-    fs[F_DT] = dt
-    fs[F_A] = a_mix
-    st[S_NPOS] = n_pos
-    st[S_STEP] = step
-    st[S_STATUS] = status
-    st[S_TAKEN] = taken
-    st[S_COMPLETE] = complete
+                                 iprm, pairs, shift, mass, dims)
+        step, taken, status, complete = _fire_end(fs, step, taken, status, m2, box, ref_box, prm,
+                                                  iprm, dims)
+        if not complete:
+            break
+    _fire_save(fs, st, dt, a_mix, n_pos, step, status, taken, complete)
 
 
 @numba.njit(inline="always", cache=True, error_model="numpy")
@@ -633,13 +659,6 @@ def max_displacement(s, box, ref_s):
 #   * max |F|² and the largest displacement: per chunk, then over chunks (a maximum).
 # The serial loops bound the speed-up (Amdahl: ~4 ns per droplet-step at N = 8 000).
 
-def serial_work(dim: int) -> tuple:
-    """``fire_run``'s ``work`` for the serial passes: empty arrays of the threaded ones' types."""
-    ints = np.zeros(0, np.int64)
-    return (ints, ints, np.zeros(0, np.uint8), ints, ints, np.zeros((0, dim + 2)), ints,
-            np.zeros(0))
-
-
 def threaded_work(pairs: np.ndarray, n: int, dim: int, chunks: int,
                   old: tuple | None = None) -> tuple | None:
     """``fire_run``'s ``work`` for the threaded passes over the listed ``pairs`` (2, P), or
@@ -718,18 +737,6 @@ def _chunk_max(cmax):
     return m
 
 
-@_pjit
-def _move_threaded(x, v, fpos, s, ref_s, r0, r1, r2, l0, l1, l2, c_v, c_f, dt, back, max_step,
-                   free2, lo, cmax, dims):
-    """``_move`` by chunks of droplets; each chunk's largest displacement² into ``cmax``."""
-    for c in numba.prange(cmax.shape[0]):
-        m2 = 0.0
-        for i in range(lo[c], lo[c + 1]):
-            m2 = _worse(m2, _move_droplet(i, x, v, fpos, s, ref_s, r0, r1, r2, l0, l1, l2, c_v,
-                                          c_f, dt, back, max_step, free2, len(dims)))
-        cmax[c] = m2
-
-
 @numba.njit(inline="always", cache=True, error_model="numpy")
 def _pair_vector(k, s, pairs, shift, listed, dim, l0, l1, l2, radii, equal, r_eq, alpha, unit,
                  soft):
@@ -752,84 +759,83 @@ def _pair_vector(k, s, pairs, shift, listed, dim, l0, l1, l2, radii, equal, r_eq
     return f, delta, g * x0, g * x1, g * x2, x0, x1, x2
 
 
-@_pjit
-def _chunk_pairs(s, box, radii, alpha, unit, soft, pairs, shift, lo, klo, cross, by_j, jlo,
-                 vrec, raw, fpos, q0, q1, q2, counts, cmax, scale, dims):
-    """Each chunk's droplet forces into ``raw``: the crossing pairs that reach them from
+@numba.njit(cache=True, nogil=True, error_model="numpy")    # called, not inlined, in the prange
+def _chunk_forces(c, s, radii, eq, alpha, unit, soft, pairs, shift, lo, klo, cross, by_j, jlo,
+                  vrec, raw, fpos, q0, q1, q2, counts, cmax, scale, dims, l0, l1, l2):
+    """Chunk ``c``'s droplet forces into ``raw``: the crossing pairs that reach them from
     earlier chunks, then its own pairs in list order (section comment); its pairs' records
     (f_ij,a x_ij,a, f, f δ; zeros when not in contact) into ``vrec``, its contacts into
-    ``counts``; with ``scale``, also the generalised forces F L/L_ref into ``fpos`` and its
-    largest |F|² into ``cmax``."""
+    ``counts[c]``; with ``scale``, also the generalised forces F L/L_ref into ``fpos`` and its
+    largest |F|² into ``cmax[c]``. ``radii`` (N,), or (1,) with ``eq`` = (0,) for equal
+    droplets (a prange hands 0-d arrays on as numbers)."""
     dim = len(dims)
-    equal = radii.ndim == 0
+    equal = len(eq) == 1
     listed = shift.ndim == 2
-    l0, l1, l2 = box[0], box[1], box[dim - 1]
-    r_eq = radii[()] if equal else 0.0
-    for c in numba.prange(counts.shape[0]):
-        for m in range(np.uint64(lo[c]), np.uint64(lo[c + 1])):
-            a0 = 0.0
-            a1 = 0.0
-            a2 = 0.0
-            for e in range(np.uint64(jlo[m]), np.uint64(jlo[m + 1])):
-                k = np.uint64(by_j[e])
-                f, delta, f0, f1, f2, x0, x1, x2 = _pair_vector(
-                    k, s, pairs, shift, listed, dim, l0, l1, l2, radii, equal, r_eq, alpha,
-                    unit, soft)
-                if f > 0.0:
-                    a0 -= f0
-                    a1 -= f1
-                    a2 -= f2
-            raw[m, 0] = a0
-            raw[m, 1] = a1
+    r_eq = radii[0] if equal else 0.0
+    for m in range(np.uint64(lo[c]), np.uint64(lo[c + 1])):
+        a0 = 0.0
+        a1 = 0.0
+        a2 = 0.0
+        for e in range(np.uint64(jlo[m]), np.uint64(jlo[m + 1])):
+            k = np.uint64(by_j[e])
+            f, delta, f0, f1, f2, x0, x1, x2 = _pair_vector(
+                k, s, pairs, shift, listed, dim, l0, l1, l2, radii, equal, r_eq, alpha,
+                unit, soft)
+            if f > 0.0:
+                a0 -= f0
+                a1 -= f1
+                a2 -= f2
+        raw[m, 0] = a0
+        raw[m, 1] = a1
+        if dim == 3:
+            raw[m, 2] = a2
+    nc = 0
+    for k in range(np.uint64(klo[c]), np.uint64(klo[c + 1])):
+        i = np.uint64(pairs[0, k])
+        j = np.uint64(pairs[1, k])
+        x0, x1, x2, r2, contact, rt = _separation(s, i, j, k, shift, listed, dim, l0, l1,
+                                                  l2, radii, equal, r_eq)
+        f = 0.0
+        delta = 0.0
+        if r2 < contact * contact:
+            r = math.sqrt(r2)
+            delta = contact - r
+            f = _contact_force(delta, contact, rt, alpha, unit, soft)
+        if not f > 0.0:     # the record of a pair not in contact: zeros
+            for a in range(dim + 2):
+                vrec[k, a] = 0.0
+            continue
+        nc += 1
+        if r > 0.0:
+            g = f / r
+            f0 = g * x0
+            f1 = g * x1
+            f2 = g * x2
+        else:       # coincident centres: pushed apart along +x (x_ij taken as 0)
+            f0 = f
+            f1 = 0.0
+            f2 = 0.0
+            x0 = 0.0
+            x1 = 0.0
+            x2 = 0.0
+        vrec[k, 0] = f0 * x0
+        vrec[k, 1] = f1 * x1
+        if dim == 3:
+            vrec[k, 2] = f2 * x2
+        vrec[k, dim] = f
+        vrec[k, dim + 1] = f * delta
+        raw[i, 0] += f0
+        raw[i, 1] += f1
+        if dim == 3:
+            raw[i, 2] += f2
+        if not cross[k]:
+            raw[j, 0] -= f0
+            raw[j, 1] -= f1
             if dim == 3:
-                raw[m, 2] = a2
-        nc = 0
-        for k in range(np.uint64(klo[c]), np.uint64(klo[c + 1])):
-            i = np.uint64(pairs[0, k])
-            j = np.uint64(pairs[1, k])
-            x0, x1, x2, r2, contact, rt = _separation(s, i, j, k, shift, listed, dim, l0, l1,
-                                                      l2, radii, equal, r_eq)
-            f = 0.0
-            delta = 0.0
-            if r2 < contact * contact:
-                r = math.sqrt(r2)
-                delta = contact - r
-                f = _contact_force(delta, contact, rt, alpha, unit, soft)
-            if not f > 0.0:     # the record of a pair not in contact: zeros
-                for a in range(dim + 2):
-                    vrec[k, a] = 0.0
-                continue
-            nc += 1
-            if r > 0.0:
-                g = f / r
-                f0 = g * x0
-                f1 = g * x1
-                f2 = g * x2
-            else:       # coincident centres: pushed apart along +x (x_ij taken as 0)
-                f0 = f
-                f1 = 0.0
-                f2 = 0.0
-                x0 = 0.0
-                x1 = 0.0
-                x2 = 0.0
-            vrec[k, 0] = f0 * x0
-            vrec[k, 1] = f1 * x1
-            if dim == 3:
-                vrec[k, 2] = f2 * x2
-            vrec[k, dim] = f
-            vrec[k, dim + 1] = f * delta
-            raw[i, 0] += f0
-            raw[i, 1] += f1
-            if dim == 3:
-                raw[i, 2] += f2
-            if not cross[k]:
-                raw[j, 0] -= f0
-                raw[j, 1] -= f1
-                if dim == 3:
-                    raw[j, 2] -= f2
-        counts[c] = nc
-        if scale:
-            cmax[c] = _scale_rows(raw, fpos, q0, q1, q2, lo[c], lo[c + 1], dim)
+                raw[j, 2] -= f2
+    counts[c] = nc
+    if scale:
+        cmax[c] = _scale_rows(raw, fpos, q0, q1, q2, lo[c], lo[c + 1], dim)
 
 
 @numba.njit(inline="always", cache=True, error_model="numpy")
@@ -864,38 +870,57 @@ def _scale_rows(raw, fpos, q0, q1, q2, lo, hi, dim):
 
 
 @_pjit
-def _scale_threaded(raw, fpos, q0, q1, q2, lo, cmax, dims):
-    """``_scale_rows`` by chunks of droplets (after a column's wall and body forces)."""
-    for c in numba.prange(cmax.shape[0]):
-        cmax[c] = _scale_rows(raw, fpos, q0, q1, q2, lo[c], lo[c + 1], len(dims))
-
-
-@numba.njit(inline="always", cache=True, error_model="numpy")
-def _force_pass_threaded(v, fpos, bdof, fs, s, raw, stats, box, box_ref, radii, prm, iprm, pairs,
-                         shift, mass, dims, work):
-    """``_force_pass`` by the threaded passes (section comment)."""
+def fire_run_threaded(x, v, fpos, bdof, fs, st, s, raw, stats, box, box_ref, ref_s, ref_box,
+                      radii, prm, iprm, pairs, shift, dims, work, radii1, eq):
+    """``fire_run`` on numba's threads (section comment): the same steps, to the bit, with
+    ``threaded_work``'s ``work`` for the list ``pairs``; ``radii1``, ``eq``: the radii as
+    ``_chunk_forces`` takes them. Two parallel launches a step: the update, then the forces (a
+    column's walls and weights: a third)."""
     lo, klo, cross, by_j, jlo, vrec, counts, cmax = work
-    n = s.shape[0]
+    chunks = counts.shape[0]
+    n = x.shape[0]
     dim = len(dims)
     alpha = prm[P_ALPHA]
     unit = iprm[I_UNIT] != 0
-    q0 = box[0] / box_ref[0]
-    q1 = box[1] / box_ref[1]
-    q2 = box[dim - 1] / box_ref[dim - 1]
+    soft = iprm[I_LAW] != 0
     column = iprm[I_COLUMN] != 0
-    _chunk_pairs(s, box, radii, alpha, unit, iprm[I_LAW] != 0, pairs, shift, lo, klo, cross,
-                 by_j, jlo, vrec, raw, fpos, q0, q1, q2, counts, cmax, not column, dims)
-    _pair_sums(vrec, counts, stats, alpha, dim)
-    if column:
-        column_terms(s, box, radii, alpha, unit, prm[P_HEIGHT], prm[P_BOND], raw, stats, dims)
-        _scale_threaded(raw, fpos, q0, q1, q2, lo, cmax, dims)
-    wsum, volume, fv, vv, ff = _box_terms(bdof, stats, box, prm, iprm, mass, dim)
-    for i in range(n):
-        for a in range(dim):
-            g = fpos[i, a]
-            u = v[i, a]
-            fv += g * u
-            vv += u * u
-            ff += g * g
-    _aux(fs, stats, wsum, volume, _chunk_max(cmax), fv, vv, ff, dim)
-    return fv, vv, ff
+    max_step = prm[P_MAX_STEP]
+    free2 = (0.99 * max_step) ** 2
+    r0, r1, r2 = box_ref[0], box_ref[1], box_ref[dim - 1]
+    dt, a_mix, n_pos, step, status, mass, fv, vv, ff = _fire_state(fs, st, box_ref, prm, dims)
+    taken, complete = 0, 1
+    while taken < iprm[I_BUDGET] and status == RUNNING:
+        dt, a_mix, n_pos, c_v, c_f, back = _fire_box(fv, vv, ff, dt, a_mix, n_pos, step, prm,
+                                                     iprm, bdof, box_ref, mass, box, dims)
+        l0, l1, l2 = box[0], box[1], box[dim - 1]
+        for c in numba.prange(chunks):          # the update (``_move``)
+            m2c = 0.0
+            for i in range(lo[c], lo[c + 1]):
+                m2c = _worse(m2c, _move_droplet(i, x, v, fpos, s, ref_s, r0, r1, r2, l0, l1, l2,
+                                                c_v, c_f, dt, back, max_step, free2, dim))
+            cmax[c] = m2c
+        m2 = _chunk_max(cmax)
+        q0, q1, q2 = l0 / r0, l1 / r1, l2 / r2
+        for c in numba.prange(chunks):          # the forces (``_force_pass``)
+            _chunk_forces(c, s, radii1, eq, alpha, unit, soft, pairs, shift, lo, klo, cross, by_j,
+                          jlo, vrec, raw, fpos, q0, q1, q2, counts, cmax, not column, dims,
+                          l0, l1, l2)
+        _pair_sums(vrec, counts, stats, alpha, dim)
+        if column:
+            column_terms(s, box, radii, alpha, unit, prm[P_HEIGHT], prm[P_BOND], raw, stats, dims)
+            for c in numba.prange(chunks):
+                cmax[c] = _scale_rows(raw, fpos, q0, q1, q2, lo[c], lo[c + 1], dim)
+        wsum, volume, fv, vv, ff = _box_terms(bdof, stats, box, prm, iprm, mass, dim)
+        for i in range(n):                      # FIRE's products, in the serial order
+            for a in range(dim):
+                g = fpos[i, a]
+                u = v[i, a]
+                fv += g * u
+                vv += u * u
+                ff += g * g
+        _aux(fs, stats, wsum, volume, _chunk_max(cmax), fv, vv, ff, dim)
+        step, taken, status, complete = _fire_end(fs, step, taken, status, m2, box, ref_box, prm,
+                                                  iprm, dims)
+        if not complete:
+            break
+    _fire_save(fs, st, dt, a_mix, n_pos, step, status, taken, complete)

@@ -27,9 +27,12 @@ many of numba's threads (set for the engine's own calls and restored after them)
 numbers as one thread, to the bit, on any number of threads (``kernels``' threaded section),
 so a seed gives the same packing however many threads step it. Below ``THREADS_MIN_N``
 droplets a replica is stepped serially whatever ``threads`` says (a step is too short to
-share). numba's threading layer is numba's choice (``NUMBA_THREADING_LAYER``: tbb, omp, or its
-own workqueue); workqueue does not allow two threads to launch parallel work at once, so there
-the engine's threaded calls take turns (``ensemble(..., devices=k)``).
+share). numba's threading layer is numba's choice (``NUMBA_THREADING_LAYER``; by default tbb,
+else OpenMP, else its own workqueue); with the ``tbb`` wheel installed (``pip install
+'jamjax[threads]'``) the engine makes tbb findable (``_tbb_findable``): a parallel launch costs
+~1-3 µs there against ~60 µs on OpenMP. workqueue does not allow two threads to launch parallel
+work at once, so there the engine's threaded calls take turns (``ensemble(..., devices=k)``).
+K threads want K idle cores: a thread that waits for a descheduled one waits a time slice.
 """
 
 from __future__ import annotations
@@ -89,7 +92,7 @@ class _Replica:
     # pair loop ~5 % of a step at N = 2000 to skip one by one.
     live: np.ndarray | None = None
     live_shift: np.ndarray | None = None
-    work: tuple = ()       # kernels.fire_run's buffers: threaded_work, or serial_work's empty ones
+    work: tuple = ()       # kernels.threaded_work's buffers (threaded), or () (serial)
 
 
 def _tbb_findable() -> None:
@@ -110,7 +113,7 @@ def _tbb_findable() -> None:
         return                       # numba's threads run already: its layer is chosen
     except ValueError:
         pass
-    if numba.config.THREADING_LAYER not in ("default", "tbb", "safe"):
+    if numba.config.THREADING_LAYER not in ("default", "tbb", "safe", "threadsafe", "forksafe"):
         return
     lib = os.path.join(sys.prefix, "lib", "libtbb.so.12")
     if os.path.exists(lib):
@@ -152,7 +155,6 @@ class NumbaEngine:
         # numba's pool has NUMBA_NUM_THREADS threads (the cores, by default): at most that many
         # run at once (the same numbers on any number)
         self.numba_threads = min(self.threads, _pool_size())
-        self._serial = K.serial_work(problem.dim)
 
     # ------------------------------------------------------------------ set-up
     def _prm(self, params: Params, b: int) -> tuple[np.ndarray, np.ndarray]:
@@ -269,11 +271,11 @@ class NumbaEngine:
 
     def _work(self, rep: _Replica) -> tuple:
         if self.threads == 1:
-            return self._serial
+            return ()
         work = K.threaded_work(rep.live, self.problem.n, self.problem.dim,
                                max(1, int(CHUNKS_PER_THREAD * self.threads)),
-                               rep.work if len(rep.work) == 8 else None)
-        return self._serial if work is None else work
+                               rep.work or None)
+        return () if work is None else work
 
     def _margin(self, rep: _Replica, s, box, ref_s, ref_box, skin) -> float:
         rho = float(np.min(box / ref_box))
@@ -305,8 +307,7 @@ class NumbaEngine:
     def _refresh(self, rep: _Replica) -> None:
         s, raw, stats, box = rep.scratch
         K.refresh(rep.x, rep.v, rep.fpos, rep.bdof, rep.fs, rep.st, s, raw, stats, box,
-                  rep.box_ref, rep.radii, rep.prm, rep.iprm, rep.live, rep.live_shift, self.dims,
-                  rep.work)
+                  rep.box_ref, rep.radii, rep.prm, rep.iprm, rep.live, rep.live_shift, self.dims)
 
     # ------------------------------------------------------------------ stepping
     @contextlib.contextmanager
@@ -350,9 +351,14 @@ class NumbaEngine:
             while left > 0 and rep.st[K.S_STATUS] == Status.RUNNING:
                 rep.iprm[K.I_BUDGET] = left
                 s, raw, stats, box = rep.scratch
-                K.fire_run(rep.x, rep.v, rep.fpos, rep.bdof, rep.fs, rep.st, s, raw, stats, box,
-                           rep.box_ref, rep.ref_s, rep.ref_box, rep.radii, rep.prm, rep.iprm,
-                           rep.live, rep.live_shift, self.dims, rep.work)
+                args = (rep.x, rep.v, rep.fpos, rep.bdof, rep.fs, rep.st, s, raw, stats, box,
+                        rep.box_ref, rep.ref_s, rep.ref_box, rep.radii, rep.prm, rep.iprm,
+                        rep.live, rep.live_shift, self.dims)
+                if rep.work:
+                    K.fire_run_threaded(*args, rep.work, rep.radii.reshape(-1),
+                                        (0,) if rep.radii.ndim == 0 else ())
+                else:
+                    K.fire_run(*args)
                 left -= int(rep.st[K.S_TAKEN])
                 rep.age += int(rep.st[K.S_TAKEN])
                 if not rep.st[K.S_COMPLETE]:
