@@ -180,8 +180,8 @@ def timing(pin=True) -> list[dict]:
             shown = ["jamjax", "fit-alpha", "O1/observed.npz", "O2/observed.npz"] + cmd[6:-3]
             rows.append(dict(part="timing", case=label, command=" ".join(shown),
                              wall_s=float(wall), peak_rss_MiB=int(kib) / 1024, one_core=pin,
-                             alpha=fit["alpha"], alpha_err=fit["alpha_err"],
-                             pressure_Pa=fit.get("pressure_Pa"), status=fit["status"],
+                             alpha_fit=fit["alpha"], alpha_err=fit["alpha_err"],
+                             pressure_fit_Pa=fit.get("pressure_Pa"), status=fit["status"],
                              evaluations=fit["iterations"], timing=fit["timing"],
                              scan_points=len(fit["scan"]["alpha"]) + len(fit["scan"].get(
                                  "pressure_Pa", []))))

@@ -307,12 +307,14 @@ def joint_section(jf) -> list[str]:
                   "`jamjax.inference`). Data: 2 packings of N = "
                   f"{table[0]['n']} seen through `paper` (≈ {_median(table, 'n_droplets_balanced'):.0f} "
                   "droplets wholly inside); 4 replicas (seeds 0–3); every fit started at α = 1, "
-                  "Π = 125 Pa. z: (fit − truth)/error. Condition numbers of K at the truth "
-                  "(replicas jammed there), with and without the force-balance term.", "",
-                  "| data seeds | α_true | Π_true (Pa) | α | z | Π (Pa) | z | α–Π correlation | "
-                  "evaluations | status | cond. K | cond. K without force balance | wall (s) | "
-                  "peak RSS (MiB) |",
-                  "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+                  "Π = 125 Pa. Bias: fit − truth (Π's relative); z: bias/error. Condition numbers "
+                  "of K at the truth (replicas jammed there), with and without the force-balance "
+                  "term. Wall: the fit; peak RSS: the whole process (data, fit, curvature at the "
+                  "truth).", "",
+                  "| data seeds | α_true | Π_true (Pa) | α | bias | z | Π (Pa) | bias | z | α–Π "
+                  "correlation | evaluations | status | cond. K | cond. K without force balance | "
+                  "wall (s) | peak RSS (MiB) |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for r in table:
             za = (r["alpha_fit"] - r["alpha"]) / r["alpha_err"]
             zp = (r["pressure_fit_Pa"] - r["pressure_Pa"]) / r["pressure_err_Pa"]
@@ -321,7 +323,9 @@ def joint_section(jf) -> list[str]:
             c2 = it.get("without_force_balance", {}).get("condition_number", float("nan"))
             lines.append(f"| {', '.join(map(str, r.get('data_seeds', [])))} | {r['alpha']:g} | "
                          f"{r['pressure_Pa']:g} | {r['alpha_fit']:.3f} ± {r['alpha_err']:.3f} | "
-                         f"{za:+.1f} | {r['pressure_fit_Pa']:.1f} ± {r['pressure_err_Pa']:.1f} | "
+                         f"{r['alpha_fit'] - r['alpha']:+.3f} | {za:+.1f} | "
+                         f"{r['pressure_fit_Pa']:.1f} ± {r['pressure_err_Pa']:.1f} | "
+                         f"{r['pressure_fit_Pa'] / r['pressure_Pa'] - 1:+.0%} | "
                          f"{zp:+.1f} | {r['correlation']:.2f} | {r['evaluations']} | {r['status']} | "
                          f"{c1:.0f} | {c2:.0f} | {r['fit_wall_s']:.0f} | {r['peak_rss_MiB']:.0f} |")
         conds = [(r["identifiability_at_truth"]["with_force_balance"],
@@ -358,8 +362,9 @@ def joint_section(jf) -> list[str]:
         lines += ["", _paper_counts(scaling)]
     if timing:
         t = [timing[k] for k in ("known pressure", "--fit-pressure") if k in timing]
-        lines += ["", "**Cost.** `" + t[0]["command"] + "` (two N = 1000 packings seen through "
-                  "`paper`, 4 replicas, the default `--scan 9`), one core: " + "; ".join(
+        lines += ["", "**Cost.** `" + t[0]["command"] + " [--fit-pressure]` (two N = 1000 "
+                  "packings seen through `paper`, 4 replicas, the default `--scan 9`; "
+                  "`/usr/bin/time`, one core): " + "; ".join(
                       f"{r['case']}: {r['wall_s']:.0f} s, peak RSS {r['peak_rss_MiB']:.0f} MiB "
                       f"({r['evaluations']} evaluations, {r['scan_points']} scan points)"
                       for r in t) + ". Every compiled function has fixed shapes (the facets seen "
@@ -388,13 +393,17 @@ def _degenerate_pair(bal):
 def _paper_counts(scaling) -> str:
     """What one paper-sized volume says, and how many droplets would tell α = 1 from 1.5."""
     one = {r["alpha"]: r for r in scaling if r["volumes"] == 1}
-    if 1.0 not in one or 1.5 not in one:
+    if 1.0 not in one or 1.5 not in one or "alpha_err_data" not in one[1.0]:
         return ""
-    by = {}
+    fb = {}
+    fit = {}
     for r in scaling:
-        by.setdefault(r["alpha"], []).append((r["n_droplets_balanced"], r["alpha_err_data"]))
-    slopes = [np.polyfit(np.log([n for n, _ in v]), np.log([e for _, e in v]), 1)[0]
-              for v in by.values() if len(v) > 1]
+        fb.setdefault(r["alpha"], []).append((r["n_droplets_balanced"], r["alpha_force_balance_err"]))
+        fit.setdefault(r["alpha"], []).append((r["n_droplets_balanced"], r["alpha_err_data"]))
+
+    def slope(v):
+        return np.polyfit(np.log([n for n, _ in v]), np.log([e for _, e in v]), 1)[0]
+
     a, b = one[1.0], one[1.5]
     text = (f"One paper-sized volume ({a['n_droplets_seen']} and {b['n_droplets_seen']} droplets "
             f"seen, {a['n_facets_seen']} and {b['n_facets_seen']} facets, against the paper's 450 "
@@ -405,18 +414,20 @@ def _paper_counts(scaling) -> str:
             f"{b['pressure_err_Pa'] / b['pressure_fit_Pa']:.0%} (from the data "
             f"{a['pressure_err_data_Pa'] / a['pressure_fit_Pa']:.0%} and "
             f"{b['pressure_err_data_Pa'] / b['pressure_fit_Pa']:.0%}).")
-    if slopes:
-        k = float(np.mean(slopes))
+    if all(len(v) > 1 for v in fb.values()):
         z1, z15 = 0.5 / a["alpha_err_data"], 0.5 / b["alpha_err_data"]
-        n1 = a["n_droplets_balanced"]
-        # err(n) = err₁ (n/n₁)^k; telling 1 from 1.5 at s σ needs err(n) = 0.5/s
         worst = max(a["alpha_err_data"], b["alpha_err_data"])
-        need = {s: n1 * (s * worst / 0.5) ** (-1.0 / k) for s in (3, 5)}
-        text += (f" The data's error falls as n^{k:.2f} with the droplets n wholly inside (1 → 4 "
-                 f"volumes). So the paper's data could tell Princen's α = 1 from α = 1.5 at "
-                 f"{min(z1, z15):.1f}–{max(z1, z15):.1f}σ from its one volume, given replicas "
-                 f"enough that theirs is small; 3σ needs ≈ "
-                 f"{need[3]:.0f} droplets wholly inside ({need[3] / n1:.1f} volumes), 5σ ≈ "
-                 f"{need[5]:.0f} ({need[5] / n1:.1f} volumes).")
+        n1 = max(a["n_droplets_balanced"], b["n_droplets_balanced"])
+        # the error as n^(-1/2): telling 1 from 1.5 at s σ needs n = n₁ (s err₁ / 0.5)²
+        need = {s: n1 * (s * worst / 0.5) ** 2 for s in (3, 5)}
+        text += (" Over 1, 2 and 4 volumes the force balance's error on the data falls as "
+                 + " and ".join(f"n^{slope(fb[k]):.2f}" for k in sorted(fb)) + " with the droplets "
+                 "n wholly inside (the fit's error from the data, noisier: "
+                 + " and ".join(f"n^{slope(fit[k]):.2f}" for k in sorted(fit)) + "), about "
+                 f"n^-1/2. So the paper's one volume could tell Princen's α = 1 from α = 1.5 at "
+                 f"{min(z1, z15):.0f}–{max(z1, z15):.0f}σ, given replicas enough that their own "
+                 f"noise is small (with 4 replicas: {0.5 / max(a['alpha_err'], b['alpha_err']):.0f}σ); "
+                 f"by n^-1/2 (an extrapolation below one volume), 3σ would need ≈ "
+                 f"{need[3]:.0f} droplets wholly inside and 5σ ≈ {need[5]:.0f}.")
     return text
 
