@@ -189,6 +189,17 @@ def timing(pin=True) -> list[dict]:
     return rows
 
 
+def row_summary(r) -> tuple[float, float, float, float]:
+    """A fit's (z of α, z of Π: (fit − truth)/error; the condition numbers of the curvature
+    at the truth with and without the force-balance term, nan where not measured)."""
+    za = (r["alpha_fit"] - r["alpha"]) / r["alpha_err"]
+    zp = (r["pressure_fit_Pa"] - r["pressure_Pa"]) / r["pressure_err_Pa"]
+    it = r.get("identifiability_at_truth") or {}
+    c1 = it.get("with_force_balance", {}).get("condition_number", float("nan"))
+    c2 = it.get("without_force_balance", {}).get("condition_number", float("nan"))
+    return za, zp, c1, c2
+
+
 def key(row) -> tuple:
     return (row["part"], row.get("alpha"), row.get("pressure_Pa"), row.get("volumes"),
             row.get("seed"), row.get("case"), tuple(row.get("data_seeds", ())))
@@ -224,11 +235,7 @@ def print_tables(data: dict) -> None:
               f"{'Pi_fit':>7} {'err':>6} {'z':>5} {'corr':>6} {'status':>10} {'ev':>3} "
               f"{'wall':>5} {'MiB':>5} {'cond':>6} {'cond_w':>7}")
         for r in sel:
-            za = (r["alpha_fit"] - r["alpha"]) / r["alpha_err"]
-            zp = (r["pressure_fit_Pa"] - r["pressure_Pa"]) / r["pressure_err_Pa"]
-            it = r.get("identifiability_at_truth") or {}
-            c1 = it.get("with_force_balance", {}).get("condition_number", float("nan"))
-            c2 = it.get("without_force_balance", {}).get("condition_number", float("nan"))
+            za, zp, c1, c2 = row_summary(r)
             seeds = ",".join(map(str, r.get("data_seeds", [])))
             print(f"{seeds:>8} {r['alpha']:>6.2f} {r['pressure_Pa']:>6.1f} {r['volumes']:>3} "
                   f"{r['alpha_fit']:>9.3f} {r['alpha_err']:>6.3f} {za:>+5.1f} "

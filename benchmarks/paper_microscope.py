@@ -8,6 +8,7 @@ import json
 import math
 
 import numpy as np
+from joint_fit import row_summary
 from machine import kept_results
 
 COMPARE = "python benchmarks/microscope_comparison.py"
@@ -231,8 +232,8 @@ def section(comp, inf):
 
 def _coverage(rows) -> dict:
     """How many rows hold the truth within 2σ, for α and for Π."""
-    za = [abs(r["alpha_fit"] - r["alpha"]) / r["alpha_err"] for r in rows]
-    zp = [abs(r["pressure_fit_Pa"] - r["pressure_Pa"]) / r["pressure_err_Pa"] for r in rows]
+    za = [abs(row_summary(r)[0]) for r in rows]
+    zp = [abs(row_summary(r)[1]) for r in rows]
     return {"n": len(rows), "alpha": sum(z <= 2 for z in za), "pressure": sum(z <= 2 for z in zp),
             "both": sum(a <= 2 and p <= 2 for a, p in zip(za, zp))}
 
@@ -316,11 +317,7 @@ def joint_section(jf) -> list[str]:
                   "wall (s) | peak RSS (MiB) |",
                   "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for r in table:
-            za = (r["alpha_fit"] - r["alpha"]) / r["alpha_err"]
-            zp = (r["pressure_fit_Pa"] - r["pressure_Pa"]) / r["pressure_err_Pa"]
-            it = r.get("identifiability_at_truth") or {}
-            c1 = it.get("with_force_balance", {}).get("condition_number", float("nan"))
-            c2 = it.get("without_force_balance", {}).get("condition_number", float("nan"))
+            za, zp, c1, c2 = row_summary(r)
             lines.append(f"| {', '.join(map(str, r.get('data_seeds', [])))} | {r['alpha']:g} | "
                          f"{r['pressure_Pa']:g} | {r['alpha_fit']:.3f} ± {r['alpha_err']:.3f} | "
                          f"{r['alpha_fit'] - r['alpha']:+.3f} | {za:+.1f} | "
