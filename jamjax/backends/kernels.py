@@ -6,6 +6,8 @@ code between processes (``NUMBA_CACHE_DIR`` moves it). The contact law, the wall
 force and the box term are ``jamjax.physics.law``'s functions, compiled in; FIRE, its step
 limits and its convergence test are those of ``jamjax.minimize`` and the JAX backend, written
 as loops over the droplets (tests/test_backends.py holds the two to the same trajectory).
+``fire_run_threaded`` and ``prune_threaded`` (the threaded section, last) are the same steps
+and lists on numba's threads, to the bit; the serial kernels call nothing parallel.
 
 numba's cache is keyed by this file: after editing ``physics/law.py``, ``minimize/problem.py``
 or ``neighbors/lists.py`` in a development checkout, touch this file (or clear its
