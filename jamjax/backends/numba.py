@@ -55,7 +55,9 @@ __all__ = ["NumbaEngine", "forces_and_virial", "SORT_MIN_N"]
 SORT_MIN_N = 8000   # one replica this large is minimised with its droplets in Morton order
 LIST_LIFETIME = 100  # steps an inner list is sized to last (its skin tuned to the motion)
 MIN_SKIN = 0.01     # the narrowest inner skin (reduced length)
-THREADS_MIN_N = 4000  # a replica smaller than this is stepped serially whatever ``threads`` says
+# a replica smaller than this is stepped serially whatever ``threads`` says: below SORT_MIN_N the
+# droplets are not in Morton order, most pairs would cross chunks and be computed twice
+THREADS_MIN_N = SORT_MIN_N
 CHUNKS_PER_THREAD = 4  # the threaded passes' chunks per thread (load balance; no effect on results)
 _LAUNCH = threading.Lock()  # the workqueue layer's launches, one at a time
 
