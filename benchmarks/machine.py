@@ -119,3 +119,30 @@ def merge_row(path: Path, row: dict, key) -> list:
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(dict(runs=rows), indent=1))
     return rows
+
+
+def load_rows(path: Path) -> list:
+    """The rows of a results file ({"runs": [...]}), or none where it does not exist yet."""
+    import json
+    return json.loads(path.read_text())["runs"] if path.exists() else []
+
+
+def save_rows(path: Path, rows: list, how: str = "one process") -> None:
+    """Write ``rows`` as {"machine": describe(how), "runs": rows}, atomically (a killed run keeps
+    the rows of its last save and resumes from them)."""
+    import json
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps({"machine": describe(how), "runs": rows}, indent=0))
+    tmp.replace(path)
+
+
+def rows_main(ap, name: str, run, report, argv=None) -> None:
+    """A resumable study's command line: ``--results`` and ``--replot`` added to ``ap``;
+    ``run(args)`` unless --replot, then ``report(rows)`` of the kept results (its table and
+    figure)."""
+    results_option(ap, name)
+    ap.add_argument("--replot", action="store_true", help="redraw and tabulate the kept results")
+    args = ap.parse_args(argv)
+    if not args.replot:
+        run(args)
+    report(load_rows(results_file(args, name, read=True)))
