@@ -10,9 +10,12 @@ minimises again at the new tilt (Maloney & Lemaître, PRE 74, 016118 (2006)), ei
   tilt to the deformation.
 
 The shear stress is τ = −σ_xy (``observables.stress_tensor`` is positive in compression, so τ
-grows with γ). The shear modulus G_xy is the initial slope, measured by a probe step of
-``PROBE_STRAIN`` from the start re-minimised to ``PROBE_TOLERANCE`` (a first step of the path
-can hold a plastic event), and predicted by ``mechanics.simple_shear_modulus`` from C. A
+grows with γ). The shear modulus G_xy is the initial slope, measured by a probe step
+(``probe_strain``: 1 % of the typical overlap, within [1e-8, 1e-5]: near jamming contacts open
+at strains of the order of the overlaps, and a larger probe leaves linear response; at
+p̂ = 1e-4 a probe of 1e-5 gave G 22 % high, 1e-6 within 1e-4 of the prediction) from the start
+re-minimised to ``PROBE_TOLERANCE``, and predicted by ``mechanics.simple_shear_modulus`` from C.
+A first step of the path can hold a plastic event. A
 plastic event is a step whose stress falls (against the direction of shear) by more than
 ``event_threshold`` × P. A tilt past
 half the box side is flipped (b ← b − a, LAMMPS' box flip): the same lattice, the strain
@@ -40,6 +43,7 @@ from . import observables as obs
 from .contacts import packing_from_positions
 from .neighbors.tilted import check_range
 from .physics import box as boxes
+from .physics import law
 from .physics.units import Units
 from .protocols import schedule as sch
 from .protocols.driver import Schedule, minimise
@@ -48,13 +52,12 @@ from .protocols.setup import Setup, dtype_of, engine_of, problem_of
 from .results import Packing
 from .scene import Scene, SceneError, State
 
-__all__ = ["FIXED", "ShearEvent", "ShearResult", "shear", "strain_path", "shear_gradients",
-           "ShearGradients", "EVENT_THRESHOLD"]
+__all__ = ["FIXED", "ShearEvent", "ShearResult", "shear", "strain_path", "probe_strain",
+           "shear_gradients", "ShearGradients", "EVENT_THRESHOLD"]
 
 FIXED = ("volume", "pressure")
 EVENT_THRESHOLD = 1e-4      # a stress drop larger than this × P is a plastic event
-PROBE_STRAIN = 1e-5         # the strain of the probe step that measures the initial slope
-PROBE_TOLERANCE = 1e-10     # ... minimised to this force tolerance (or the run's, if lower)
+PROBE_TOLERANCE = 1e-10     # the probe step's force tolerance (or the run's, if lower)
 
 
 class ShearEvent(NamedTuple):
@@ -89,6 +92,7 @@ class ShearResult:
     units: Units
     packings: dict
     shear_modulus: float                  # G_xy, the initial slope (probe step; reduced)
+    probe_strain: float
     shear_modulus_predicted: float | None
     wall_s: float
     event_threshold: float = EVENT_THRESHOLD
@@ -136,7 +140,7 @@ class ShearResult:
             "event_threshold": self.event_threshold,
             "shear_modulus_Pa": g * pa,
             "shear_modulus_reduced": g,
-            "probe_strain": PROBE_STRAIN,
+            "probe_strain": self.probe_strain,
             "first_step_modulus_Pa": self.first_step_modulus * pa,
             "shear_modulus_predicted_Pa": (None if self.shear_modulus_predicted is None
                                            else self.shear_modulus_predicted * pa),
@@ -250,7 +254,8 @@ def shear(p: Packing, strains: Sequence[float], *, fixed: str = "volume", keep=N
     stage = Schedule(((p_hat, scene.run.tolerance),), alpha, scene.run.max_steps, (dt,))
     radii, dtype = batch_radii([st]), dtype_of(scene)
     step = functools.partial(_minimise, engine, stage, radii, dtype)
-    G0 = _probe(p, step, s, H, path[1] - path[0],
+    probe = probe_strain(p_hat, alpha, law_name)
+    G0 = _probe(p, step, s, H, math.copysign(probe, path[1] - path[0]),
                 stage._replace(stages=((p_hat, min(PROBE_TOLERANCE, scene.run.tolerance)),)))
     rows = [_observe(p, p_hat, fixed)]
     steps, conv, box_out, s_out = [0], [bool(p.converged)], [H.copy()], [s.copy()]
@@ -292,7 +297,8 @@ def shear(p: Packing, strains: Sequence[float], *, fixed: str = "volume", keep=N
     predicted = _predicted(p) if predict else None
     return ShearResult(path, tau, P, U, Z, phi, np.array(steps), np.array(conv, bool),
                        np.array(box_out), np.array(s_out), tuple(events), fixed, p.units,
-                       packings, G0, predicted, time.perf_counter() - t0, float(event_threshold),
+                       packings, G0, probe, predicted, time.perf_counter() - t0,
+                       float(event_threshold),
                        engine.name)
 
 
@@ -310,12 +316,18 @@ def _minimise(engine, stage, radii, dtype, p: Packing, s, H, scene, target, stag
     return s, H, pk
 
 
-def _probe(p: Packing, step, s, H, direction: float, tight) -> float:
+def probe_strain(p_hat: float, alpha: float, law_name: str = "princen") -> float:
+    """The probe step's strain: 1 % of the typical overlap (``physics.law.typical_overlap`` at
+    ⟨f⟩ ≈ 3.3 p̂), within [1e-8, 1e-5] (module docstring)."""
+    delta = law.typical_overlap(3.3 * max(p_hat, 1e-300), alpha, law_name)
+    return float(min(max(0.01 * delta, 1e-8), 1e-5))
+
+
+def _probe(p: Packing, step, s, H, dg: float, tight) -> float:
     """The initial slope Δτ/Δγ: the start re-minimised to the probe tolerance, then sheared by
-    ``PROBE_STRAIN`` (in the path's direction) and minimised the same way."""
+    ``dg`` and minimised the same way."""
     scene, target = None, p.pressure_target
     s0, H0, a = step(p, s, H, scene, target, stages=tight)
-    dg = math.copysign(PROBE_STRAIN, direction)
     _, _, b = step(p, s0, boxes.with_shear(H0, dg), scene, target, stages=tight)
     return float((obs.stress_tensor(a)[0, 1] - obs.stress_tensor(b)[0, 1]) / dg)
 
