@@ -10,12 +10,12 @@ minimises again at the new tilt (Maloney & Lemaître, PRE 74, 016118 (2006)), ei
   tilt to the deformation.
 
 The shear stress is τ = −σ_xy (``observables.stress_tensor`` is positive in compression, so τ
-grows with γ). The shear modulus G_xy is the initial slope, measured by a probe step
-(``probe_strain``: 1 % of the typical overlap, within [1e-8, 1e-5]: near jamming contacts open
-at strains of the order of the overlaps, and a larger probe leaves linear response; at
-p̂ = 1e-4 a probe of 1e-5 gave G 22 % high, 1e-6 within 1e-4 of the prediction) from the start
-re-minimised to ``PROBE_TOLERANCE``, and predicted by ``mechanics.simple_shear_modulus`` from C.
-A first step of the path can hold a plastic event. A
+grows with γ). The shear modulus G_xy is the initial slope, measured by probe steps of ±h
+about the start re-minimised to ``PROBE_TOLERANCE`` (a central difference; ``probe_strain``:
+h = 0.1 % of the typical overlap, within [1e-9, 1e-5]: near jamming contacts open at strains
+of the order of the overlaps, and a larger probe leaves linear response — at p̂ = 1e-3,
+N = 256, h = 1e-5 gave G 12 % off, 1e-6 within 1e-6 of the prediction), and predicted by
+``mechanics.simple_shear_modulus`` from C. A first step of the path can hold a plastic event. A
 plastic event is a step whose stress falls (against the direction of shear) by more than
 ``event_threshold`` × P. A tilt past
 half the box side is flipped (b ← b − a, LAMMPS' box flip): the same lattice, the strain
@@ -255,7 +255,7 @@ def shear(p: Packing, strains: Sequence[float], *, fixed: str = "volume", keep=N
     radii, dtype = batch_radii([st]), dtype_of(scene)
     step = functools.partial(_minimise, engine, stage, radii, dtype)
     probe = probe_strain(p_hat, alpha, law_name)
-    G0 = _probe(p, step, s, H, math.copysign(probe, path[1] - path[0]),
+    G0 = _probe(p, step, s, H, probe,
                 stage._replace(stages=((p_hat, min(PROBE_TOLERANCE, scene.run.tolerance)),)))
     rows = [_observe(p, p_hat, fixed)]
     steps, conv, box_out, s_out = [0], [bool(p.converged)], [H.copy()], [s.copy()]
@@ -317,19 +317,20 @@ def _minimise(engine, stage, radii, dtype, p: Packing, s, H, scene, target, stag
 
 
 def probe_strain(p_hat: float, alpha: float, law_name: str = "princen") -> float:
-    """The probe step's strain: 1 % of the typical overlap (``physics.law.typical_overlap`` at
-    ⟨f⟩ ≈ 3.3 p̂), within [1e-8, 1e-5] (module docstring)."""
+    """The probe steps' strain h: 0.1 % of the typical overlap (``physics.law.typical_overlap``
+    at ⟨f⟩ ≈ 3.3 p̂), within [1e-9, 1e-5] (module docstring)."""
     delta = law.typical_overlap(3.3 * max(p_hat, 1e-300), alpha, law_name)
-    return float(min(max(0.01 * delta, 1e-8), 1e-5))
+    return float(min(max(1e-3 * delta, 1e-9), 1e-5))
 
 
-def _probe(p: Packing, step, s, H, dg: float, tight) -> float:
-    """The initial slope Δτ/Δγ: the start re-minimised to the probe tolerance, then sheared by
-    ``dg`` and minimised the same way."""
+def _probe(p: Packing, step, s, H, h: float, tight) -> float:
+    """The initial slope (τ(+h) − τ(−h)) / 2h about the start re-minimised to the probe
+    tolerance, each side minimised the same way."""
     scene, target = None, p.pressure_target
-    s0, H0, a = step(p, s, H, scene, target, stages=tight)
-    _, _, b = step(p, s0, boxes.with_shear(H0, dg), scene, target, stages=tight)
-    return float((obs.stress_tensor(a)[0, 1] - obs.stress_tensor(b)[0, 1]) / dg)
+    s0, H0, _ = step(p, s, H, scene, target, stages=tight)
+    _, _, a = step(p, s0, boxes.with_shear(H0, h), scene, target, stages=tight)
+    _, _, b = step(p, s0, boxes.with_shear(H0, -h), scene, target, stages=tight)
+    return float((obs.stress_tensor(b)[0, 1] - obs.stress_tensor(a)[0, 1]) / (2.0 * h))
 
 
 def _law_keywords(p: Packing) -> dict:

@@ -69,7 +69,7 @@ def test_initial_slope_equals_the_mechanics_prediction(jammed64):
     elastic constants (the non-affine relaxation included) to 1e-4; the isotropic average G
     (orientation-averaged, a single packing's C is not isotropic) differs by tens of per cent."""
     r = S.shear(jammed64, [1e-6, 2e-6], progress=False)
-    assert r.shear_modulus == pytest.approx(r.shear_modulus_predicted, rel=1e-4)
+    assert r.shear_modulus == pytest.approx(r.shear_modulus_predicted, rel=1e-5)
     assert r.first_step_modulus == pytest.approx(r.shear_modulus_predicted, rel=1e-3)
     G = M.isotropic_moduli(M.elastic_constants(jammed64)).shear
     assert abs(r.shear_modulus / G - 1) > 0.05
