@@ -136,13 +136,15 @@ def save_rows(path: Path, rows: list, how: str = "one process") -> None:
     tmp.replace(path)
 
 
-def rows_main(ap, name: str, run, report, argv=None) -> None:
+def rows_main(ap, name: str, run, *reports, argv=None) -> None:
     """A resumable study's command line: ``--results`` and ``--replot`` added to ``ap``;
-    ``run(args)`` unless --replot, then ``report(rows)`` of the kept results (its table and
-    figure)."""
+    ``run(args)`` unless --replot, then each of ``reports`` (its table, its figure) on the rows
+    of the kept results."""
     results_option(ap, name)
     ap.add_argument("--replot", action="store_true", help="redraw and tabulate the kept results")
     args = ap.parse_args(argv)
     if not args.replot:
         run(args)
-    report(load_rows(results_file(args, name, read=True)))
+    rows = load_rows(results_file(args, name, read=True))
+    for report in reports:
+        report(rows)

@@ -204,12 +204,7 @@ def main(argv=None) -> None:
     ap.add_argument("--laws", nargs="+", default=list(LAWS))
     ap.add_argument("--boxes", nargs="+", default=list(BOXES))
     ap.add_argument("--max-n", type=int, default=0, help="skip sizes above this")
-    rows_main(ap, NAME, run, _report, argv)
-
-
-def _report(rows) -> None:
-    print_table(rows)
-    plot(rows)
+    rows_main(ap, NAME, run, print_table, plot, argv=argv)
 
 
 if __name__ == "__main__":

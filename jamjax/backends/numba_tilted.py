@@ -23,6 +23,7 @@ from ..physics.law import law_code
 from . import kernels as K
 from . import tilted_kernels as TK
 from .base import Report
+from .numba import NumbaEngine
 
 __all__ = ["TiltedNumbaEngine"]
 
@@ -191,11 +192,7 @@ class TiltedNumbaEngine:
                       fs[:, K.F_MEAN].copy(), fs[:, K.F_MAX].copy(), fs[:, K.F_ENERGY].copy(),
                       np.stack([r.H.copy() for r in state]))
 
-    def stop(self, state: list[_Replica], mask, status) -> list[_Replica]:
-        for rep, m, code in zip(state, mask, status):
-            if m:
-                rep.st[K.S_STATUS] = int(code)
-        return state
+    stop = NumbaEngine.stop      # the kernels' int state, as the orthogonal engine's
 
     def positions(self, state: list[_Replica]) -> tuple[np.ndarray, np.ndarray]:
         return (np.stack([self._fractional(r) for r in state]),

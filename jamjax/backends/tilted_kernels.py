@@ -115,13 +115,21 @@ def _deformation(bdof, mass, n_box, triclinic, T, dim):
 
 
 @numba.njit(inline="always", cache=True, error_model="numpy")
-def _matmul(A, B, out, dim):
-    for a in range(dim):
-        for b in range(dim):
+def _times_t(A, B, out):
+    """out = A Bᵀ for A (m, d), B (d, d): rows of A mapped by B (positions: s = pos H_ref⁻ᵀ)."""
+    m, dim = A.shape
+    for i in range(m):
+        for a in range(dim):
             t = 0.0
-            for c in range(dim):
-                t += A[a, c] * B[c, b]
-            out[a, b] = t
+            for b in range(dim):
+                t += A[i, b] * B[a, b]
+            out[i, a] = t
+
+
+@numba.njit(inline="always", cache=True, error_model="numpy")
+def _matmul(A, B, out, dim):
+    """out = A B for (d, d) matrices."""
+    _times_t(A, B.T, out)
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
@@ -227,18 +235,6 @@ def _status(fs, tfs, step, status, prm, iprm, tint):
     return K.RUNNING
 
 
-@numba.njit(inline="always", cache=True, error_model="numpy")
-def _positions(x, H_ref_inv, s):
-    """s = pos H_ref⁻ᵀ (row vectors)."""
-    n, dim = x.shape
-    for i in range(n):
-        for a in range(dim):
-            t = 0.0
-            for b in range(dim):
-                t += x[i, b] * H_ref_inv[a, b]
-            s[i, a] = t
-
-
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def tilted_refresh(x, v, fpos, bdof, fs, tfs, st, s, raw, W, H, H_ref, H_ref_inv, radii, prm,
                    iprm, tint, pairs):
@@ -248,7 +244,7 @@ def tilted_refresh(x, v, fpos, bdof, fs, tfs, st, s, raw, W, H, H_ref, H_ref_inv
     T = np.empty((dim, dim))
     _deformation(bdof, mass, tint[T_N_BOX], tint[T_TRICLINIC] != 0, T, dim)
     _matmul(T, H_ref, H, dim)
-    _positions(x, H_ref_inv, s)
+    _times_t(x, H_ref_inv, s)
     _force_pass(v, fpos, bdof, fs, tfs, s, raw, W, H, H_ref_inv, radii, prm, iprm, tint, pairs,
                 mass, T, np.empty((dim, dim)))
     st[K.S_STATUS] = _status(fs, tfs, st[K.S_STEP], st[K.S_STATUS], prm, iprm, tint)
@@ -306,7 +302,7 @@ def tilted_run(x, v, fpos, bdof, fs, tfs, st, s, raw, W, H, H_ref, H_ref_inv, re
                 vn = c_v * vo + c_f * fpos[i, a]
                 x[i, a] = x[i, a] + back * vo + scale * dt * vn
                 v[i, a] = scale * vn
-        _positions(x, H_ref_inv, s)
+        _times_t(x, H_ref_inv, s)
         fv, vv, ff = _force_pass(v, fpos, bdof, fs, tfs, s, raw, W, H, H_ref_inv, radii, prm,
                                  iprm, tint, pairs, mass, T, Tinv)
         step += 1
