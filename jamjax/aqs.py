@@ -223,8 +223,8 @@ def shear(p: Packing, strains: Sequence[float], *, fixed: str = "volume", keep=N
     the packing itself at γ = 0; e.g. ``strain_path(0.2, 200)``, or out and back), at fixed
     ``volume`` or fixed ``pressure`` (module docstring). ``keep``: strains whose packings to
     return (the nearest point of the path). ``tolerance`` and ``backend`` override the scene's
-    run.tolerance and run.backend. ``predict``: compute the first step's G_xy from
-    ``mechanics`` too (the start's elastic constants).
+    run.tolerance and run.backend. ``predict``: also predict the initial slope G_xy at fixed
+    volume from ``mechanics`` (the start's elastic constants).
 
     Example::
 
@@ -257,7 +257,7 @@ def shear(p: Packing, strains: Sequence[float], *, fixed: str = "volume", keep=N
     probe = probe_strain(p_hat, alpha, law_name)
     G0 = _probe(p, step, s, H, probe,
                 stage._replace(stages=((p_hat, min(PROBE_TOLERANCE, scene.run.tolerance)),)))
-    rows = [_observe(p, p_hat, fixed)]
+    rows = [_observe(p)]
     steps, conv, box_out, s_out = [0], [bool(p.converged)], [H.copy()], [s.copy()]
     packings = {}
     mark = {k: int(np.argmin(np.abs(path - k))) for k in kept}
@@ -265,16 +265,14 @@ def shear(p: Packing, strains: Sequence[float], *, fixed: str = "volume", keep=N
         packings.update({k: p for k, i in mark.items() if i == 0})
     bar = _bar(len(path) - 1, progress)
     for k in range(1, len(path)):
-        H = boxes.with_shear(H, path[k] - path[k - 1])
-        if abs(H[0, 1]) > 0.5 * H[0, 0]:
-            H, M = boxes.flip(H)
-            s = np.mod(s @ np.linalg.inv(M).T, 1.0)
+        sheared = boxes.with_shear(H, path[k] - path[k - 1])[None]
+        s, H = (a[0] for a in boxes.flip_batch(s[None], sheared))   # tilts within half a side
         try:
             check_range(H, reach, "the sheared box")
         except ValueError as err:
             raise ValueError(f"shear at γ = {path[k]:.4g}: {err}") from None
         s, H, pk = step(p, s, H, scene, p_hat if fixed == "pressure" else None)
-        rows.append(_observe(pk, p_hat, fixed))
+        rows.append(_observe(pk))
         steps.append(pk.steps)
         conv.append(pk.converged)
         box_out.append(H.copy())
@@ -339,7 +337,7 @@ def _law_keywords(p: Packing) -> dict:
     return {"law": "soft_sphere", "exponent": p.exponent, "epsilon": p.epsilon}
 
 
-def _observe(p: Packing, p_hat: float, fixed: str):
+def _observe(p: Packing):
     """(τ, P, U, Z, φ, V) of a packing."""
     sigma = obs.stress_tensor(p)
     z = obs.coordination(p)

@@ -200,3 +200,21 @@ def test_cli_refuses_what_is_not_a_results_directory(tmp_path, capsys):
                str(tmp_path / "o")])
     err = capsys.readouterr().err
     assert rc == 2 and err.count("\n") == 1 and "not a jamjax results directory" in err
+
+
+def test_a_long_shear_flips_the_box_and_counts_the_strain_on():
+    """Sheared past γ = 0.5 the xy tilt is flipped (b ← b − a, LAMMPS' box flip): the same
+    lattice, so the stress goes on smoothly through the flip, the tilt stays within half a side
+    and the strain goes on counting. A hexagonal crystal sheared along its rows stays affine
+    (no FIRE step is needed) and its stress is periodic in γ with period 1/√3."""
+    pos, radii, box, a = hexagonal(6, 6)
+    p = jamjax.packing_from_positions(pos, radii, box)
+    r = S.shear(p, np.linspace(0.0, 0.7, 71)[1:], progress=False, predict=False)
+    tilt = np.array([b[0, 1] / b[0, 0] for b in r.boxes])
+    assert np.all(np.abs(tilt) <= 0.5 + 1e-12) and np.any(tilt < 0)
+    k = int(np.argmax(np.diff(tilt) < 0)) + 1            # the step that flipped
+    d = np.diff(r.shear_stress)[k - 3:k + 2]
+    assert np.abs(d - d.mean()).max() < 0.1 * np.abs(d).mean()
+    assert r.strain[-1] == pytest.approx(0.7) and np.all(r.steps == 0)
+    period = int(round(100 / math.sqrt(3)))            # γ = 0.58 ≈ 1/√3 in steps of 0.01
+    assert abs(r.shear_stress[period]) < 0.02 * np.abs(r.shear_stress).max()
