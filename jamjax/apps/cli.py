@@ -61,12 +61,13 @@ def _prng_settings() -> None:
 def _parser() -> argparse.ArgumentParser:
     from importlib.metadata import version
 
+    from ..scene import PRESETS
+
     ap = argparse.ArgumentParser(prog="jamjax", description=__doc__.splitlines()[0])
     ap.add_argument("--version", action="version", version=f"jamjax {version('jamjax')}")
     sub = ap.add_subparsers(dest="command", required=True)
     jam = sub.add_parser("jam", help="jam one packing of a scene and write its results")
-    jam.add_argument("scene", help="preset name (bidisperse, polydisperse, experiment, "
-                                   "monodisperse) or a scene TOML file")
+    jam.add_argument("scene", help=f"preset name ({', '.join(PRESETS)}) or a scene TOML file")
     jam.add_argument("--out", type=Path, default=None,
                      help="results directory (default: jamjax-out/<scene>)")
     jam.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
@@ -102,8 +103,9 @@ def _parser() -> argparse.ArgumentParser:
     fa.add_argument("--scan", type=int, default=9,
                     help="points in the loss scan along alpha (and, with --fit-pressure, along the "
                          "pressure) around the fit (0: none)")
-    fa.add_argument("--force", action="store_true")
-    fa.add_argument("--quiet", action="store_true")
+    fa.add_argument("--force", action="store_true",
+                    help="replace an output directory that holds a different fit")
+    fa.add_argument("--quiet", action="store_true", help="no progress bars")
     ob = sub.add_parser("observe", help="record a packing as the paper's confocal microscope "
                                         "saw it (or another microscope)")
     ob.add_argument("results", type=Path, help="a results directory of 'jamjax jam'")
@@ -114,6 +116,8 @@ def _parser() -> argparse.ArgumentParser:
     ob.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                     help="override a microscope key, e.g. --set microscope.detection_limit_voxels=4")
     ob.add_argument("--force", action="store_true")
+    ob.add_argument("--quiet", action="store_true",
+                    help="no progress output (observe has none; accepted as by every command)")
     sh = sub.add_parser("shear", help="shear a packing quasistatically (athermal, simple shear "
                                       "in xy) and write its stress-strain curve")
     sh.add_argument("results", type=Path, help="a results directory of 'jamjax jam'")

@@ -249,6 +249,13 @@ def _box_terms(bdof, stats, box, prm, iprm, mass, dim):
     elif n_box == dim:
         for a in range(dim):
             bdof[2, a] = _box_force(stats[a], 1, prm[P_PRESSURE], volume) / mass
+    fv, vv, ff = box_leaf_products(bdof, n_box)
+    return wsum, volume, fv, vv, ff
+
+
+@numba.njit(inline="always", cache=True, error_model="numpy")
+def box_leaf_products(bdof, n_box):
+    """FIRE's F·v, v·v, F·F over the box's degrees of freedom (``bdof`` rows: x, v, F)."""
     fv = 0.0
     vv = 0.0
     ff = 0.0
@@ -256,7 +263,7 @@ def _box_terms(bdof, stats, box, prm, iprm, mass, dim):
         fv += bdof[2, c] * bdof[1, c]
         vv += bdof[1, c] * bdof[1, c]
         ff += bdof[2, c] * bdof[2, c]
-    return wsum, volume, fv, vv, ff
+    return fv, vv, ff
 
 
 @numba.njit(inline="always", cache=True, error_model="numpy")

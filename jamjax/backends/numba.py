@@ -138,6 +138,20 @@ def _as_radii(r) -> np.ndarray:
     return np.array(r[0]) if r.size == 1 or np.all(r == r[0]) else r.copy()
 
 
+def kernel_report(state, n_box: int, boxes, deviatoric=None) -> Report:
+    """The Report of replicas whose kernels keep their state in ``fs`` and ``st`` (the
+    orthogonal and the box-matrix numba engines): ``boxes`` per replica, ``deviatoric`` a box
+    matrix's largest |σ_ab − P δ_ab| per replica, or None."""
+    fs = np.stack([r.fs for r in state])
+    st = np.stack([r.st for r in state])
+    target = np.array([r.prm[K.P_PRESSURE] for r in state])
+    res_f, res_p = residuals(fs[:, K.F_MAX], fs[:, K.F_MEAN], fs[:, K.F_NC],
+                             fs[:, K.F_PRESSURE], target, n_box, np, deviatoric)
+    return Report(st[:, K.S_STEP].copy(), st[:, K.S_STATUS].copy(), res_f, res_p,
+                  fs[:, K.F_MEAN].copy(), fs[:, K.F_MAX].copy(), fs[:, K.F_ENERGY].copy(),
+                  np.stack([np.array(b, copy=True) for b in boxes]))
+
+
 class NumbaEngine:
     """``jamjax.backends.base.Engine`` by numba kernels on the host (float64)."""
 
@@ -370,14 +384,7 @@ class NumbaEngine:
         return state
 
     def report(self, state: list[_Replica]) -> Report:
-        fs = np.stack([r.fs for r in state])
-        st = np.stack([r.st for r in state])
-        target = np.array([r.prm[K.P_PRESSURE] for r in state])
-        res_f, res_p = residuals(fs[:, K.F_MAX], fs[:, K.F_MEAN], fs[:, K.F_NC],
-                                 fs[:, K.F_PRESSURE], target, self.problem.n_box, np)
-        return Report(st[:, K.S_STEP].copy(), st[:, K.S_STATUS].copy(), res_f, res_p,
-                      fs[:, K.F_MEAN].copy(), fs[:, K.F_MAX].copy(), fs[:, K.F_ENERGY].copy(),
-                      np.stack([r.scratch[3].copy() for r in state]))
+        return kernel_report(state, self.problem.n_box, [r.scratch[3] for r in state])
 
     def stop(self, state: list[_Replica], mask, status) -> list[_Replica]:
         for rep, m, code in zip(state, mask, status):

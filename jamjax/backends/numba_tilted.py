@@ -16,14 +16,14 @@ import dataclasses
 
 import numpy as np
 
-from ..minimize.problem import UNJAMMED_FORCE, Params, Problem, Status, residuals
+from ..minimize.problem import UNJAMMED_FORCE, Params, Problem, Status
 from ..neighbors.tilted import tilted_pairs
 from ..physics import box as boxes
 from ..physics.law import law_code
 from . import kernels as K
 from . import tilted_kernels as TK
 from .base import Report
-from .numba import NumbaEngine
+from .numba import NumbaEngine, kernel_report
 
 __all__ = ["TiltedNumbaEngine"]
 
@@ -181,16 +181,9 @@ class TiltedNumbaEngine:
         return state
 
     def report(self, state: list[_Replica]) -> Report:
-        fs = np.stack([r.fs for r in state])
-        st = np.stack([r.st for r in state])
-        target = np.array([r.prm[K.P_PRESSURE] for r in state])
         dev = (np.array([r.tfs[TK.T_DEV] for r in state])
                if self.problem.box_dof == "triclinic" else None)
-        res_f, res_p = residuals(fs[:, K.F_MAX], fs[:, K.F_MEAN], fs[:, K.F_NC],
-                                 fs[:, K.F_PRESSURE], target, self.problem.n_box, np, dev)
-        return Report(st[:, K.S_STEP].copy(), st[:, K.S_STATUS].copy(), res_f, res_p,
-                      fs[:, K.F_MEAN].copy(), fs[:, K.F_MAX].copy(), fs[:, K.F_ENERGY].copy(),
-                      np.stack([r.H.copy() for r in state]))
+        return kernel_report(state, self.problem.n_box, [r.H for r in state], dev)
 
     stop = NumbaEngine.stop      # the kernels' int state, as the orthogonal engine's
 

@@ -170,13 +170,7 @@ def _force_pass(v, fpos, bdof, fs, tfs, s, raw, W, H, H_ref_inv, radii, prm, ipr
                         g += wae * Tinv[b, e]
                     bdof[2, c] = g * (T[a, a] if a == b else 1.0) / mass
                     c += 1
-    fv = 0.0
-    vv = 0.0
-    ff = 0.0
-    for c in range(n_box):
-        fv += bdof[2, c] * bdof[1, c]
-        vv += bdof[1, c] * bdof[1, c]
-        ff += bdof[2, c] * bdof[2, c]
+    fv, vv, ff = K.box_leaf_products(bdof, n_box)
     max2 = 0.0
     for i in range(n):
         f2 = 0.0
