@@ -126,7 +126,7 @@ def pair_forces(s, box, radii, alpha, unit, soft, pairs, shift, force, stats, di
     listed pair's periodic image, −rint(s_i − s_j) when ``prune`` listed it (fixed while the
     list holds: no pair in it moves by half a box): x_ij = (s_i − s_j + shift) L, the same
     numbers as the minimum image (s_i − s_j − rint(s_i − s_j)) L, to the bit, without three
-    ``rint`` per pair (0.95–0.97x a pass at N = 2000: benchmarks/studies/pair_pass.py). A 1-d
+    ``rint`` per pair (0.83–0.86x a pass at N = 2000, Intel Xeon: benchmarks/studies/pair_pass.py). A 1-d
     ``shift`` (the dense list, whose images change): the minimum image per pair. Empty slots
     (an index ≥ N), self pairs and non-touching pairs are skipped; two droplets at the same
     point are pushed apart along +x."""

@@ -18,9 +18,10 @@ way): at each re-prune it is set so that, at the rate the droplets moved while t
 held, the new list lasts ~``LIST_LIFETIME`` steps, between ``MIN_SKIN`` and the problem's
 ``ListSpec.skin``; a list that outlives that by far is re-pruned early with a narrower skin.
 A narrow skin leaves fewer non-touching pairs in the force loop (at a jammed N = 2000 packing
-8 990 pairs at skin 0.2, 6 719 at 0.02, for 5 950 contacts; the pass 1.27x faster:
-benchmarks/studies/pair_pass.py), and a re-prune costs about three steps. The trajectory does not depend on it: every list holds every
-touching pair, in the same order, so the forces are the same to the bit.
+8 990 pairs at skin 0.2, 6 719 at 0.02, for 5 950 contacts; the pass 1.3–1.5x faster on the
+Intel Xeon: benchmarks/studies/pair_pass.py), and a re-prune costs about three steps. The
+trajectory does not depend on it: every list holds every touching pair, in the same order, so
+the forces are the same to the bit.
 
 ``threads`` > 1 (``run.threads``) steps each replica with the kernels' threaded passes on that
 many of numba's threads (set for the engine's own calls and restored after them): the same
