@@ -76,3 +76,22 @@ def test_imports_point_down(path):
                 if unit in RANK and unit != me and RANK[unit] >= RANK[me]]
     assert not climbing, (f"{path.relative_to(ROOT)} (rank {RANK[me]}) imports "
                           + ", ".join(f"{u} (rank {RANK[u]}) at line {n}" for n, u in climbing))
+
+
+def test_the_scenes_former_module_is_an_alias_that_warns():
+    """Code written against ``jamjax.io.scene`` keeps working: the same objects, with a
+    DeprecationWarning naming ``jamjax.scene``."""
+    import importlib
+    import sys
+
+    import jamjax.scene
+
+    sys.modules.pop("jamjax.io.scene", None)
+    with pytest.warns(DeprecationWarning, match="jamjax.scene"):
+        old = importlib.import_module("jamjax.io.scene")
+    assert old.Scene is jamjax.scene.Scene and old.load_scene is jamjax.scene.load_scene
+    assert set(old.__all__) == set(jamjax.scene.__all__)
+    sys.modules.pop("jamjax.io.fields", None)
+    with pytest.warns(DeprecationWarning, match="jamjax.scene.fields"):
+        old_fields = importlib.import_module("jamjax.io.fields")
+    assert old_fields.SceneError is jamjax.scene.SceneError
