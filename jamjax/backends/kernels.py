@@ -322,8 +322,10 @@ def _force_pass(v, fpos, bdof, fs, s, raw, stats, box, box_ref, radii, prm, iprm
 
 
 @numba.njit(inline="always", cache=True, error_model="numpy")
-def _status(fs, step, status, prm, iprm):
-    """``Problem``'s convergence test: the new status of a running replica."""
+def status_of(fs, step, status, prm, n_box, max_steps, deviatoric, check_deviatoric):
+    """``Problem``'s convergence test: the new status of a running replica. With
+    ``check_deviatoric`` (a triclinic box) the deviatoric stress ``deviatoric`` counts against
+    the pressure tolerance too, relative to the target pressure."""
     if status != RUNNING:
         return status
     max_f = fs[F_MAX]
@@ -335,8 +337,9 @@ def _status(fs, step, status, prm, iprm):
         res_f = np.inf
     else:
         res_f = 0.0
-    n_box = iprm[I_N_BOX]
     res_p = abs(pressure / prm[P_PRESSURE] - 1.0) if n_box > 0 else 0.0
+    if check_deviatoric:
+        res_p = max(res_p, deviatoric / prm[P_PRESSURE])
     finite = np.isfinite(fs[F_ENERGY]) and np.isfinite(max_f) and np.isfinite(pressure)
     converged = (res_f < prm[P_TOL] or max_f < prm[P_FORCE_TOL]) and res_p < prm[P_PRESSURE_TOL]
     if n_box == 0 and mean_f < prm[P_UNJAMMED]:
@@ -345,9 +348,15 @@ def _status(fs, step, status, prm, iprm):
         return DIVERGED
     if converged:
         return CONVERGED
-    if step >= iprm[I_MAX_STEPS]:
+    if step >= max_steps:
         return STEP_CAP
     return RUNNING
+
+
+@numba.njit(inline="always", cache=True, error_model="numpy")
+def _status(fs, step, status, prm, iprm):
+    """``status_of`` for an orthogonal box."""
+    return status_of(fs, step, status, prm, iprm[I_N_BOX], iprm[I_MAX_STEPS], 0.0, False)
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")

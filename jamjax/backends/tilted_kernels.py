@@ -200,33 +200,10 @@ def _force_pass(v, fpos, bdof, fs, tfs, s, raw, W, H, H_ref_inv, radii, prm, ipr
 
 @numba.njit(inline="always", cache=True, error_model="numpy")
 def _status(fs, tfs, step, status, prm, iprm, tint):
-    """``Problem``'s convergence test (a triclinic box: the deviatoric stress too)."""
-    if status != K.RUNNING:
-        return status
-    max_f = fs[K.F_MAX]
-    mean_f = fs[K.F_MEAN]
-    pressure = fs[K.F_PRESSURE]
-    if fs[K.F_NC] > 0.0:
-        res_f = max_f / max(mean_f, 1e-300)
-    elif max_f > 0.0:
-        res_f = np.inf
-    else:
-        res_f = 0.0
-    n_box = tint[T_N_BOX]
-    res_p = abs(pressure / prm[K.P_PRESSURE] - 1.0) if n_box > 0 else 0.0
-    if tint[T_TRICLINIC] != 0:
-        res_p = max(res_p, tfs[T_DEV] / prm[K.P_PRESSURE])
-    finite = np.isfinite(fs[K.F_ENERGY]) and np.isfinite(max_f) and np.isfinite(pressure)
-    converged = (res_f < prm[K.P_TOL] or max_f < prm[K.P_FORCE_TOL]) and res_p < prm[K.P_PRESSURE_TOL]
-    if n_box == 0 and mean_f < prm[K.P_UNJAMMED]:
-        converged = True
-    if not finite:
-        return K.DIVERGED
-    if converged:
-        return K.CONVERGED
-    if step >= iprm[K.I_MAX_STEPS]:
-        return K.STEP_CAP
-    return K.RUNNING
+    """``Problem``'s convergence test (``kernels.status_of``; a triclinic box: the deviatoric
+    stress too)."""
+    return K.status_of(fs, step, status, prm, tint[T_N_BOX], iprm[K.I_MAX_STEPS], tfs[T_DEV],
+                       tint[T_TRICLINIC] != 0)
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
