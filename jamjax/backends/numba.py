@@ -23,9 +23,9 @@ Intel Xeon: benchmarks/studies/pair_pass.py), and a re-prune costs about three s
 trajectory does not depend on it: every list holds every touching pair, in the same order, so
 the forces are the same to the bit.
 
-``threads`` > 1 (``run.threads``) steps each replica with the kernels' threaded passes on that
-many of numba's threads (set for the engine's own calls and restored after them): the same
-numbers as one thread, to the bit, on any number of threads (``kernels``' threaded section),
+``threads`` > 1 (``run.threads``) steps each replica with the threaded passes
+(``threaded_kernels``) on that many of numba's threads (set for the engine's own calls and
+restored after them): the same numbers as one thread, to the bit, on any number of threads,
 so a seed gives the same packing however many threads step it. Below ``THREADS_MIN_N``
 droplets a replica is stepped serially whatever ``threads`` says (a step is too short to
 share). numba's threading layer is numba's choice (``NUMBA_THREADING_LAYER``; by default tbb,
@@ -49,6 +49,7 @@ from ..neighbors.cells import morton_order, periodic_pairs
 from ..neighbors.lists import bucket, list_margin
 from ..physics.law import law_code
 from . import kernels as K
+from . import threaded_kernels as TK
 from .base import Report
 
 __all__ = ["NumbaEngine", "forces_and_virial", "SORT_MIN_N"]
@@ -95,7 +96,7 @@ class _Replica:
     # pair loop ~5 % of a step at N = 2000 to skip one by one.
     live: np.ndarray | None = None
     live_shift: np.ndarray | None = None
-    work: tuple = ()       # kernels.threaded_work's buffers (threaded), or () (serial)
+    work: tuple = ()       # threaded_kernels.threaded_work's buffers (threaded), or () (serial)
 
 
 def _tbb_findable() -> None:
@@ -283,13 +284,13 @@ class NumbaEngine:
     def _prune_kernel(self, s, box, radii, outer, skin, idx, shift) -> int:
         if self.threads == 1:
             return K.prune(s, box, radii, outer, skin, idx, shift)
-        return K.prune_threaded(s, box, radii, outer, skin, idx, shift,
+        return TK.prune_threaded(s, box, radii, outer, skin, idx, shift,
                                 max(1, int(CHUNKS_PER_THREAD * self.threads)))
 
     def _work(self, rep: _Replica) -> tuple:
         if self.threads == 1:
             return ()
-        work = K.threaded_work(rep.live, self.problem.n, self.problem.dim,
+        work = TK.threaded_work(rep.live, self.problem.n, self.problem.dim,
                                max(1, int(CHUNKS_PER_THREAD * self.threads)),
                                rep.work or None)
         return () if work is None else work
@@ -372,7 +373,7 @@ class NumbaEngine:
                         rep.box_ref, rep.ref_s, rep.ref_box, rep.radii, rep.prm, rep.iprm,
                         rep.live, rep.live_shift, self.dims)
                 if rep.work:
-                    K.fire_run_threaded(*args, rep.work, rep.radii.reshape(-1),
+                    TK.fire_run_threaded(*args, rep.work, rep.radii.reshape(-1),
                                         (0,) if rep.radii.ndim == 0 else ())
                 else:
                     K.fire_run(*args)

@@ -1,0 +1,355 @@
+"""The numba engine's threaded kernels (``run.threads`` > 1): ``fire_run_threaded``,
+``threaded_work`` and ``prune_threaded``, the same steps and lists as ``kernels``' serial
+``fire_run`` and ``prune``, to the bit, on any number of numba's threads.
+
+The droplets are cut into chunks of consecutive labels and the pair list,
+sorted by its first index with i < j (``prune``'s order), into the pairs of each chunk's
+droplets; a chunk is handled by one of numba's threads (``numba.prange`` over chunks: each
+chunk writes only its own droplets' rows, its own pairs' records and its own entry of the
+per-chunk arrays). Two parallel launches a step: the update, then the forces.
+  * Each droplet's force is summed in list order, as ``pair_forces`` sums it: its chunk first
+    adds the pairs (i, m) that reach it from earlier chunks ("crossing" pairs, which all
+    precede its own pairs in the list; the chunk of i computes the same pair too, to the bit),
+    then goes through its own pairs in order.
+  * The virial, Σ f and Σ f δ over pairs, and FIRE's F·v, v·v, F·F over droplets, are summed
+    in one serial loop each, in the serial kernels' order, from per-pair records (adding a
+    non-touching pair's 0.0 changes no bit: every term is ≥ +0).
+  * max |F|² and the largest displacement: per chunk, then over chunks (a maximum).
+The serial loops bound the speed-up (Amdahl: ~4 ns per droplet-step at N = 8 000).
+
+They compile in ``kernels``' FIRE steps, contact force and list helpers; numba's cache is keyed
+by each file, so after editing ``kernels.py`` (or what it compiles in) in a development checkout,
+touch this file too.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from .kernels import (I_BUDGET, I_COLUMN, I_LAW, I_UNIT, P_ALPHA, P_BOND, P_HEIGHT, P_MAX_STEP,
+                      RUNNING, _aux, _box_terms, _contact_force, _empty_slot, _fire_box,
+                      _fire_end, _fire_save, _fire_state, _list_pair, _move_droplet, _pad,
+                      _pair_stats, _separation, _within, _worse, column_terms)
+
+__all__ = ["fire_run_threaded", "threaded_work", "prune_threaded"]
+
+_pjit = numba.njit(parallel=True, cache=True, nogil=True, error_model="numpy")
+
+
+def prune_threaded(s, box, radii, outer, skin, idx, shift, chunks):
+    """``prune`` by chunks of the outer list on numba's threads: the same list, to the bit."""
+    n, dim = s.shape
+    keep = np.empty(outer.shape[1], np.uint8)
+    counts = np.zeros(max(1, chunks), np.int64)
+    _prune_marks(s, box, radii, outer, skin, keep, counts)
+    start = np.zeros(counts.size + 1, np.int64)
+    np.cumsum(counts, out=start[1:])
+    count = int(start[-1])
+    if count <= idx.shape[1]:
+        _prune_fill(s, outer, keep, start, idx, shift)
+    _pad(idx, shift, count, n, dim)
+    return count
+
+
+@_pjit
+def _prune_marks(s, box, radii, outer, skin, keep, counts):
+    """Which outer pairs ``prune`` keeps, by chunk; each chunk's count."""
+    n, dim = s.shape
+    equal = radii.ndim == 0
+    r_eq = radii[()] if equal else 0.0
+    chunks = counts.shape[0]
+    for c in numba.prange(chunks):
+        lo, hi = c * outer.shape[1] // chunks, (c + 1) * outer.shape[1] // chunks
+        m = 0
+        for k in range(lo, hi):
+            i = outer[0, k]
+            j = outer[1, k]
+            keep[k] = (not _empty_slot(i, j, n)) and _within(s, box, radii, equal, r_eq, i, j,
+                                                             skin, dim)
+            m += keep[k]
+        counts[c] = m
+
+
+@_pjit
+def _prune_fill(s, outer, keep, start, idx, shift):
+    """The kept pairs of each chunk into the list from the chunk's first slot ``start[c]``."""
+    dim = s.shape[1]
+    chunks = start.shape[0] - 1
+    for c in numba.prange(chunks):
+        lo, hi = c * outer.shape[1] // chunks, (c + 1) * outer.shape[1] // chunks
+        slot = start[c]
+        for k in range(lo, hi):
+            if keep[k]:
+                _list_pair(s, outer[0, k], outer[1, k], slot, idx, shift, dim)
+                slot += 1
+
+
+
+def threaded_work(pairs: np.ndarray, n: int, dim: int, chunks: int,
+                  old: tuple | None = None) -> tuple | None:
+    """``fire_run``'s ``work`` for the threaded passes over the listed ``pairs`` (2, P), or
+    None where the list is not in ``prune``'s order (every slot a pair i < j, sorted by i):
+    chunk bounds in droplets and in pairs, which pairs cross chunks, the crossing pairs per
+    droplet j, the per-pair records (virial terms, f, f δ; ``old``'s reused where large
+    enough: every step writes them all), per-chunk contact counts and maxima."""
+    p = pairs.shape[1]
+    chunks = max(1, min(chunks, n))
+    lo = np.empty(chunks + 1, np.int64)
+    klo = np.empty(chunks + 1, np.int64)
+    cross = np.empty(p, np.uint8)
+    jlo = np.empty(n + 1, np.int64)
+    count = _chunking(pairs, n, lo, klo, cross, jlo)
+    if count < 0:
+        return None
+    by_j = np.empty(count, np.int64)
+    _crossing_by_j(pairs, cross, jlo, by_j)
+    big = old is not None and old[5].shape[0] >= p and old[5].shape[1] == dim + 2
+    vrec = old[5][:p] if big else np.empty((p, dim + 2))
+    return (lo, klo, cross, by_j, jlo, vrec, np.zeros(chunks, np.int64), np.zeros(chunks))
+
+
+@numba.njit(cache=True, nogil=True)
+def _chunking(pairs, n, lo, klo, cross, jlo):
+    """``threaded_work``'s chunks: droplet bounds ``lo`` that split the pairs evenly (a chunk's
+    pairs are those of its first droplets, ``klo``), which pairs cross chunks, and the start of
+    each droplet j's crossing pairs in ``jlo``; returns the number of crossing pairs, or −1
+    where the list is not in ``prune``'s order."""
+    p = pairs.shape[1]
+    chunks = lo.shape[0] - 1
+    for k in range(p):
+        i, j = pairs[0, k], pairs[1, k]
+        if not (0 <= i < j < n) or (k > 0 and i < pairs[0, k - 1]):
+            return -1
+    lo[0] = 0
+    lo[chunks] = n
+    for c in range(1, chunks):
+        lo[c] = max(lo[c - 1], pairs[0, c * p // chunks] if p else c * n // chunks)
+    k = 0
+    for c in range(chunks + 1):
+        while k < p and pairs[0, k] < lo[c]:
+            k += 1
+        klo[c] = k
+    jlo[:] = 0
+    count = 0
+    c = 0
+    for k in range(p):
+        while k >= klo[c + 1]:
+            c += 1
+        cross[k] = pairs[1, k] >= lo[c + 1]
+        if cross[k]:
+            jlo[pairs[1, k] + 1] += 1
+            count += 1
+    for m in range(n):
+        jlo[m + 1] += jlo[m]
+    return count
+
+
+@numba.njit(cache=True, nogil=True)
+def _crossing_by_j(pairs, cross, jlo, by_j):
+    """The crossing pairs by droplet j, each droplet's in list order."""
+    fill = jlo[:-1].copy()
+    for k in range(pairs.shape[1]):
+        if cross[k]:
+            j = pairs[1, k]
+            by_j[fill[j]] = k
+            fill[j] += 1
+
+
+@numba.njit(inline="always", cache=True, error_model="numpy")
+def _chunk_max(cmax):
+    m = 0.0
+    for c in range(cmax.shape[0]):
+        m = _worse(m, cmax[c])
+    return m
+
+
+@numba.njit(inline="always", cache=True, error_model="numpy")
+def _pair_vector(k, s, pairs, shift, listed, dim, l0, l1, l2, radii, equal, r_eq, alpha, unit,
+                 soft):
+    """Pair ``k``'s (f, δ, f_ij, x_ij) as ``pair_forces`` computes them; f = 0 when the two do
+    not touch (then f_ij = 0), x_ij = 0 for coincident centres (pushed apart along +x)."""
+    i = np.uint64(pairs[0, k])
+    j = np.uint64(pairs[1, k])
+    x0, x1, x2, r2, contact, rt = _separation(s, i, j, k, shift, listed, dim, l0, l1, l2,
+                                              radii, equal, r_eq)
+    if not r2 < contact * contact:     # (the crossing pairs of ``_chunk_pairs``)
+        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    r = math.sqrt(r2)
+    delta = contact - r
+    f = _contact_force(delta, contact, rt, alpha, unit, soft)
+    if not f > 0.0:
+        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    if not r > 0.0:
+        return f, delta, f, 0.0, 0.0, 0.0, 0.0, 0.0
+    g = f / r
+    return f, delta, g * x0, g * x1, g * x2, x0, x1, x2
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")    # called, not inlined, in the prange
+def _chunk_forces(c, s, radii, eq, alpha, unit, soft, pairs, shift, lo, klo, cross, by_j, jlo,
+                  vrec, raw, fpos, q0, q1, q2, counts, cmax, scale, dims, l0, l1, l2):
+    """Chunk ``c``'s droplet forces into ``raw``: the crossing pairs that reach them from
+    earlier chunks, then its own pairs in list order (section comment); its pairs' records
+    (f_ij,a x_ij,a, f, f δ; zeros when not in contact) into ``vrec``, its contacts into
+    ``counts[c]``; with ``scale``, also the generalised forces F L/L_ref into ``fpos`` and its
+    largest |F|² into ``cmax[c]``. ``radii`` (N,), or (1,) with ``eq`` = (0,) for equal
+    droplets (a prange hands 0-d arrays on as numbers)."""
+    dim = len(dims)
+    equal = len(eq) == 1
+    listed = shift.ndim == 2
+    r_eq = radii[0] if equal else 0.0
+    for m in range(np.uint64(lo[c]), np.uint64(lo[c + 1])):
+        a0 = 0.0
+        a1 = 0.0
+        a2 = 0.0
+        for e in range(np.uint64(jlo[m]), np.uint64(jlo[m + 1])):
+            k = np.uint64(by_j[e])
+            f, delta, f0, f1, f2, x0, x1, x2 = _pair_vector(
+                k, s, pairs, shift, listed, dim, l0, l1, l2, radii, equal, r_eq, alpha,
+                unit, soft)
+            if f > 0.0:
+                a0 -= f0
+                a1 -= f1
+                a2 -= f2
+        raw[m, 0] = a0
+        raw[m, 1] = a1
+        if dim == 3:
+            raw[m, 2] = a2
+    nc = 0
+    for k in range(np.uint64(klo[c]), np.uint64(klo[c + 1])):
+        i = np.uint64(pairs[0, k])
+        j = np.uint64(pairs[1, k])
+        x0, x1, x2, r2, contact, rt = _separation(s, i, j, k, shift, listed, dim, l0, l1,
+                                                  l2, radii, equal, r_eq)
+        f = 0.0
+        delta = 0.0
+        if r2 < contact * contact:
+            r = math.sqrt(r2)
+            delta = contact - r
+            f = _contact_force(delta, contact, rt, alpha, unit, soft)
+        if not f > 0.0:     # the record of a pair not in contact: zeros
+            for a in range(dim + 2):
+                vrec[k, a] = 0.0
+            continue
+        nc += 1
+        if r > 0.0:
+            g = f / r
+            f0 = g * x0
+            f1 = g * x1
+            f2 = g * x2
+        else:       # coincident centres: pushed apart along +x (x_ij taken as 0)
+            f0 = f
+            f1 = 0.0
+            f2 = 0.0
+            x0 = 0.0
+            x1 = 0.0
+            x2 = 0.0
+        vrec[k, 0] = f0 * x0
+        vrec[k, 1] = f1 * x1
+        if dim == 3:
+            vrec[k, 2] = f2 * x2
+        vrec[k, dim] = f
+        vrec[k, dim + 1] = f * delta
+        raw[i, 0] += f0
+        raw[i, 1] += f1
+        if dim == 3:
+            raw[i, 2] += f2
+        if not cross[k]:
+            raw[j, 0] -= f0
+            raw[j, 1] -= f1
+            if dim == 3:
+                raw[j, 2] -= f2
+    counts[c] = nc
+    if scale:
+        cmax[c] = _scale_rows(raw, fpos, q0, q1, q2, lo[c], lo[c + 1], dim)
+
+
+@numba.njit(inline="always", cache=True, error_model="numpy")
+def _pair_sums(vrec, counts, stats, alpha, dim):
+    """The virial, U and Σ f of ``pair_forces`` from the pair records, summed in list order."""
+    v0 = v1 = v2 = fsum = fdsum = 0.0
+    for k in range(vrec.shape[0]):
+        v0 += vrec[k, 0]
+        v1 += vrec[k, 1]
+        if dim == 3:
+            v2 += vrec[k, 2]
+        fsum += vrec[k, dim]
+        fdsum += vrec[k, dim + 1]
+    nc = 0
+    for c in range(counts.shape[0]):
+        nc += counts[c]
+    _pair_stats(stats, v0, v1, v2, fdsum, fsum, nc, alpha, dim)
+
+
+@numba.njit(inline="always", cache=True, error_model="numpy")
+def _scale_rows(raw, fpos, q0, q1, q2, lo, hi, dim):
+    """Rows [lo, hi) of the generalised forces F L/L_ref; returns their largest |F|²."""
+    m = 0.0
+    for i in range(lo, hi):
+        f2 = 0.0
+        for a in range(dim):
+            f = raw[i, a]
+            f2 += f * f
+            fpos[i, a] = f * (q0 if a == 0 else (q1 if a == 1 else q2))
+        m = _worse(m, f2)
+    return m
+
+
+@_pjit
+def fire_run_threaded(x, v, fpos, bdof, fs, st, s, raw, stats, box, box_ref, ref_s, ref_box,
+                      radii, prm, iprm, pairs, shift, dims, work, radii1, eq):
+    """``fire_run`` on numba's threads (section comment): the same steps, to the bit, with
+    ``threaded_work``'s ``work`` for the list ``pairs``; ``radii1``, ``eq``: the radii as
+    ``_chunk_forces`` takes them. Two parallel launches a step: the update, then the forces (a
+    column's walls and weights: a third)."""
+    lo, klo, cross, by_j, jlo, vrec, counts, cmax = work
+    chunks = counts.shape[0]
+    n = x.shape[0]
+    dim = len(dims)
+    alpha = prm[P_ALPHA]
+    unit = iprm[I_UNIT] != 0
+    soft = iprm[I_LAW] != 0
+    column = iprm[I_COLUMN] != 0
+    max_step = prm[P_MAX_STEP]
+    free2 = (0.99 * max_step) ** 2
+    r0, r1, r2 = box_ref[0], box_ref[1], box_ref[dim - 1]
+    dt, a_mix, n_pos, step, status, mass, fv, vv, ff = _fire_state(fs, st, box_ref, prm, dims)
+    taken, complete = 0, 1
+    while taken < iprm[I_BUDGET] and status == RUNNING:
+        dt, a_mix, n_pos, c_v, c_f, back = _fire_box(fv, vv, ff, dt, a_mix, n_pos, step, prm,
+                                                     iprm, bdof, box_ref, mass, box, dims)
+        l0, l1, l2 = box[0], box[1], box[dim - 1]
+        for c in numba.prange(chunks):          # the update (``_move``)
+            m2c = 0.0
+            for i in range(lo[c], lo[c + 1]):
+                m2c = _worse(m2c, _move_droplet(i, x, v, fpos, s, ref_s, r0, r1, r2, l0, l1, l2,
+                                                c_v, c_f, dt, back, max_step, free2, dim))
+            cmax[c] = m2c
+        m2 = _chunk_max(cmax)
+        q0, q1, q2 = l0 / r0, l1 / r1, l2 / r2
+        for c in numba.prange(chunks):          # the forces (``_force_pass``)
+            _chunk_forces(c, s, radii1, eq, alpha, unit, soft, pairs, shift, lo, klo, cross, by_j,
+                          jlo, vrec, raw, fpos, q0, q1, q2, counts, cmax, not column, dims,
+                          l0, l1, l2)
+        _pair_sums(vrec, counts, stats, alpha, dim)
+        if column:
+            column_terms(s, box, radii, alpha, unit, prm[P_HEIGHT], prm[P_BOND], raw, stats, dims)
+            for c in numba.prange(chunks):
+                cmax[c] = _scale_rows(raw, fpos, q0, q1, q2, lo[c], lo[c + 1], dim)
+        wsum, volume, fv, vv, ff = _box_terms(bdof, stats, box, prm, iprm, mass, dim)
+        for i in range(n):                      # FIRE's products, in the serial order
+            for a in range(dim):
+                g = fpos[i, a]
+                u = v[i, a]
+                fv += g * u
+                vv += u * u
+                ff += g * g
+        _aux(fs, stats, wsum, volume, _chunk_max(cmax), fv, vv, ff, dim)
+        step, taken, status, complete = _fire_end(fs, step, taken, status, m2, box, ref_box, prm,
+                                                  iprm, dims)
+        if not complete:
+            break
+    _fire_save(fs, st, dt, a_mix, n_pos, step, status, taken, complete)
