@@ -223,7 +223,9 @@ def test_interrupted_jam_leaves_nothing_and_the_next_run_completes(tmp_path):
     deadline = time.time() + 60
     while time.time() < deadline and not list(tmp_path.glob(".res.*.tmp")):
         time.sleep(0.05)
-    time.sleep(1.0)
+    # the writing has begun (the plots take ~1 s of it, the jam no longer imports JAX): kill
+    # it well inside that window
+    time.sleep(0.2)
     assert proc.poll() is None
     proc.send_signal(signal.SIGKILL)
     proc.wait()
