@@ -3,6 +3,7 @@ through the microscope), the joint objective's gradient against finite differenc
 observation formats (observed.npz, CSV datasets) and their one-line refusals, and the search
 that returns its best point."""
 
+import dataclasses
 import json
 import math
 import zipfile
@@ -187,7 +188,7 @@ def test_joint_gradient_matches_finite_differences(seen):
     assert d_alpha == pytest.approx(fd_a, rel=5e-3)
     assert d_lnp == pytest.approx(fd_p, rel=5e-3)
     # the force-balance term alone carries a gradient in α (it sees α, not Π)
-    fb_only = inference.dataclasses.replace(prob, tau=1e30)
+    fb_only = dataclasses.replace(prob, tau=1e30)
     _, da_fb, dp_fb, _ = inference.loss_and_grads(reps.packings, fb_only, selections=sels)
     assert abs(da_fb) > 0
 
