@@ -281,16 +281,24 @@ THREADED = {   # overrides: the shapes the threaded passes compile for (and a co
 }
 
 
+THREADED_BLOCK = 16    # the sums' blocks at these N (SUM_BLOCK's 128 would leave 2-3 blocks)
+
+
 @pytest.fixture(scope="module")
 def threaded_jams():
-    """Each THREADED scene jammed on one thread (the serial kernels), by jamjax.jam."""
+    """Each THREADED scene jammed on one thread (the serial kernels, summing by blocks as
+    from THREADS_MIN_N), by jamjax.jam; and with one running sum (the kernels below
+    THREADS_MIN_N)."""
     out = {}
     for name, over in THREADED.items():
         preset = "centrifuge" if name == "column" else "bidisperse"
         scene = jamjax.Scene.preset(preset).updated({**over, "run.backend": "numba"})
-        with warnings.catch_warnings():
+        with warnings.catch_warnings(), pytest.MonkeyPatch.context() as mp:
             warnings.simplefilter("ignore", jamjax.JamWarning)     # the column's step cap
-            out[name] = (scene, jamjax.jam(scene, progress=False))
+            plain = jamjax.jam(scene, progress=False)
+            mp.setattr(numba_backend, "THREADS_MIN_N", 0)
+            mp.setattr(numba_backend, "SUM_BLOCK", THREADED_BLOCK)
+            out[name] = (scene, jamjax.jam(scene, progress=False), plain)
     return out
 
 
@@ -302,11 +310,16 @@ def test_threads_give_the_same_packing_to_the_bit(case, threaded_jams, monkeypat
     takes the same steps to the same positions and box, to the bit, as one thread — and so
     do the decompositions of other thread counts (1, 3 and 13 chunks of droplets). Bitwise,
     not 1e-12: a jam of 10⁴ FIRE steps is chaotic, so a last-bit difference in any sum would
-    grow into another packing. numba's thread count is the caller's again afterwards."""
+    grow into another packing. numba's thread count is the caller's again afterwards. The
+    blocks' order of the sums is a different order from one running sum's (the packing is
+    another, but as converged)."""
     import numba
 
     monkeypatch.setattr(numba_backend, "THREADS_MIN_N", 0)    # the threaded passes at N = 300
-    scene, ref = threaded_jams[case]
+    monkeypatch.setattr(numba_backend, "SUM_BLOCK", THREADED_BLOCK)
+    scene, ref, plain = threaded_jams[case]
+    assert plain.converged == ref.converged
+    assert not np.array_equal(plain.positions, ref.positions)
     before = numba.get_num_threads()
     for chunks in (4, 0.5, 1.5, 6.5):                         # x 2 threads: 8, 1, 3, 13 chunks
         monkeypatch.setattr(numba_backend, "CHUNKS_PER_THREAD", chunks)

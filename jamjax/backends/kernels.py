@@ -47,7 +47,7 @@ _list_margin = _jit(_lists.list_margin)
 (P_PRESSURE, P_ALPHA, P_TOL, P_DT_MAX, P_FORCE_TOL, P_PRESSURE_TOL, P_SKIN, P_CONTACT_MAX,
  P_BOX_MASS, P_MAX_STEP, P_MAX_BOX_STEP, P_F_INC, P_F_DEC, P_A_START, P_F_A, P_DT_MIN_FRACTION,
  P_UNJAMMED, P_HEIGHT, P_BOND, N_FLOAT) = range(20)
-I_MAX_STEPS, I_BUDGET, I_UNIT, I_DENSE, I_N_DELAY, I_N_BOX, I_COLUMN, I_LAW, N_INT = range(9)
+I_MAX_STEPS, I_BUDGET, I_UNIT, I_DENSE, I_N_DELAY, I_N_BOX, I_COLUMN, I_LAW, I_BLOCK, N_INT = range(10)
 # fs (float state): dt, a, then the Aux of the last force evaluation and FIRE's F·v, v·v, F·F
 F_DT, F_A, F_PRESSURE, F_MEAN, F_MAX, F_ENERGY, F_NC, F_FV, F_VV, F_FF, N_FS = range(11)
 # st (int state): n_pos, step, status, steps taken in the last call, list complete
@@ -114,7 +114,7 @@ def _pair_stats(stats, v0, v1, v2, fdsum, fsum, nc, alpha, dim):
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
-def pair_forces(s, box, radii, alpha, unit, soft, pairs, shift, force, stats, dims):
+def pair_forces(s, box, radii, alpha, unit, soft, pairs, shift, force, stats, dims, block=0):
     """Contact forces of the listed pairs (``physics.pairs.forces_and_virial``): ``force``
     (N, d) is overwritten; ``stats`` = (W_00 … W_dd, U, Σ f, contacts). ``radii`` is a 0-d
     array (equal droplets) or (N,), and ``dims`` a tuple of d entries: their types make the
@@ -127,7 +127,10 @@ def pair_forces(s, box, radii, alpha, unit, soft, pairs, shift, force, stats, di
     ``rint`` per pair (0.83–0.86x a pass at N = 2000, Intel Xeon: benchmarks/studies/pair_pass.py). A 1-d
     ``shift`` (the dense list, whose images change): the minimum image per pair. Empty slots
     (an index ≥ N), self pairs and non-touching pairs are skipped; two droplets at the same
-    point are pushed apart along +x."""
+    point are pushed apart along +x. ``block`` > 0: the sums (virial, Σ f, Σ f δ) are taken
+    per block of ``block`` consecutive first indices i, in list order, and the blocks' sums
+    added in turn (the order ``threaded_kernels`` computes on any number of threads, for a
+    list sorted by i); 0: one running sum over the list."""
     n = s.shape[0]
     dim = len(dims)
     equal = radii.ndim == 0
@@ -143,6 +146,12 @@ def pair_forces(s, box, radii, alpha, unit, soft, pairs, shift, force, stats, di
     v0 = 0.0
     v1 = 0.0
     v2 = 0.0
+    # the sums of the blocks before the current one (every term is >= +0: adding a block's
+    # 0.0, or one running sum's total to 0.0, changes no bit)
+    t0 = t1 = t2 = tf = tfd = 0.0
+    blocked = block > 0     # loop-invariant: the compiler keeps the unblocked loop as it was
+    width = np.uint64(max(block, 1))
+    edge = np.uint64(0)     # the current block's end
     for k in range(pairs.shape[1]):
         i = pairs[0, k]
         j = pairs[1, k]
@@ -152,6 +161,14 @@ def pair_forces(s, box, radii, alpha, unit, soft, pairs, shift, force, stats, di
         # (a signed index from memory gets two extra selects per access; 0.87x a pass)
         i = np.uint64(i)
         j = np.uint64(j)
+        if blocked and i >= edge:       # a new block: the last one's sums into the totals
+            t0 += v0
+            t1 += v1
+            t2 += v2
+            tf += fsum
+            tfd += fdsum
+            v0 = v1 = v2 = fsum = fdsum = 0.0
+            edge = (i // width + np.uint64(1)) * width
         x0, x1, x2, r2, contact, rt = _separation(s, i, j, k, shift, listed, dim, l0, l1, l2,
                                                   radii, equal, r_eq)
         if not r2 < contact * contact:
@@ -182,7 +199,7 @@ def pair_forces(s, box, radii, alpha, unit, soft, pairs, shift, force, stats, di
         else:   # coincident centres: pushed apart along +x
             force[i, 0] += f
             force[j, 0] -= f
-    _pair_stats(stats, v0, v1, v2, fdsum, fsum, nc, alpha, dim)
+    _pair_stats(stats, t0 + v0, t1 + v1, t2 + v2, tfd + fdsum, tf + fsum, nc, alpha, dim)
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
@@ -292,8 +309,9 @@ def _force_pass(v, fpos, bdof, fs, s, raw, stats, box, box_ref, radii, prm, iprm
     jax's tree order) into ``fs``; returns the three products."""
     n = s.shape[0]
     dim = len(dims)
+    block = iprm[I_BLOCK]
     pair_forces(s, box, radii, prm[P_ALPHA], iprm[I_UNIT] != 0, iprm[I_LAW] != 0, pairs, shift,
-                raw, stats, dims)
+                raw, stats, dims, block)
     if iprm[I_COLUMN] != 0:
         column_terms(s, box, radii, prm[P_ALPHA], iprm[I_UNIT] != 0, prm[P_HEIGHT], prm[P_BOND],
                      raw, stats, dims)
@@ -302,8 +320,25 @@ def _force_pass(v, fpos, bdof, fs, s, raw, stats, box, box_ref, radii, prm, iprm
     q0 = box[0] / box_ref[0]
     q1 = box[1] / box_ref[1]
     q2 = box[dim - 1] / box_ref[dim - 1]
-    max2 = 0.0
-    for i in range(n):
+    if block > 0:       # per block of droplets, the blocks' sums in turn (``pair_forces``)
+        max2 = 0.0
+        for lo in range(0, n, block):
+            bfv, bvv, bff, max2 = scaled_rows(raw, fpos, v, lo, min(lo + block, n), q0, q1, q2,
+                                              dim, 0.0, 0.0, 0.0, max2)
+            fv += bfv
+            vv += bvv
+            ff += bff
+    else:
+        fv, vv, ff, max2 = scaled_rows(raw, fpos, v, 0, n, q0, q1, q2, dim, fv, vv, ff, 0.0)
+    _aux(fs, stats, wsum, volume, max2, fv, vv, ff, dim)
+    return fv, vv, ff
+
+
+@numba.njit(inline="always", cache=True, error_model="numpy")
+def scaled_rows(raw, fpos, v, lo, hi, q0, q1, q2, dim, fv, vv, ff, max2):
+    """Rows [lo, hi) of the generalised forces F L/L_ref into ``fpos``, and FIRE's F·v, v·v,
+    F·F and the largest |F|² running on from ``fv``, ``vv``, ``ff``, ``max2``."""
+    for i in range(lo, hi):
         f2 = 0.0
         for a in range(dim):
             f = raw[i, a]
@@ -315,8 +350,7 @@ def _force_pass(v, fpos, bdof, fs, s, raw, stats, box, box_ref, radii, prm, iprm
             vv += u * u
             ff += g * g
         max2 = _worse(max2, f2)
-    _aux(fs, stats, wsum, volume, max2, fv, vv, ff, dim)
-    return fv, vv, ff
+    return fv, vv, ff, max2
 
 
 @numba.njit(inline="always", cache=True, error_model="numpy")

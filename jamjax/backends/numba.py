@@ -26,9 +26,11 @@ the forces are the same to the bit.
 ``threads`` > 1 (``run.threads``) steps each replica with the threaded passes
 (``threaded_kernels``) on that many of numba's threads (set for the engine's own calls and
 restored after them): the same numbers as one thread, to the bit, on any number of threads,
-so a seed gives the same packing however many threads step it. Below ``THREADS_MIN_N``
-droplets a replica is stepped serially whatever ``threads`` says (a step is too short to
-share). numba's threading layer is numba's choice (``NUMBA_THREADING_LAYER``; by default tbb,
+so a seed gives the same packing however many threads step it: from ``THREADS_MIN_N``
+droplets the kernels take the sums (the virial, FIRE's F·v, v·v, F·F) per block of
+``SUM_BLOCK`` droplets and add the blocks' sums in turn, on one thread as on many. Below
+``THREADS_MIN_N`` droplets a replica is stepped serially whatever ``threads`` says (a step is
+too short to share), with one running sum. numba's threading layer is numba's choice (``NUMBA_THREADING_LAYER``; by default tbb,
 else OpenMP, else its own workqueue); with the ``tbb`` wheel installed (``pip install
 'jamjax[threads]'``) the engine makes tbb findable (``_tbb_findable``): a parallel launch costs
 ~1-3 µs there against ~60 µs on OpenMP. workqueue does not allow two threads to launch parallel
@@ -60,7 +62,12 @@ MIN_SKIN = 0.01     # the narrowest inner skin (reduced length)
 # a replica smaller than this is stepped serially whatever ``threads`` says: below SORT_MIN_N the
 # droplets are not in Morton order, most pairs would cross chunks and be computed twice
 THREADS_MIN_N = SORT_MIN_N
-CHUNKS_PER_THREAD = 4  # the threaded passes' chunks per thread (load balance; no effect on results)
+CHUNKS_PER_THREAD = 1  # the threaded passes' chunks per thread (numba hands each thread an equal run of
+# them; more chunks only add crossing pairs, computed twice; no effect on results)
+# from THREADS_MIN_N droplets the kernels sum (virial, FIRE's products) per block of this many
+# droplets and add the blocks' sums in turn (kernels.I_BLOCK), on one thread or many: the order
+# the threads can share without a serial pass over every pair
+SUM_BLOCK = 128
 _LAUNCH = threading.Lock()  # the workqueue layer's launches, one at a time
 
 
@@ -170,6 +177,7 @@ class NumbaEngine:
         self.dims = (0,) * problem.dim    # the dimension as a type (kernels.fire_run)
         small = problem.n < (THREADS_MIN_N if threads_min_n is None else threads_min_n)
         self.threads = 1 if small else int(threads)    # the threaded passes' chunks follow it
+        self.block = 0 if small else SUM_BLOCK          # the sums' order (kernels.I_BLOCK)
         # numba's pool has NUMBA_NUM_THREADS threads (the cores, by default): at most that many
         # run at once (the same numbers on any number)
         self.numba_threads = min(self.threads, _pool_size())
@@ -201,6 +209,7 @@ class NumbaEngine:
         iprm[K.I_N_BOX] = pb.n_box
         iprm[K.I_COLUMN] = col is not None
         iprm[K.I_LAW] = law_code(pb.law)
+        iprm[K.I_BLOCK] = self.block
         return prm, iprm
 
     def _at_rest(self, rep: _Replica, params: Params, b: int) -> None:
@@ -291,7 +300,7 @@ class NumbaEngine:
         if self.threads == 1:
             return ()
         work = TK.threaded_work(rep.live, self.problem.n, self.problem.dim,
-                               max(1, int(CHUNKS_PER_THREAD * self.threads)),
+                               max(1, int(CHUNKS_PER_THREAD * self.threads)), self.block,
                                rep.work or None)
         return () if work is None else work
 

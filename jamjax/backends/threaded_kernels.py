@@ -2,20 +2,21 @@
 ``threaded_work`` and ``prune_threaded``, the same steps and lists as ``kernels``' serial
 ``fire_run`` and ``prune``, to the bit, on any number of numba's threads.
 
-The droplets are cut into chunks of consecutive labels and the pair list,
-sorted by its first index with i < j (``prune``'s order), into the pairs of each chunk's
-droplets; a chunk is handled by one of numba's threads (``numba.prange`` over chunks: each
-chunk writes only its own droplets' rows, its own pairs' records and its own entry of the
-per-chunk arrays). Two parallel launches a step: the update, then the forces.
+The droplets are cut into chunks of consecutive labels (whole blocks of the sums, below) and
+the pair list, sorted by its first index with i < j (``prune``'s order), into the pairs of each
+chunk's droplets; a chunk is handled by one of numba's threads (``numba.prange`` over chunks:
+each chunk writes only its own droplets' rows, its own blocks' sums and its own entry of the
+per-chunk arrays). Two parallel launches a step, the update and then the forces, with only
+sums over blocks between them.
   * Each droplet's force is summed in list order, as ``pair_forces`` sums it: its chunk first
     adds the pairs (i, m) that reach it from earlier chunks ("crossing" pairs, which all
     precede its own pairs in the list; the chunk of i computes the same pair too, to the bit),
     then goes through its own pairs in order.
   * The virial, Σ f and Σ f δ over pairs, and FIRE's F·v, v·v, F·F over droplets, are summed
-    in one serial loop each, in the serial kernels' order, from per-pair records (adding a
-    non-touching pair's 0.0 changes no bit: every term is ≥ +0).
+    per block of ``iprm[I_BLOCK]`` droplets (a pair in its first droplet's block) by the
+    block's chunk, and the blocks' sums added in turn: the serial kernels' order with
+    ``I_BLOCK`` set, which the engine sets from ``THREADS_MIN_N`` droplets on any thread count.
   * max |F|² and the largest displacement: per chunk, then over chunks (a maximum).
-The serial loops bound the speed-up (Amdahl: ~4 ns per droplet-step at N = 8 000).
 
 They compile in ``kernels``' FIRE steps, contact force and list helpers; numba's cache is keyed
 by each file, so after editing ``kernels.py`` (or what it compiles in) in a development checkout,
@@ -29,10 +30,10 @@ import math
 import numba
 import numpy as np
 
-from .kernels import (I_BUDGET, I_COLUMN, I_LAW, I_UNIT, P_ALPHA, P_BOND, P_HEIGHT, P_MAX_STEP,
-                      RUNNING, _aux, _box_terms, _contact_force, _empty_slot, _fire_box,
-                      _fire_end, _fire_save, _fire_state, _list_pair, _move_droplet, _pad,
-                      _pair_stats, _separation, _within, _worse, column_terms)
+from .kernels import (I_BLOCK, I_BUDGET, I_COLUMN, I_LAW, I_UNIT, P_ALPHA, P_BOND, P_HEIGHT,
+                      P_MAX_STEP, RUNNING, _aux, _box_terms, _contact_force, _empty_slot,
+                      _fire_box, _fire_end, _fire_save, _fire_state, _list_pair, _move_droplet,
+                      _pad, _pair_stats, _separation, _within, _worse, column_terms, scaled_rows)
 
 __all__ = ["fire_run_threaded", "threaded_work", "prune_threaded"]
 
@@ -88,35 +89,40 @@ def _prune_fill(s, outer, keep, start, idx, shift):
 
 
 
-def threaded_work(pairs: np.ndarray, n: int, dim: int, chunks: int,
+def threaded_work(pairs: np.ndarray, n: int, dim: int, chunks: int, block: int,
                   old: tuple | None = None) -> tuple | None:
     """``fire_run``'s ``work`` for the threaded passes over the listed ``pairs`` (2, P), or
     None where the list is not in ``prune``'s order (every slot a pair i < j, sorted by i):
-    chunk bounds in droplets and in pairs, which pairs cross chunks, the crossing pairs per
-    droplet j, the per-pair records (virial terms, f, f δ; ``old``'s reused where large
-    enough: every step writes them all), per-chunk contact counts and maxima."""
+    chunk bounds in droplets (multiples of ``block``, the sums' blocks: ``kernels.I_BLOCK``)
+    and in pairs, which pairs cross chunks, the crossing pairs per droplet j, the blocks' sums
+    (pairs: virial terms, Σ f, Σ f δ; droplets: F·v, v·v, F·F; ``old``'s reused where the
+    same size), per-chunk contact counts and maxima."""
+    if block < 1:
+        raise ValueError(f"the threaded passes sum in blocks of >= 1 droplets, not {block}")
     p = pairs.shape[1]
-    chunks = max(1, min(chunks, n))
+    chunks = max(1, min(chunks, -(-n // block)))
     lo = np.empty(chunks + 1, np.int64)
     klo = np.empty(chunks + 1, np.int64)
     cross = np.empty(p, np.uint8)
     jlo = np.empty(n + 1, np.int64)
-    count = _chunking(pairs, n, lo, klo, cross, jlo)
+    count = _chunking(pairs, n, block, lo, klo, cross, jlo)
     if count < 0:
         return None
     by_j = np.empty(count, np.int64)
     _crossing_by_j(pairs, cross, jlo, by_j)
-    big = old is not None and old[5].shape[0] >= p and old[5].shape[1] == dim + 2
-    vrec = old[5][:p] if big else np.empty((p, dim + 2))
-    return (lo, klo, cross, by_j, jlo, vrec, np.zeros(chunks, np.int64), np.zeros(chunks))
+    blocks = -(-n // block)
+    same = old is not None and old[5].shape == (blocks, 5)
+    psum = old[5] if same else np.zeros((blocks, 5))
+    dsum = old[6] if same else np.zeros((blocks, 3))
+    return (lo, klo, cross, by_j, jlo, psum, dsum, np.zeros(chunks, np.int64), np.zeros(chunks))
 
 
 @numba.njit(cache=True, nogil=True)
-def _chunking(pairs, n, lo, klo, cross, jlo):
-    """``threaded_work``'s chunks: droplet bounds ``lo`` that split the pairs evenly (a chunk's
-    pairs are those of its first droplets, ``klo``), which pairs cross chunks, and the start of
-    each droplet j's crossing pairs in ``jlo``; returns the number of crossing pairs, or −1
-    where the list is not in ``prune``'s order."""
+def _chunking(pairs, n, block, lo, klo, cross, jlo):
+    """``threaded_work``'s chunks: droplet bounds ``lo``, multiples of ``block``, that split the
+    pairs about evenly (a chunk's pairs are those of its first droplets, ``klo``), which pairs
+    cross chunks, and the start of each droplet j's crossing pairs in ``jlo``; returns the
+    number of crossing pairs, or −1 where the list is not in ``prune``'s order."""
     p = pairs.shape[1]
     chunks = lo.shape[0] - 1
     for k in range(p):
@@ -126,7 +132,8 @@ def _chunking(pairs, n, lo, klo, cross, jlo):
     lo[0] = 0
     lo[chunks] = n
     for c in range(1, chunks):
-        lo[c] = max(lo[c - 1], pairs[0, c * p // chunks] if p else c * n // chunks)
+        at = pairs[0, c * p // chunks] if p else c * n // chunks
+        lo[c] = max(lo[c - 1], (at // block) * block)
     k = 0
     for c in range(chunks + 1):
         while k < p and pairs[0, k] < lo[c]:
@@ -189,14 +196,16 @@ def _pair_vector(k, s, pairs, shift, listed, dim, l0, l1, l2, radii, equal, r_eq
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")    # called, not inlined, in the prange
-def _chunk_forces(c, s, radii, eq, alpha, unit, soft, pairs, shift, lo, klo, cross, by_j, jlo,
-                  vrec, raw, fpos, q0, q1, q2, counts, cmax, scale, dims, l0, l1, l2):
+def _chunk_forces(c, s, v, radii, eq, alpha, unit, soft, pairs, shift, lo, klo, cross, by_j, jlo,
+                  block, psum, dsum, raw, fpos, q0, q1, q2, counts, cmax, scale, dims, l0, l1,
+                  l2):
     """Chunk ``c``'s droplet forces into ``raw``: the crossing pairs that reach them from
-    earlier chunks, then its own pairs in list order (section comment); its pairs' records
-    (f_ij,a x_ij,a, f, f δ; zeros when not in contact) into ``vrec``, its contacts into
-    ``counts[c]``; with ``scale``, also the generalised forces F L/L_ref into ``fpos`` and its
-    largest |F|² into ``cmax[c]``. ``radii`` (N,), or (1,) with ``eq`` = (0,) for equal
-    droplets (a prange hands 0-d arrays on as numbers)."""
+    earlier chunks, then its own pairs in list order (section comment); the sums of its
+    blocks' pairs (Σ f_ij,a x_ij,a, Σ f, Σ f δ) into their rows of ``psum``, its contacts into
+    ``counts[c]``; with ``scale``, also the generalised forces F L/L_ref into ``fpos``, its
+    blocks' F·v, v·v, F·F into ``dsum`` and its largest |F|² into ``cmax[c]``. ``radii``
+    (N,), or (1,) with ``eq`` = (0,) for equal droplets (a prange hands 0-d arrays on as
+    numbers)."""
     dim = len(dims)
     equal = len(eq) == 1
     listed = shift.ndim == 2
@@ -218,84 +227,101 @@ def _chunk_forces(c, s, radii, eq, alpha, unit, soft, pairs, shift, lo, klo, cro
         raw[m, 1] = a1
         if dim == 3:
             raw[m, 2] = a2
+    for b in range(lo[c] // block, -(-lo[c + 1] // block)):
+        for a in range(5):
+            psum[b, a] = 0.0
+    width = np.uint64(block)
+    edge = np.uint64(lo[c])     # the current block's end (``kernels.pair_forces``)
+    cur = np.uint64(0)
+    v0 = v1 = v2 = fsum = fdsum = 0.0
     nc = 0
     for k in range(np.uint64(klo[c]), np.uint64(klo[c + 1])):
         i = np.uint64(pairs[0, k])
         j = np.uint64(pairs[1, k])
+        if i >= edge:
+            if edge > lo[c]:
+                _block_sums(psum, cur, v0, v1, v2, fsum, fdsum)
+            v0 = v1 = v2 = fsum = fdsum = 0.0
+            cur = i // width
+            edge = (cur + np.uint64(1)) * width
         x0, x1, x2, r2, contact, rt = _separation(s, i, j, k, shift, listed, dim, l0, l1,
                                                   l2, radii, equal, r_eq)
-        f = 0.0
-        delta = 0.0
-        if r2 < contact * contact:
-            r = math.sqrt(r2)
-            delta = contact - r
-            f = _contact_force(delta, contact, rt, alpha, unit, soft)
-        if not f > 0.0:     # the record of a pair not in contact: zeros
-            for a in range(dim + 2):
-                vrec[k, a] = 0.0
+        if not r2 < contact * contact:
+            continue
+        r = math.sqrt(r2)
+        delta = contact - r
+        f = _contact_force(delta, contact, rt, alpha, unit, soft)
+        if not f > 0.0:
             continue
         nc += 1
+        fsum += f
+        fdsum += f * delta
         if r > 0.0:
             g = f / r
             f0 = g * x0
             f1 = g * x1
-            f2 = g * x2
-        else:       # coincident centres: pushed apart along +x (x_ij taken as 0)
-            f0 = f
-            f1 = 0.0
-            f2 = 0.0
-            x0 = 0.0
-            x1 = 0.0
-            x2 = 0.0
-        vrec[k, 0] = f0 * x0
-        vrec[k, 1] = f1 * x1
-        if dim == 3:
-            vrec[k, 2] = f2 * x2
-        vrec[k, dim] = f
-        vrec[k, dim + 1] = f * delta
-        raw[i, 0] += f0
-        raw[i, 1] += f1
-        if dim == 3:
-            raw[i, 2] += f2
-        if not cross[k]:
-            raw[j, 0] -= f0
-            raw[j, 1] -= f1
+            raw[i, 0] += f0
+            raw[i, 1] += f1
+            v0 += f0 * x0
+            v1 += f1 * x1
+            if not cross[k]:
+                raw[j, 0] -= f0
+                raw[j, 1] -= f1
             if dim == 3:
-                raw[j, 2] -= f2
+                f2 = g * x2
+                raw[i, 2] += f2
+                if not cross[k]:
+                    raw[j, 2] -= f2
+                v2 += f2 * x2
+        else:       # coincident centres: pushed apart along +x
+            raw[i, 0] += f
+            if not cross[k]:
+                raw[j, 0] -= f
+    if klo[c + 1] > klo[c]:
+        _block_sums(psum, cur, v0, v1, v2, fsum, fdsum)
     counts[c] = nc
     if scale:
-        cmax[c] = _scale_rows(raw, fpos, q0, q1, q2, lo[c], lo[c + 1], dim)
+        cmax[c] = _chunk_rows(raw, fpos, v, lo[c], lo[c + 1], block, dsum, q0, q1, q2, dim)
 
 
 @numba.njit(inline="always", cache=True, error_model="numpy")
-def _pair_sums(vrec, counts, stats, alpha, dim):
-    """The virial, U and Σ f of ``pair_forces`` from the pair records, summed in list order."""
+def _block_sums(psum, b, v0, v1, v2, fsum, fdsum):
+    psum[b, 0] = v0
+    psum[b, 1] = v1
+    psum[b, 2] = v2
+    psum[b, 3] = fsum
+    psum[b, 4] = fdsum
+
+
+@numba.njit(inline="always", cache=True, error_model="numpy")
+def _chunk_rows(raw, fpos, v, lo, hi, block, dsum, q0, q1, q2, dim):
+    """Rows [lo, hi) (whole blocks, but the last) of F L/L_ref into ``fpos``, each block's
+    F·v, v·v, F·F into ``dsum`` (``kernels._force_pass``' blocks); returns their largest |F|²."""
+    m = 0.0
+    for b0 in range(lo, hi, block):
+        fv, vv, ff, m = scaled_rows(raw, fpos, v, b0, min(b0 + block, hi), q0, q1, q2, dim,
+                                    0.0, 0.0, 0.0, m)
+        b = b0 // block
+        dsum[b, 0] = fv
+        dsum[b, 1] = vv
+        dsum[b, 2] = ff
+    return m
+
+
+@numba.njit(inline="always", cache=True, error_model="numpy")
+def _pair_sums(psum, counts, stats, alpha, dim):
+    """The virial, U and Σ f of ``pair_forces`` from the blocks' sums, added in turn."""
     v0 = v1 = v2 = fsum = fdsum = 0.0
-    for k in range(vrec.shape[0]):
-        v0 += vrec[k, 0]
-        v1 += vrec[k, 1]
-        if dim == 3:
-            v2 += vrec[k, 2]
-        fsum += vrec[k, dim]
-        fdsum += vrec[k, dim + 1]
+    for b in range(psum.shape[0]):
+        v0 += psum[b, 0]
+        v1 += psum[b, 1]
+        v2 += psum[b, 2]
+        fsum += psum[b, 3]
+        fdsum += psum[b, 4]
     nc = 0
     for c in range(counts.shape[0]):
         nc += counts[c]
     _pair_stats(stats, v0, v1, v2, fdsum, fsum, nc, alpha, dim)
-
-
-@numba.njit(inline="always", cache=True, error_model="numpy")
-def _scale_rows(raw, fpos, q0, q1, q2, lo, hi, dim):
-    """Rows [lo, hi) of the generalised forces F L/L_ref; returns their largest |F|²."""
-    m = 0.0
-    for i in range(lo, hi):
-        f2 = 0.0
-        for a in range(dim):
-            f = raw[i, a]
-            f2 += f * f
-            fpos[i, a] = f * (q0 if a == 0 else (q1 if a == 1 else q2))
-        m = _worse(m, f2)
-    return m
 
 
 @_pjit
@@ -305,10 +331,10 @@ def fire_run_threaded(x, v, fpos, bdof, fs, st, s, raw, stats, box, box_ref, ref
     ``threaded_work``'s ``work`` for the list ``pairs``; ``radii1``, ``eq``: the radii as
     ``_chunk_forces`` takes them. Two parallel launches a step: the update, then the forces (a
     column's walls and weights: a third)."""
-    lo, klo, cross, by_j, jlo, vrec, counts, cmax = work
+    lo, klo, cross, by_j, jlo, psum, dsum, counts, cmax = work
     chunks = counts.shape[0]
-    n = x.shape[0]
     dim = len(dims)
+    block = iprm[I_BLOCK]
     alpha = prm[P_ALPHA]
     unit = iprm[I_UNIT] != 0
     soft = iprm[I_LAW] != 0
@@ -331,22 +357,20 @@ def fire_run_threaded(x, v, fpos, bdof, fs, st, s, raw, stats, box, box_ref, ref
         m2 = _chunk_max(cmax)
         q0, q1, q2 = l0 / r0, l1 / r1, l2 / r2
         for c in numba.prange(chunks):          # the forces (``_force_pass``)
-            _chunk_forces(c, s, radii1, eq, alpha, unit, soft, pairs, shift, lo, klo, cross, by_j,
-                          jlo, vrec, raw, fpos, q0, q1, q2, counts, cmax, not column, dims,
-                          l0, l1, l2)
-        _pair_sums(vrec, counts, stats, alpha, dim)
+            _chunk_forces(c, s, v, radii1, eq, alpha, unit, soft, pairs, shift, lo, klo, cross,
+                          by_j, jlo, block, psum, dsum, raw, fpos, q0, q1, q2, counts, cmax,
+                          not column, dims, l0, l1, l2)
+        _pair_sums(psum, counts, stats, alpha, dim)
         if column:
             column_terms(s, box, radii, alpha, unit, prm[P_HEIGHT], prm[P_BOND], raw, stats, dims)
             for c in numba.prange(chunks):
-                cmax[c] = _scale_rows(raw, fpos, q0, q1, q2, lo[c], lo[c + 1], dim)
+                cmax[c] = _chunk_rows(raw, fpos, v, lo[c], lo[c + 1], block, dsum, q0, q1, q2,
+                                      dim)
         wsum, volume, fv, vv, ff = _box_terms(bdof, stats, box, prm, iprm, mass, dim)
-        for i in range(n):                      # FIRE's products, in the serial order
-            for a in range(dim):
-                g = fpos[i, a]
-                u = v[i, a]
-                fv += g * u
-                vv += u * u
-                ff += g * g
+        for b in range(dsum.shape[0]):          # FIRE's products: the blocks' in turn
+            fv += dsum[b, 0]
+            vv += dsum[b, 1]
+            ff += dsum[b, 2]
         _aux(fs, stats, wsum, volume, _chunk_max(cmax), fv, vv, ff, dim)
         step, taken, status, complete = _fire_end(fs, step, taken, status, m2, box, ref_box, prm,
                                                   iprm, dims)
