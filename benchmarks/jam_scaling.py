@@ -40,7 +40,7 @@ for the sizes too large to jam here (N = 10⁶: days of one core), and records t
 ``jamjax.jam`` call, the time of the same call capped at one step (its fixed cost: random start,
 Morton sort, cell list, the packing's analysis), the time per droplet-step of the rest, and the
 process's peak memory, into
-benchmarks/results/<machine>/jam_scaling_probes.json (merged by (N, Π, seed, K); ``--probes``). The first K steps of a jam are
+benchmarks/results/<machine>/jam_scaling_probes.json (merged by (N, Π, seed, K, threads); ``--probes``). The first K steps of a jam are
 its dearest (the random start's overlaps move every droplet, and the lists are rebuilt often), so
 compare a probe with probes at other N and the same K, not with whole jams.
 
@@ -344,13 +344,16 @@ def probe(args):
                   f"call's fixed cost), {row['ns_per_droplet_step_stepping']:6.1f} ns/droplet-step "
                   f"stepping, {row['peak_rss_MiB']:6.0f} MiB", flush=True)
             merge_row(args.probes, row,
-                      lambda r: (r["n"], r["pressure_Pa"], r["seed"], r["probe_steps"]))
+                      lambda r: (r["n"], r["pressure_Pa"], r["seed"], r["probe_steps"],
+                                 r.get("threads", 1)))
     rows = json.loads(args.probes.read_text())["runs"]
-    print("\n| N | Π (Pa) | steps | wall s | of it fixed (1-step call) | ns per droplet-step "
-          "(stepping) | peak RSS MiB |")
-    print("|---|---|---|---|---|---|---|")
-    for r in sorted(rows, key=lambda r: (r["pressure_Pa"], r["probe_steps"], r["n"])):
-        print(f"| {r['n']:,} | {r['pressure_Pa']:g} | {r['steps']:,} | {r['wall_s']:.1f} | "
+    print("\n| N | Π (Pa) | threads | steps | wall s | of it fixed (1-step call) | ns per "
+          "droplet-step (stepping) | peak RSS MiB |")
+    print("|---|---|---|---|---|---|---|---|")
+    for r in sorted(rows, key=lambda r: (r["pressure_Pa"], r["probe_steps"], r["n"],
+                                         r.get("threads", 1))):
+        print(f"| {r['n']:,} | {r['pressure_Pa']:g} | {r.get('threads', 1)} | {r['steps']:,} | "
+              f"{r['wall_s']:.1f} | "
               f"{r['fixed_s']:.1f} | {r['ns_per_droplet_step_stepping']:.1f} | "
               f"{r['peak_rss_MiB']:.0f} |")
     return 0

@@ -320,6 +320,10 @@ def test_threads_give_the_same_packing_to_the_bit(case, threaded_jams, monkeypat
     scene, ref, plain = threaded_jams[case]
     assert plain.converged == ref.converged
     assert not np.array_equal(plain.positions, ref.positions)
+    if ref.converged:   # the blocks' sums meet the criteria as the analysis (NumPy) measures
+        from jamjax.observables import net_force_residual, pressure
+        assert float(np.max(net_force_residual(ref))) < 1e-7
+        assert abs(pressure(ref) / ref.pressure_target - 1.0) < 1e-7
     before = numba.get_num_threads()
     for chunks in (4, 0.5, 1.5, 6.5):                         # x 2 threads: 8, 1, 3, 13 chunks
         monkeypatch.setattr(numba_backend, "CHUNKS_PER_THREAD", chunks)
