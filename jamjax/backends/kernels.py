@@ -47,7 +47,8 @@ _list_margin = _jit(_lists.list_margin)
 (P_PRESSURE, P_ALPHA, P_TOL, P_DT_MAX, P_FORCE_TOL, P_PRESSURE_TOL, P_SKIN, P_CONTACT_MAX,
  P_BOX_MASS, P_MAX_STEP, P_MAX_BOX_STEP, P_F_INC, P_F_DEC, P_A_START, P_F_A, P_DT_MIN_FRACTION,
  P_UNJAMMED, P_HEIGHT, P_BOND, N_FLOAT) = range(20)
-I_MAX_STEPS, I_BUDGET, I_UNIT, I_DENSE, I_N_DELAY, I_N_BOX, I_COLUMN, I_LAW, I_BLOCK, N_INT = range(10)
+(I_MAX_STEPS, I_BUDGET, I_UNIT, I_DENSE, I_N_DELAY, I_N_BOX, I_COLUMN, I_LAW, I_BLOCK,
+ N_INT) = range(10)
 # fs (float state): dt, a, then the Aux of the last force evaluation and FIRE's F·v, v·v, F·F
 F_DT, F_A, F_PRESSURE, F_MEAN, F_MAX, F_ENERGY, F_NC, F_FV, F_VV, F_FF, N_FS = range(11)
 # st (int state): n_pos, step, status, steps taken in the last call, list complete

@@ -30,10 +30,11 @@ so a seed gives the same packing however many threads step it: from ``THREADS_MI
 droplets the kernels take the sums (the virial, FIRE's F·v, v·v, F·F) per block of
 ``SUM_BLOCK`` droplets and add the blocks' sums in turn, on one thread as on many. Below
 ``THREADS_MIN_N`` droplets a replica is stepped serially whatever ``threads`` says (a step is
-too short to share), with one running sum. numba's threading layer is numba's choice (``NUMBA_THREADING_LAYER``; by default tbb,
-else OpenMP, else its own workqueue); with the ``tbb`` wheel installed (``pip install
-'jamjax[threads]'``) the engine makes tbb findable (``_tbb_findable``): a parallel launch costs
-~1-3 µs there against ~60 µs on OpenMP. workqueue does not allow two threads to launch parallel
+too short to share), with one running sum. numba's threading layer is numba's choice
+(``NUMBA_THREADING_LAYER``; by default tbb, else OpenMP, else its own workqueue); with the
+``tbb`` wheel installed (``pip install 'jamjax[threads]'``) the engine makes tbb findable
+(``_tbb_findable``): a parallel launch of 2 threads costs ~8 µs there (AMD EPYC), ~60 µs on
+OpenMP. workqueue does not allow two threads to launch parallel
 work at once, so there the engine's threaded calls take turns (``ensemble(..., devices=k)``).
 K threads want K idle cores: a thread that waits for a descheduled one waits a time slice.
 """
@@ -62,8 +63,9 @@ MIN_SKIN = 0.01     # the narrowest inner skin (reduced length)
 # a replica smaller than this is stepped serially whatever ``threads`` says: below SORT_MIN_N the
 # droplets are not in Morton order, most pairs would cross chunks and be computed twice
 THREADS_MIN_N = SORT_MIN_N
-CHUNKS_PER_THREAD = 1  # the threaded passes' chunks per thread (numba hands each thread an equal run of
-# them; more chunks only add crossing pairs, computed twice; no effect on results)
+# the threaded passes' chunks per thread (numba hands each thread an equal run of them; more
+# chunks only add crossing pairs, computed twice; no effect on results)
+CHUNKS_PER_THREAD = 1
 # from THREADS_MIN_N droplets the kernels sum (virial, FIRE's products) per block of this many
 # droplets and add the blocks' sums in turn (kernels.I_BLOCK), on one thread or many: the order
 # the threads can share without a serial pass over every pair
@@ -110,8 +112,8 @@ def _tbb_findable() -> None:
     """Where numba has not started its threads yet and the ``tbb`` wheel's libtbb sits in this
     environment's lib/ (``pip install tbb``; numba's tbb layer looks for it on the loader's
     path only), load it, so that numba's own first choice of layer, tbb, is found: its parallel
-    launches cost ~1-3 µs here, OpenMP's (libgomp's default wait policy) ~60 µs and its
-    workqueue's ~30-70 µs, against a step of ~0.2 ms at N = 8 000 (benchmarks/threads.py). A
+    launches of 2 threads cost ~8 µs here, OpenMP's (libgomp's default wait policy) ~60 µs and
+    its workqueue's ~30-70 µs, against a step of ~0.2 ms at N = 8 000 (benchmarks/threads.py). A
     layer the user chose (NUMBA_THREADING_LAYER) or one numba already runs is left alone."""
     import ctypes
     import os
@@ -299,7 +301,7 @@ class NumbaEngine:
     def _work(self, rep: _Replica) -> tuple:
         if self.threads == 1:
             return ()
-        work = TK.threaded_work(rep.live, self.problem.n, self.problem.dim,
+        work = TK.threaded_work(rep.live, self.problem.n,
                                max(1, int(CHUNKS_PER_THREAD * self.threads)), self.block,
                                rep.work or None)
         return () if work is None else work

@@ -89,7 +89,7 @@ def _prune_fill(s, outer, keep, start, idx, shift):
 
 
 
-def threaded_work(pairs: np.ndarray, n: int, dim: int, chunks: int, block: int,
+def threaded_work(pairs: np.ndarray, n: int, chunks: int, block: int,
                   old: tuple | None = None) -> tuple | None:
     """``fire_run``'s ``work`` for the threaded passes over the listed ``pairs`` (2, P), or
     None where the list is not in ``prune``'s order (every slot a pair i < j, sorted by i):
@@ -100,7 +100,8 @@ def threaded_work(pairs: np.ndarray, n: int, dim: int, chunks: int, block: int,
     if block < 1:
         raise ValueError(f"the threaded passes sum in blocks of >= 1 droplets, not {block}")
     p = pairs.shape[1]
-    chunks = max(1, min(chunks, -(-n // block)))
+    blocks = -(-n // block)
+    chunks = max(1, min(chunks, blocks))
     lo = np.empty(chunks + 1, np.int64)
     klo = np.empty(chunks + 1, np.int64)
     cross = np.empty(p, np.uint8)
@@ -110,7 +111,6 @@ def threaded_work(pairs: np.ndarray, n: int, dim: int, chunks: int, block: int,
         return None
     by_j = np.empty(count, np.int64)
     _crossing_by_j(pairs, cross, jlo, by_j)
-    blocks = -(-n // block)
     same = old is not None and old[5].shape == (blocks, 5)
     psum = old[5] if same else np.zeros((blocks, 5))
     dsum = old[6] if same else np.zeros((blocks, 3))
@@ -296,7 +296,7 @@ def _block_sums(psum, b, v0, v1, v2, fsum, fdsum):
 @numba.njit(inline="always", cache=True, error_model="numpy")
 def _chunk_rows(raw, fpos, v, lo, hi, block, dsum, q0, q1, q2, dim):
     """Rows [lo, hi) (whole blocks, but the last) of F L/L_ref into ``fpos``, each block's
-    F·v, v·v, F·F into ``dsum`` (``kernels._force_pass``' blocks); returns their largest |F|²."""
+    F·v, v·v, F·F into ``dsum`` (``kernels._force_pass``' blocks); returns the largest |F|²."""
     m = 0.0
     for b0 in range(lo, hi, block):
         fv, vv, ff, m = scaled_rows(raw, fpos, v, b0, min(b0 + block, hi), q0, q1, q2, dim,
