@@ -14,7 +14,7 @@ import pytest
 
 import jamjax
 import jamjax.observables as obs
-from jamjax.backends import kernels, resolve_backend
+from jamjax.backends import kernels, list_kernels, resolve_backend
 from jamjax.backends import numba as numba_backend
 from jamjax.backends.jax import JaxEngine
 from jamjax.backends.numba import NumbaEngine, forces_and_virial as numba_forces
@@ -114,8 +114,8 @@ def test_prune_selects_the_same_inner_list(dim, equal, x64):
     for capacity in (pairs.shape[1], 50):
         idx = np.zeros((2, capacity), np.int32)
         shift = np.full((dim, capacity), np.nan)
-        count = kernels.prune(s, box, np.asarray(radii, np.float64), pairs, spec.skin, idx,
-                              shift)
+        count = list_kernels.prune(s, box, np.asarray(radii, np.float64), pairs, spec.skin, idx,
+                                   shift)
         kept = min(count, capacity)
         ds = s[idx[0, :kept]] - s[idx[1, :kept]]
         np.testing.assert_array_equal(shift[:, :kept], -np.rint(ds).T)

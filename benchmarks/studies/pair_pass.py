@@ -36,6 +36,7 @@ def main(argv=None) -> int:
     pin_to_core(args.core)
     import jamjax
     from jamjax.backends import kernels as K
+    from jamjax.backends import list_kernels as LK
     from jamjax.neighbors.cells import periodic_pairs
     from jamjax.neighbors.lists import bucket
 
@@ -59,7 +60,7 @@ def main(argv=None) -> int:
         return float(np.median(out))
 
     big = outer.shape[1]
-    count02 = K.prune(s, box, radii, outer, 0.2, np.zeros((2, big), np.int32), np.zeros((3, big)))
+    count02 = LK.prune(s, box, radii, outer, 0.2, np.zeros((2, big), np.int32), np.zeros((3, big)))
     cap = bucket(1.25 * count02 + 16)
     rows = []
     print(f"# {describe('one core')}; N = 2000 jammed at P* = 1e-4 ({p.steps} steps); "
@@ -67,7 +68,7 @@ def main(argv=None) -> int:
     print(" skin   pairs  contacts  images us  rint us  padded to %d us" % cap)
     for skin in SKINS:
         idx, shift = np.zeros((2, cap), np.int32), np.zeros((3, cap))
-        n = K.prune(s, box, radii, outer, skin, idx, shift)
+        n = LK.prune(s, box, radii, outer, skin, idx, shift)
         exact, exact_shift = np.ascontiguousarray(idx[:, :n]), np.ascontiguousarray(shift[:, :n])
         row = dict(skin=skin, pairs=int(n), images_us=timed(exact, exact_shift))
         row["contacts"] = int(stats[-1])

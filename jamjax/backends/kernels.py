@@ -1,4 +1,4 @@
-"""The numba engine's compiled kernels: contact forces, FIRE's inner loop, inner-list pruning.
+"""The numba engine's compiled kernels: contact forces and FIRE's inner loop.
 
 Plain ``numba.njit`` functions on NumPy arrays (float64 positions, int32 pair lists), called by
 ``jamjax.backends.numba`` from the Python stage loop; numba's on-disk cache keeps their machine
@@ -7,7 +7,7 @@ force and the box term are ``jamjax.physics.law``'s functions, compiled in; FIRE
 limits and its convergence test are those of ``jamjax.minimize`` and the JAX backend, written
 as loops over the droplets (tests/test_backends.py holds the two to the same trajectory).
 ``threaded_kernels`` holds the same steps and lists on numba's threads, to the bit; these
-serial kernels call nothing parallel.
+serial kernels call nothing parallel; ``list_kernels`` prunes the pair lists.
 
 numba's cache is keyed by this file: after editing ``physics/law.py``, ``minimize/problem.py``
 or ``neighbors/lists.py`` in a development checkout, touch this file (or clear its
@@ -25,7 +25,7 @@ from ..minimize import problem as _problem
 from ..neighbors import lists as _lists
 from ..physics import law
 
-__all__ = ["pair_forces", "column_terms", "fire_run", "refresh", "prune", "max_displacement"]
+__all__ = ["pair_forces", "column_terms", "fire_run", "refresh"]
 
 _jit = numba.njit(inline="always", cache=True, error_model="numpy")
 _overlap_force = _jit(law.overlap_force)
@@ -571,75 +571,3 @@ def fire_run(x, v, fpos, bdof, fs, st, s, raw, stats, box, box_ref, ref_s, ref_b
         if not complete:
             break
     _fire_save(fs, st, dt, a_mix, n_pos, step, status, taken, complete)
-
-
-@numba.njit(inline="always", cache=True, error_model="numpy")
-def _within(s, box, radii, equal, r_eq, i, j, skin, dim):
-    """Whether droplets i and j are closer than R_i + R_j + ``skin`` (``prune``'s test)."""
-    r2 = 0.0
-    for a in range(dim):
-        x = s[i, a] - s[j, a]
-        x = (x - np.rint(x)) * box[a]
-        r2 += x * x
-    r = math.sqrt(r2) if r2 > 0.0 else 0.0
-    contact = 2.0 * r_eq if equal else radii[i] + radii[j]
-    return contact - r > -skin
-
-
-@numba.njit(inline="always", cache=True, error_model="numpy")
-def _list_pair(s, i, j, slot, idx, shift, dim):
-    """Pair (i, j) into list slot ``slot``, with its periodic image −rint(s_i − s_j)."""
-    idx[0, slot] = i
-    idx[1, slot] = j
-    for a in range(dim):
-        shift[a, slot] = -np.rint(s[i, a] - s[j, a])
-
-
-@numba.njit(inline="always", cache=True, error_model="numpy")
-def _pad(idx, shift, count, n, dim):
-    """List slots from ``count`` on: empty (index N, image 0)."""
-    for k in range(min(count, idx.shape[1]), idx.shape[1]):
-        idx[0, k] = n
-        idx[1, k] = n
-        for a in range(dim):
-            shift[a, k] = 0.0
-
-
-@numba.njit(cache=True, nogil=True, error_model="numpy")
-def prune(s, box, radii, outer, skin, idx, shift):
-    """The pairs of ``outer`` (2, P) closer than R_i + R_j + ``skin``, in order, into the first
-    slots of ``idx`` (2, cap), the rest N, and their periodic images −rint(s_i − s_j) into
-    ``shift`` (d, cap; ``pair_forces``), the rest 0. Returns their number (> cap: the list
-    overflowed)."""
-    n, dim = s.shape
-    equal = radii.ndim == 0
-    r_eq = radii[()] if equal else 0.0
-    cap = idx.shape[1]
-    count = 0
-    for k in range(outer.shape[1]):
-        i = outer[0, k]
-        j = outer[1, k]
-        if _empty_slot(i, j, n):
-            continue
-        if _within(s, box, radii, equal, r_eq, i, j, skin, dim):
-            if count < cap:
-                _list_pair(s, i, j, count, idx, shift, dim)
-            count += 1
-    _pad(idx, shift, count, n, dim)
-    return count
-
-
-@numba.njit(cache=True, nogil=True, error_model="numpy")
-def max_displacement(s, box, ref_s):
-    """The largest minimum-image displacement of fractional positions ``s`` since ``ref_s``."""
-    n, dim = s.shape
-    m2 = 0.0
-    for i in range(n):
-        d2 = 0.0
-        for a in range(dim):
-            ds = s[i, a] - ref_s[i, a]
-            ds = (ds - np.rint(ds)) * box[a]
-            d2 += ds * ds
-        if d2 > m2 or d2 != d2:
-            m2 = d2
-    return math.sqrt(m2)

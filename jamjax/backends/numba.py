@@ -52,6 +52,7 @@ from ..neighbors.cells import morton_order, periodic_pairs
 from ..neighbors.lists import bucket, list_margin
 from ..physics.law import law_code
 from . import kernels as K
+from . import list_kernels as LK
 from . import threaded_kernels as TK
 from .base import Report
 
@@ -294,7 +295,7 @@ class NumbaEngine:
 
     def _prune_kernel(self, s, box, radii, outer, skin, idx, shift) -> int:
         if self.threads == 1:
-            return K.prune(s, box, radii, outer, skin, idx, shift)
+            return LK.prune(s, box, radii, outer, skin, idx, shift)
         return TK.prune_threaded(s, box, radii, outer, skin, idx, shift,
                                 max(1, int(CHUNKS_PER_THREAD * self.threads)))
 
@@ -308,7 +309,7 @@ class NumbaEngine:
 
     def _margin(self, rep: _Replica, s, box, ref_s, ref_box, skin) -> float:
         rho = float(np.min(box / ref_box))
-        return float(list_margin(K.max_displacement(s, box, ref_s), rho, skin,
+        return float(list_margin(LK.max_displacement(s, box, ref_s), rho, skin,
                                  self.problem.pairs.contact_max))
 
     def _ensure_lists(self, rep: _Replica, early: bool = False) -> bool:

@@ -18,9 +18,9 @@ sums over blocks between them.
     ``I_BLOCK`` set, which the engine sets from ``THREADS_MIN_N`` droplets on any thread count.
   * max |F|² and the largest displacement: per chunk, then over chunks (a maximum).
 
-They compile in ``kernels``' FIRE steps, contact force and list helpers; numba's cache is keyed
-by each file, so after editing ``kernels.py`` (or what it compiles in) in a development checkout,
-touch this file too.
+They compile in ``kernels``' FIRE steps and contact force and ``list_kernels``' helpers; numba's
+cache is keyed by each file, so after editing either (or what they compile in) in a development
+checkout, touch this file too.
 """
 
 from __future__ import annotations
@@ -32,8 +32,9 @@ import numpy as np
 
 from .kernels import (I_BLOCK, I_BUDGET, I_COLUMN, I_LAW, I_UNIT, P_ALPHA, P_BOND, P_HEIGHT,
                       P_MAX_STEP, RUNNING, _aux, _box_terms, _contact_force, _empty_slot,
-                      _fire_box, _fire_end, _fire_save, _fire_state, _list_pair, _move_droplet,
-                      _pad, _pair_stats, _separation, _within, _worse, column_terms, scaled_rows)
+                      _fire_box, _fire_end, _fire_save, _fire_state, _move_droplet, _pair_stats,
+                      _separation, _worse, column_terms, scaled_rows)
+from .list_kernels import _list_pair, _pad, _within
 
 __all__ = ["fire_run_threaded", "threaded_work", "prune_threaded"]
 
