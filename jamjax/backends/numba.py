@@ -336,8 +336,13 @@ class NumbaEngine:
 
     def _refresh(self, rep: _Replica) -> None:
         s, raw, stats, box = rep.scratch
-        K.refresh(rep.x, rep.v, rep.fpos, rep.bdof, rep.fs, rep.st, s, raw, stats, box,
-                  rep.box_ref, rep.radii, rep.prm, rep.iprm, rep.live, rep.live_shift, self.dims)
+        args = (rep.x, rep.v, rep.fpos, rep.bdof, rep.fs, rep.st, s, raw, stats, box,
+                rep.box_ref, rep.radii, rep.prm, rep.iprm, rep.live, rep.live_shift, self.dims)
+        if rep.work:
+            TK.refresh_threaded(*args, rep.work, rep.radii.reshape(-1),
+                                (0,) if rep.radii.ndim == 0 else ())
+        else:
+            K.refresh(*args)
 
     # ------------------------------------------------------------------ stepping
     @contextlib.contextmanager

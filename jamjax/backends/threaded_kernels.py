@@ -1,6 +1,7 @@
 """The numba engine's threaded kernels (``run.threads`` > 1): ``fire_run_threaded``,
-``threaded_work`` and ``prune_threaded``, the same steps and lists as ``kernels``' serial
-``fire_run`` and ``prune``, to the bit, on any number of numba's threads.
+``refresh_threaded``, ``threaded_work`` and ``prune_threaded``, the same steps, forces and lists
+as ``kernels``' serial ``fire_run``, ``refresh`` and ``prune``, to the bit, on any number of
+numba's threads.
 
 The droplets are cut into chunks of consecutive labels (whole blocks of the sums, below) and
 the pair list, sorted by its first index with i < j (``prune``'s order), into the pairs of each
@@ -30,13 +31,14 @@ import math
 import numba
 import numpy as np
 
-from .kernels import (I_BLOCK, I_BUDGET, I_COLUMN, I_LAW, I_UNIT, P_ALPHA, P_BOND, P_HEIGHT,
-                      P_MAX_STEP, RUNNING, _aux, _box_terms, _contact_force, _empty_slot,
-                      _fire_box, _fire_end, _fire_save, _fire_state, _move_droplet, _pair_stats,
-                      _separation, _worse, column_terms, scaled_rows)
+from .kernels import (I_BLOCK, I_BUDGET, I_COLUMN, I_LAW, I_N_BOX, I_UNIT, P_ALPHA, P_BOND,
+                      P_BOX_MASS, P_HEIGHT, P_MAX_STEP, RUNNING, S_STATUS, S_STEP, _aux,
+                      _box_mass, _box_of, _box_terms, _contact_force, _empty_slot, _fire_box,
+                      _fire_end, _fire_save, _fire_state, _move_droplet, _pair_stats,
+                      _separation, _status, _worse, column_terms, scaled_rows)
 from .list_kernels import _list_pair, _pad, _within
 
-__all__ = ["fire_run_threaded", "threaded_work", "prune_threaded"]
+__all__ = ["fire_run_threaded", "refresh_threaded", "threaded_work", "prune_threaded"]
 
 _pjit = numba.njit(parallel=True, cache=True, nogil=True, error_model="numpy")
 
@@ -332,14 +334,9 @@ def fire_run_threaded(x, v, fpos, bdof, fs, st, s, raw, stats, box, box_ref, ref
     ``threaded_work``'s ``work`` for the list ``pairs``; ``radii1``, ``eq``: the radii as
     ``_chunk_forces`` takes them. Two parallel launches a step: the update, then the forces (a
     column's walls and weights: a third)."""
-    lo, klo, cross, by_j, jlo, psum, dsum, counts, cmax = work
-    chunks = counts.shape[0]
+    lo, cmax = work[0], work[8]
+    chunks = cmax.shape[0]
     dim = len(dims)
-    block = iprm[I_BLOCK]
-    alpha = prm[P_ALPHA]
-    unit = iprm[I_UNIT] != 0
-    soft = iprm[I_LAW] != 0
-    column = iprm[I_COLUMN] != 0
     max_step = prm[P_MAX_STEP]
     free2 = (0.99 * max_step) ** 2
     r0, r1, r2 = box_ref[0], box_ref[1], box_ref[dim - 1]
@@ -356,25 +353,64 @@ def fire_run_threaded(x, v, fpos, bdof, fs, st, s, raw, stats, box, box_ref, ref
                                                 c_v, c_f, dt, back, max_step, free2, dim))
             cmax[c] = m2c
         m2 = _chunk_max(cmax)
-        q0, q1, q2 = l0 / r0, l1 / r1, l2 / r2
-        for c in numba.prange(chunks):          # the forces (``_force_pass``)
-            _chunk_forces(c, s, v, radii1, eq, alpha, unit, soft, pairs, shift, lo, klo, cross,
-                          by_j, jlo, block, psum, dsum, raw, fpos, q0, q1, q2, counts, cmax,
-                          not column, dims, l0, l1, l2)
-        _pair_sums(psum, counts, stats, alpha, dim)
-        if column:
-            column_terms(s, box, radii, alpha, unit, prm[P_HEIGHT], prm[P_BOND], raw, stats, dims)
-            for c in numba.prange(chunks):
-                cmax[c] = _chunk_rows(raw, fpos, v, lo[c], lo[c + 1], block, dsum, q0, q1, q2,
-                                      dim)
-        wsum, volume, fv, vv, ff = _box_terms(bdof, stats, box, prm, iprm, mass, dim)
-        for b in range(dsum.shape[0]):          # FIRE's products: the blocks' in turn
-            fv += dsum[b, 0]
-            vv += dsum[b, 1]
-            ff += dsum[b, 2]
-        _aux(fs, stats, wsum, volume, _chunk_max(cmax), fv, vv, ff, dim)
+        fv, vv, ff = _force_pass_threaded(v, fpos, bdof, fs, s, raw, stats, box, box_ref, radii,
+                                          prm, iprm, pairs, shift, mass, dims, work, radii1, eq)
         step, taken, status, complete = _fire_end(fs, step, taken, status, m2, box, ref_box, prm,
                                                   iprm, dims)
         if not complete:
             break
     _fire_save(fs, st, dt, a_mix, n_pos, step, status, taken, complete)
+
+
+@numba.njit(inline="always", cache=True, error_model="numpy")
+def _force_pass_threaded(v, fpos, bdof, fs, s, raw, stats, box, box_ref, radii, prm, iprm,
+                         pairs, shift, mass, dims, work, radii1, eq):
+    """``kernels._force_pass`` by chunks: one parallel launch (a column's walls and weights: a
+    second), the blocks' sums added in turn; returns FIRE's F·v, v·v, F·F."""
+    lo, klo, cross, by_j, jlo, psum, dsum, counts, cmax = work
+    chunks = counts.shape[0]
+    dim = len(dims)
+    block = iprm[I_BLOCK]
+    alpha = prm[P_ALPHA]
+    unit = iprm[I_UNIT] != 0
+    column = iprm[I_COLUMN] != 0
+    soft = iprm[I_LAW] != 0
+    l0, l1, l2 = box[0], box[1], box[dim - 1]
+    q0, q1, q2 = l0 / box_ref[0], l1 / box_ref[1], l2 / box_ref[dim - 1]
+    for c in numba.prange(chunks):
+        _chunk_forces(c, s, v, radii1, eq, alpha, unit, soft, pairs, shift, lo, klo, cross,
+                      by_j, jlo, block, psum, dsum, raw, fpos, q0, q1, q2, counts, cmax,
+                      not column, dims, l0, l1, l2)
+    _pair_sums(psum, counts, stats, alpha, dim)
+    if column:
+        column_terms(s, box, radii, alpha, unit, prm[P_HEIGHT], prm[P_BOND], raw, stats, dims)
+        for c in numba.prange(chunks):
+            cmax[c] = _chunk_rows(raw, fpos, v, lo[c], lo[c + 1], block, dsum, q0, q1, q2, dim)
+    wsum, volume, fv, vv, ff = _box_terms(bdof, stats, box, prm, iprm, mass, dim)
+    for b in range(dsum.shape[0]):          # FIRE's products: the blocks' in turn
+        fv += dsum[b, 0]
+        vv += dsum[b, 1]
+        ff += dsum[b, 2]
+    _aux(fs, stats, wsum, volume, _chunk_max(cmax), fv, vv, ff, dim)
+    return fv, vv, ff
+
+
+@_pjit
+def refresh_threaded(x, v, fpos, bdof, fs, st, s, raw, stats, box, box_ref, radii, prm, iprm,
+                     pairs, shift, dims, work, radii1, eq):
+    """``kernels.refresh`` with ``fire_run_threaded``'s force pass: the same numbers, to the
+    bit."""
+    dim = len(dims)
+    vref = 1.0
+    for a in range(dim):
+        vref *= box_ref[a]
+    mass = _box_mass(prm[P_BOX_MASS], vref)
+    _box_of(bdof, box_ref, mass, iprm[I_N_BOX], box, dims)
+    lo = work[0]
+    for c in numba.prange(lo.shape[0] - 1):
+        for i in range(lo[c], lo[c + 1]):
+            for a in range(dim):
+                s[i, a] = x[i, a] / box_ref[a]
+    _force_pass_threaded(v, fpos, bdof, fs, s, raw, stats, box, box_ref, radii, prm, iprm, pairs,
+                         shift, mass, dims, work, radii1, eq)
+    st[S_STATUS] = _status(fs, st[S_STEP], st[S_STATUS], prm, iprm)
