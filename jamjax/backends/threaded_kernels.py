@@ -41,6 +41,7 @@ from .list_kernels import _list_pair, _pad, _within
 __all__ = ["fire_run_threaded", "refresh_threaded", "threaded_work", "prune_threaded"]
 
 _pjit = numba.njit(parallel=True, cache=True, nogil=True, error_model="numpy")
+CROSS_COST = 2.0    # a crossing pair's cost in a chunk's bounds, in listed pairs
 
 
 def prune_threaded(s, box, radii, outer, skin, idx, shift, chunks):
@@ -93,7 +94,7 @@ def _prune_fill(s, outer, keep, start, idx, shift):
 
 
 def threaded_work(pairs: np.ndarray, n: int, chunks: int, block: int,
-                  old: tuple | None = None) -> tuple | None:
+                  old: tuple | None = None, cross_cost: float = CROSS_COST) -> tuple | None:
     """``fire_run``'s ``work`` for the threaded passes over the listed ``pairs`` (2, P), or
     None where the list is not in ``prune``'s order (every slot a pair i < j, sorted by i):
     chunk bounds in droplets (multiples of ``block``, the sums' blocks: ``kernels.I_BLOCK``)
@@ -109,7 +110,7 @@ def threaded_work(pairs: np.ndarray, n: int, chunks: int, block: int,
     klo = np.empty(chunks + 1, np.int64)
     cross = np.empty(p, np.uint8)
     jlo = np.empty(n + 1, np.int64)
-    count = _chunking(pairs, n, block, lo, klo, cross, jlo)
+    count = _chunking(pairs, n, block, lo, klo, cross, jlo, float(cross_cost))
     if count < 0:
         return None
     by_j = np.empty(count, np.int64)
@@ -121,7 +122,7 @@ def threaded_work(pairs: np.ndarray, n: int, chunks: int, block: int,
 
 
 @numba.njit(cache=True, nogil=True)
-def _chunking(pairs, n, block, lo, klo, cross, jlo):
+def _chunking(pairs, n, block, lo, klo, cross, jlo, cross_cost):
     """``threaded_work``'s chunks: droplet bounds ``lo``, multiples of ``block``, that split the
     pairs about evenly (a chunk's pairs are those of its first droplets, ``klo``), which pairs
     cross chunks, and the start of each droplet j's crossing pairs in ``jlo``; returns the
@@ -137,11 +138,32 @@ def _chunking(pairs, n, block, lo, klo, cross, jlo):
     for c in range(1, chunks):
         at = pairs[0, c * p // chunks] if p else c * n // chunks
         lo[c] = max(lo[c - 1], (at // block) * block)
-    k = 0
-    for c in range(chunks + 1):
-        while k < p and pairs[0, k] < lo[c]:
-            k += 1
-        klo[c] = k
+    if chunks > 1 and p:
+        # the bounds again, by cost: a droplet's own pairs, and ``cross_cost`` for each pair that
+        # reaches it from an earlier chunk (read by index; the chunk of i computes it too)
+        _bounds(pairs, n, block, lo, klo)
+        cost = np.zeros(n)
+        c = 0
+        for k in range(p):
+            i, j = pairs[0, k], pairs[1, k]
+            cost[i] += 1.0
+            while i >= lo[c + 1]:
+                c += 1
+            if j >= lo[c + 1]:
+                cost[j] += cross_cost
+        total = 0.0
+        for m in range(n):
+            total += cost[m]
+        c, run = 1, 0.0
+        for m in range(n):
+            run += cost[m]
+            while c < chunks and run >= c * total / chunks:
+                lo[c] = max(lo[c - 1], ((m + 1) // block) * block)
+                c += 1
+        while c < chunks:
+            lo[c] = n
+            c += 1
+    _bounds(pairs, n, block, lo, klo)
     jlo[:] = 0
     count = 0
     c = 0
@@ -155,6 +177,17 @@ def _chunking(pairs, n, block, lo, klo, cross, jlo):
     for m in range(n):
         jlo[m + 1] += jlo[m]
     return count
+
+
+@numba.njit(inline="always", cache=True)
+def _bounds(pairs, n, block, lo, klo):
+    """Each chunk's first pair, ``klo``, from its first droplet, ``lo``."""
+    p = pairs.shape[1]
+    k = 0
+    for c in range(lo.shape[0]):
+        while k < p and pairs[0, k] < lo[c]:
+            k += 1
+        klo[c] = k
 
 
 @numba.njit(cache=True, nogil=True)
