@@ -33,8 +33,8 @@ droplets the kernels take the sums (the virial, FIRE's F·v, v·v, F·F) per blo
 too short to share), with one running sum. numba's threading layer is numba's choice
 (``NUMBA_THREADING_LAYER``; by default tbb, else OpenMP, else its own workqueue); with the
 ``tbb`` wheel installed (``pip install 'jamjax[threads]'``) the engine makes tbb findable
-(``_tbb_findable``): a parallel launch of 2 threads costs ~8 µs there (AMD EPYC), ~60 µs on
-OpenMP. workqueue does not allow two threads to launch parallel
+(``_tbb_findable``): two threads take ~176 µs a step there at N = 8 000 against ~206 on
+OpenMP (AMD EPYC, docs/performance.md §7). workqueue does not allow two threads to launch parallel
 work at once, so there the engine's threaded calls take turns (``ensemble(..., devices=k)``).
 K threads want K idle cores: a thread that waits for a descheduled one waits a time slice.
 """
@@ -112,10 +112,11 @@ class _Replica:
 def _tbb_findable() -> None:
     """Where numba has not started its threads yet and the ``tbb`` wheel's libtbb sits in this
     environment's lib/ (``pip install tbb``; numba's tbb layer looks for it on the loader's
-    path only), load it, so that numba's own first choice of layer, tbb, is found: its parallel
-    launches of 2 threads cost ~8 µs here, OpenMP's (libgomp's default wait policy) ~60 µs and
-    its workqueue's ~30-70 µs, against a step of ~0.2 ms at N = 8 000 (benchmarks/threads.py). A
-    layer the user chose (NUMBA_THREADING_LAYER) or one numba already runs is left alone."""
+    path only), load it, so that numba's own first choice of layer, tbb, is found: two threads
+    step N = 8 000 droplets in ~176 µs a step on it, ~206 on OpenMP (libgomp, its default wait
+    policy; medians of 8 alternating rounds of benchmarks/studies/thread_steps.py, AMD EPYC),
+    and workqueue's launches cost ~30-70 µs each. A layer the user chose
+    (NUMBA_THREADING_LAYER) or one numba already runs is left alone."""
     import ctypes
     import os
     import sys

@@ -41,7 +41,7 @@ from .list_kernels import _list_pair, _pad, _within
 __all__ = ["fire_run_threaded", "refresh_threaded", "threaded_work", "prune_threaded"]
 
 _pjit = numba.njit(parallel=True, cache=True, nogil=True, error_model="numpy")
-CROSS_COST = 2.0    # a crossing pair's cost in a chunk's bounds, in listed pairs
+CROSS_COST = 2.0    # a crossing pair's cost in a chunk's bounds, in listed pairs (``_chunking``)
 
 
 def prune_threaded(s, box, radii, outer, skin, idx, shift, chunks):
@@ -124,9 +124,11 @@ def threaded_work(pairs: np.ndarray, n: int, chunks: int, block: int,
 @numba.njit(cache=True, nogil=True)
 def _chunking(pairs, n, block, lo, klo, cross, jlo, cross_cost):
     """``threaded_work``'s chunks: droplet bounds ``lo``, multiples of ``block``, that split the
-    pairs about evenly (a chunk's pairs are those of its first droplets, ``klo``), which pairs
-    cross chunks, and the start of each droplet j's crossing pairs in ``jlo``; returns the
-    number of crossing pairs, or −1 where the list is not in ``prune``'s order."""
+    pairs' cost about evenly (a chunk's pairs are those of its first droplets, ``klo``; a pair
+    that reaches a chunk from an earlier one costs it ``cross_cost`` listed pairs: it is read
+    by index, and the chunk of its first droplet computes it too), which pairs cross chunks,
+    and the start of each droplet j's crossing pairs in ``jlo``; returns the number of crossing
+    pairs, or −1 where the list is not in ``prune``'s order."""
     p = pairs.shape[1]
     chunks = lo.shape[0] - 1
     for k in range(p):
