@@ -7,16 +7,19 @@ Bidisperse N at fixed volume φ = 0.66, relaxed for 3 000 FIRE steps from its se
 start on one thread (numba engine, α = 1); from there, per round and each in its own process
 (numba picks its threading layer once per process), the engine is stepped ``--steps`` steps
 three times in a row (after 1 000 untimed ones) on 1 thread, on 2 threads with one chunk per
-thread (the default) and on 2 threads with four (more crossing pairs, each computed twice);
-the variants alternate within every round. Prints µs per step per process (the median of its
-three calls) and writes benchmarks/results/<machine>/thread_steps.json. The rounds show the
-two-thread speed's two modes (docs/performance.md §4); compare variants within one round.
+thread (the default), on 2 threads with four (more crossing pairs, each computed twice), and as
+two 1-thread processes at once, one pinned to each of cores 0 and 1 (the median of both
+processes' calls); the variants alternate within every round. Prints µs per step per process
+(the median of its three calls) and writes benchmarks/results/<machine>/thread_steps.json. The
+rounds show the two-thread speed's two modes (docs/performance.md §4), and that two processes
+side by side keep one thread's speed in them; compare variants within one round.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import subprocess
 import sys
@@ -27,6 +30,7 @@ from machine import describe, results_file, results_option  # noqa: E402
 
 VARIANTS = {"1 thread": (1, 1), "2 threads, 1 chunk each": (2, 1),
             "2 threads, 4 chunks each": (2, 4)}
+TOGETHER = "two 1-thread processes at once (each)"   # one per core, started together
 
 
 def child(n: int, threads: int, chunks: int, steps: int, start: Path) -> None:
@@ -69,10 +73,13 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=2000)
     ap.add_argument("--child", nargs=3, type=int, metavar=("THREADS", "CHUNKS", "N"))
     ap.add_argument("--start", type=Path)
+    ap.add_argument("--pin", type=int, help="(child) run on this core only")
     results_option(ap, "thread_steps.json")
     args = ap.parse_args(argv)
     if args.child:
         threads, chunks, n = args.child
+        if args.pin is not None:
+            os.sched_setaffinity(0, {args.pin})
         child(n, threads, chunks, args.steps, args.start)
         return 0
     args.results = results_file(args, "thread_steps.json")
@@ -80,16 +87,26 @@ def main(argv=None) -> int:
     rounds = []
     print(f"# {describe('both cores')}; N = {args.n}, φ = 0.66, {args.steps} steps x 3 per "
           "process, µs per step (median of the three)")
-    print("| round | " + " | ".join(VARIANTS) + " |\n|---|" + "---|" * len(VARIANTS))
+    names = [*VARIANTS, TOGETHER]
+    print("| round | " + " | ".join(names) + " |\n|---|" + "---|" * len(names))
+
+    def child_cmd(threads, chunks):
+        return [sys.executable, __file__, "--child", str(threads), str(chunks), str(args.n),
+                "--steps", str(args.steps), "--start", str(start)]
+
+    def us(stdout):
+        return json.loads(stdout.strip().splitlines()[-1])["us_per_step"]
+
     for r in range(args.rounds):
         row = {}
         for name, (threads, chunks) in VARIANTS.items():
-            out = subprocess.run([sys.executable, __file__, "--child", str(threads), str(chunks),
-                                  str(args.n), "--steps", str(args.steps), "--start", str(start)],
-                                 stdout=subprocess.PIPE, text=True, check=True)
-            row[name] = json.loads(out.stdout.strip().splitlines()[-1])["us_per_step"]
+            row[name] = us(subprocess.run(child_cmd(threads, chunks), stdout=subprocess.PIPE,
+                                          text=True, check=True).stdout)
+        both = [subprocess.Popen(child_cmd(1, 1) + ["--pin", str(core)], stdout=subprocess.PIPE,
+                                 text=True) for core in (0, 1)]
+        row[TOGETHER] = [t for p in both for t in us(p.communicate()[0])]
         rounds.append(row)
-        print(f"| {r} | " + " | ".join(f"{statistics.median(row[k]):.0f}" for k in VARIANTS)
+        print(f"| {r} | " + " | ".join(f"{statistics.median(row[k]):.0f}" for k in names)
               + " |", flush=True)
     start.unlink(missing_ok=True)
     args.results.write_text(json.dumps(dict(machine=describe("both cores"), n=args.n, phi=0.66,
