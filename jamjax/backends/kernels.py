@@ -392,17 +392,24 @@ def _status(fs, step, status, prm, iprm):
     return status_of(fs, step, status, prm, iprm[I_N_BOX], iprm[I_MAX_STEPS], 0.0, False)
 
 
+@numba.njit(inline="always", cache=True, error_model="numpy")
+def _refresh_box(bdof, box_ref, prm, iprm, box, dims):
+    """``refresh``'s box: its sides from the box coordinates ``bdof``; returns the box mass."""
+    vref = 1.0
+    for a in range(len(dims)):
+        vref *= box_ref[a]
+    mass = _box_mass(prm[P_BOX_MASS], vref)
+    _box_of(bdof, box_ref, mass, iprm[I_N_BOX], box, dims)
+    return mass
+
+
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def refresh(x, v, fpos, bdof, fs, st, s, raw, stats, box, box_ref, radii, prm, iprm, pairs,
             shift, dims):
     """Forces, Aux and status at the current coordinates (a fresh replica, a new list)."""
     n = x.shape[0]
     dim = len(dims)
-    vref = 1.0
-    for a in range(dim):
-        vref *= box_ref[a]
-    mass = _box_mass(prm[P_BOX_MASS], vref)
-    _box_of(bdof, box_ref, mass, iprm[I_N_BOX], box, dims)
+    mass = _refresh_box(bdof, box_ref, prm, iprm, box, dims)
     for i in range(n):
         for a in range(dim):
             s[i, a] = x[i, a] / box_ref[a]

@@ -31,11 +31,11 @@ import math
 import numba
 import numpy as np
 
-from .kernels import (I_BLOCK, I_BUDGET, I_COLUMN, I_LAW, I_N_BOX, I_UNIT, P_ALPHA, P_BOND,
-                      P_BOX_MASS, P_HEIGHT, P_MAX_STEP, RUNNING, S_STATUS, S_STEP, _aux,
-                      _box_mass, _box_of, _box_terms, _contact_force, _empty_slot, _fire_box,
-                      _fire_end, _fire_save, _fire_state, _move_droplet, _pair_stats,
-                      _separation, _status, _worse, column_terms, scaled_rows)
+from .kernels import (I_BLOCK, I_BUDGET, I_COLUMN, I_LAW, I_UNIT, P_ALPHA, P_BOND, P_HEIGHT,
+                      P_MAX_STEP, RUNNING, S_STATUS, S_STEP, _aux, _box_terms, _contact_force,
+                      _empty_slot, _fire_box, _fire_end, _fire_save, _fire_state,
+                      _move_droplet, _pair_stats, _refresh_box, _separation, _status, _worse,
+                      column_terms, scaled_rows)
 from .list_kernels import _list_pair, _pad, _within
 
 __all__ = ["fire_run_threaded", "refresh_threaded", "threaded_work", "prune_threaded"]
@@ -143,7 +143,6 @@ def _chunking(pairs, n, block, lo, klo, cross, jlo, cross_cost):
     if chunks > 1 and p:
         # the bounds again, by cost: a droplet's own pairs, and ``cross_cost`` for each pair that
         # reaches it from an earlier chunk (read by index; the chunk of i computes it too)
-        _bounds(pairs, n, block, lo, klo)
         cost = np.zeros(n)
         c = 0
         for k in range(p):
@@ -165,7 +164,11 @@ def _chunking(pairs, n, block, lo, klo, cross, jlo, cross_cost):
         while c < chunks:
             lo[c] = n
             c += 1
-    _bounds(pairs, n, block, lo, klo)
+    k = 0
+    for c in range(chunks + 1):
+        while k < p and pairs[0, k] < lo[c]:
+            k += 1
+        klo[c] = k
     jlo[:] = 0
     count = 0
     c = 0
@@ -179,17 +182,6 @@ def _chunking(pairs, n, block, lo, klo, cross, jlo, cross_cost):
     for m in range(n):
         jlo[m + 1] += jlo[m]
     return count
-
-
-@numba.njit(inline="always", cache=True)
-def _bounds(pairs, n, block, lo, klo):
-    """Each chunk's first pair, ``klo``, from its first droplet, ``lo``."""
-    p = pairs.shape[1]
-    k = 0
-    for c in range(lo.shape[0]):
-        while k < p and pairs[0, k] < lo[c]:
-            k += 1
-        klo[c] = k
 
 
 @numba.njit(cache=True, nogil=True)
@@ -436,11 +428,7 @@ def refresh_threaded(x, v, fpos, bdof, fs, st, s, raw, stats, box, box_ref, radi
     """``kernels.refresh`` with ``fire_run_threaded``'s force pass: the same numbers, to the
     bit."""
     dim = len(dims)
-    vref = 1.0
-    for a in range(dim):
-        vref *= box_ref[a]
-    mass = _box_mass(prm[P_BOX_MASS], vref)
-    _box_of(bdof, box_ref, mass, iprm[I_N_BOX], box, dims)
+    mass = _refresh_box(bdof, box_ref, prm, iprm, box, dims)
     lo = work[0]
     for c in numba.prange(lo.shape[0] - 1):
         for i in range(lo[c], lo[c + 1]):
