@@ -21,7 +21,7 @@ from jamjax.backends.numba import NumbaEngine, forces_and_virial as numba_forces
 from jamjax.contacts import packing_from_positions
 from jamjax.minimize import Params
 from jamjax.neighbors import device
-from jamjax.neighbors.cell_kernel import cell_pairs
+from jamjax.neighbors.cell_kernel import cell_pairs, cell_pairs_threaded
 from jamjax.neighbors.cells import periodic_pairs
 from jamjax.neighbors.lists import ListSpec
 from jamjax.physics import ColumnTerms, column_forces, forces_and_virial
@@ -174,6 +174,29 @@ def test_cell_list_pairs_equal_the_kd_tree_pairs(dim, n, side):
     got, count = cell_pairs(x, box, cutoff, ncell, count)
     np.testing.assert_array_equal(got[:count], ref)
     np.testing.assert_array_equal(periodic_pairs(x, box, cutoff), ref)
+
+
+
+@pytest.mark.parametrize("dim, n, side", [(3, 700, 17.0), (2, 900, 60.0)])
+def test_threaded_cell_list_gives_the_same_pairs(dim, n, side):
+    """The cell list in chunks on numba's threads (the numba engine's outer list on
+    run.threads > 1) gives the serial cell list's pairs in the same order, for 1, 2, 3 and 7
+    chunks, including the retry when a chunk's rows are too few."""
+    rng = np.random.default_rng(dim * n + 1)
+    box = side * np.linspace(1.0, 1.3, dim)
+    x = rng.random((n, dim)) * box
+    cutoff = 2.8
+    ncell = np.floor(box / cutoff).astype(np.int64)
+    ref, count = cell_pairs(x, box, cutoff, ncell, 40 * n)
+    ref = ref[:count]
+    assert count > n
+    for chunks in (1, 2, 3, 7):
+        caps = np.full(chunks, 5, np.int64)
+        got, counts = cell_pairs_threaded(x, box, cutoff, ncell, caps)
+        assert got.shape[0] == 0 and counts.sum() == count and np.all(counts > 5)
+        got, counts = cell_pairs_threaded(x, box, cutoff, ncell, counts)
+        np.testing.assert_array_equal(got, ref)
+        np.testing.assert_array_equal(periodic_pairs(x, box, cutoff, chunks=chunks), ref)
 
 
 # --------------------------------------------------------------------------- the engines

@@ -10,8 +10,9 @@ to its cores (0, or 0 … K − 1) and profiled with cProfile (its cost: one Pyt
 compiled call, ~2 500 at N = 32 000), compile excluded (a 10-step jam first). The compiled
 calls are grouped: FIRE's steps (``fire_run``, ``fire_run_threaded``), the re-pruned lists
 (``prune``, ``_prune_marks``, ``_prune_fill``, ``_pad``, ``threaded_work``'s ``_chunking`` and
-``_crossing_by_j``, the margin's ``max_displacement``, the list copies), the outer cell list (``cell_pairs``), the forces after a
-re-prune (``refresh``, ``refresh_threaded``) and the rest. Prints each group's seconds and
+``_crossing_by_j``, the margin's ``max_displacement``, the list copies), the outer cell list
+(``cell_pairs``, ``cell_pairs_threaded``), the forces after a re-prune (``refresh``,
+``refresh_threaded``) and the rest. Prints each group's seconds and
 share and FIRE's time per step, and writes benchmarks/results/<machine>/thread_jam_profile.json.
 """
 
@@ -29,7 +30,7 @@ from machine import describe, results_file, results_option  # noqa: E402
 GROUPS = {"FIRE's steps": ("fire_run", "fire_run_threaded"),
           "re-pruned lists": ("prune", "_prune_marks", "_prune_fill", "_pad", "_chunking",
                               "_crossing_by_j", "max_displacement", "ascontiguousarray"),
-          "outer cell list": ("cell_pairs",),
+          "outer cell list": ("cell_pairs", "cell_pairs_threaded"),
           "forces after a re-prune": ("refresh", "refresh_threaded")}
 
 

@@ -25,7 +25,8 @@ the forces are the same to the bit.
 
 ``threads`` > 1 (``run.threads``) steps each replica with the threaded passes
 (``threaded_kernels``) on that many of numba's threads (set for the engine's own calls and
-restored after them): the same numbers as one thread, to the bit, on any number of threads,
+restored after them), its lists too (the outer cell list in chunks of cells, the re-prune in
+chunks of the outer list): the same numbers as one thread, to the bit, on any number of threads,
 so a seed gives the same packing however many threads step it: from ``THREADS_MIN_N``
 droplets the kernels take the sums (the virial, FIRE's F·v, v·v, F·F) per block of
 ``SUM_BLOCK`` droplets and add the blocks' sums in turn, on one thread as on many. Below
@@ -185,6 +186,7 @@ class NumbaEngine:
         # numba's pool has NUMBA_NUM_THREADS threads (the cores, by default): at most that many
         # run at once (the same numbers on any number)
         self.numba_threads = min(self.threads, _pool_size())
+        self._chunks = max(1, int(CHUNKS_PER_THREAD * self.threads))    # droplet chunks
 
     # ------------------------------------------------------------------ set-up
     def _prm(self, params: Params, b: int) -> tuple[np.ndarray, np.ndarray]:
@@ -271,7 +273,8 @@ class NumbaEngine:
             i, j = np.triu_indices(self.problem.n, 1)
             rep.outer = np.ascontiguousarray(np.stack([i, j]).astype(np.int32))
         else:
-            rep.outer = np.ascontiguousarray(periodic_pairs(s * box, box, spec.outer_cutoff).T)
+            rep.outer = np.ascontiguousarray(periodic_pairs(s * box, box, spec.outer_cutoff,
+                                                            chunks=self._chunks).T)
         rep.outer_s, rep.outer_box = s.copy(), box.copy()
 
     def _prune(self, rep: _Replica, s, box, skin: float) -> None:
@@ -279,14 +282,17 @@ class NumbaEngine:
         if spec.method == "dense":
             rep.inner, rep.shift = rep.outer, np.zeros(0)   # the minimum image per pair
             rep.live, rep.live_shift = rep.inner, rep.shift
+        elif self.threads > 1:      # the kept pairs straight into arrays of their size
+            rep.live, rep.live_shift = TK.prune_threaded(s, box, rep.radii, rep.outer, skin,
+                                                         self._chunks)
         else:
             if rep.shift.shape != (s.shape[1], rep.inner.shape[1]):
                 rep.shift = np.zeros((s.shape[1], rep.inner.shape[1]))
-            count = self._prune_kernel(s, box, rep.radii, rep.outer, skin, rep.inner, rep.shift)
+            count = LK.prune(s, box, rep.radii, rep.outer, skin, rep.inner, rep.shift)
             if count > rep.inner.shape[1]:
                 cap = bucket(spec.capacity_factor * count + 16)
                 rep.inner, rep.shift = np.zeros((2, cap), np.int32), np.zeros((s.shape[1], cap))
-                self._prune_kernel(s, box, rep.radii, rep.outer, skin, rep.inner, rep.shift)
+                LK.prune(s, box, rep.radii, rep.outer, skin, rep.inner, rep.shift)
             rep.live = np.ascontiguousarray(rep.inner[:, :count])
             rep.live_shift = np.ascontiguousarray(rep.shift[:, :count])
         rep.work = self._work(rep)
@@ -294,18 +300,11 @@ class NumbaEngine:
         rep.skin, rep.age = skin, 0
         rep.prm[K.P_SKIN] = skin
 
-    def _prune_kernel(self, s, box, radii, outer, skin, idx, shift) -> int:
-        if self.threads == 1:
-            return LK.prune(s, box, radii, outer, skin, idx, shift)
-        return TK.prune_threaded(s, box, radii, outer, skin, idx, shift,
-                                max(1, int(CHUNKS_PER_THREAD * self.threads)))
-
     def _work(self, rep: _Replica) -> tuple:
         if self.threads == 1:
             return ()
-        work = TK.threaded_work(rep.live, self.problem.n,
-                               max(1, int(CHUNKS_PER_THREAD * self.threads)), self.block,
-                               rep.work or None)
+        work = TK.threaded_work(rep.live, self.problem.n, self._chunks, self.block,
+                                rep.work or None)
         return () if work is None else work
 
     def _margin(self, rep: _Replica, s, box, ref_s, ref_box, skin) -> float:

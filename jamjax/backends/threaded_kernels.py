@@ -36,7 +36,7 @@ from .kernels import (I_BLOCK, I_BUDGET, I_COLUMN, I_LAW, I_UNIT, P_ALPHA, P_BON
                       _empty_slot, _fire_box, _fire_end, _fire_save, _fire_state,
                       _move_droplet, _pair_stats, _refresh_box, _separation, _status, _worse,
                       column_terms, scaled_rows)
-from .list_kernels import _list_pair, _pad, _within
+from .list_kernels import _list_pair, _within
 
 __all__ = ["fire_run_threaded", "refresh_threaded", "threaded_work", "prune_threaded"]
 
@@ -44,19 +44,19 @@ _pjit = numba.njit(parallel=True, cache=True, nogil=True, error_model="numpy")
 CROSS_COST = 2.0    # a crossing pair's cost in a chunk's bounds, in listed pairs (``_chunking``)
 
 
-def prune_threaded(s, box, radii, outer, skin, idx, shift, chunks):
-    """``prune`` by chunks of the outer list on numba's threads: the same list, to the bit."""
+def prune_threaded(s, box, radii, outer, skin, chunks):
+    """``prune`` by chunks of the outer list on numba's threads: the same pairs and periodic
+    images, to the bit, as arrays of exactly the kept pairs, (2, P) int32 and (d, P)."""
     n, dim = s.shape
     keep = np.empty(outer.shape[1], np.uint8)
     counts = np.zeros(max(1, chunks), np.int64)
     _prune_marks(s, box, radii, outer, skin, keep, counts)
     start = np.zeros(counts.size + 1, np.int64)
     np.cumsum(counts, out=start[1:])
-    count = int(start[-1])
-    if count <= idx.shape[1]:
-        _prune_fill(s, outer, keep, start, idx, shift)
-    _pad(idx, shift, count, n, dim)
-    return count
+    idx = np.empty((2, int(start[-1])), np.int32)
+    shift = np.empty((dim, int(start[-1])))
+    _prune_fill(s, outer, keep, start, idx, shift)
+    return idx, shift
 
 
 @_pjit

@@ -13,16 +13,27 @@ import numpy as np
 __all__ = ["periodic_pairs", "morton_order"]
 
 
-def periodic_pairs(x, box, cutoff) -> np.ndarray:
+def periodic_pairs(x, box, cutoff, chunks: int = 1) -> np.ndarray:
     """The (P, 2) pairs i < j of positions ``x`` (N, d) in the periodic box ``box`` (d,) closer
     than ``cutoff`` (distance ≤ cutoff), sorted by (i, j): the numba cell list where the box
-    holds 3 cells a side, else a periodic k-d tree (tests/test_backends.py: the same pairs)."""
+    holds 3 cells a side, else a periodic k-d tree (tests/test_backends.py: the same pairs).
+    ``chunks`` > 1: the cell list in that many chunks on numba's threads (the caller sets their
+    number), the same pairs."""
     box = np.asarray(box, np.float64)
     x = np.mod(np.asarray(x, np.float64), box)
     x = np.where(x >= box, 0.0, x)       # mod can round up to the box side
     n = x.shape[0]
     ncell = np.floor(box / cutoff).astype(np.int64)
     if np.all(ncell >= 3):
+        if chunks > 1:
+            from .cell_kernel import cell_pairs_threaded
+
+            caps = np.full(chunks, max(64, 40 * n // chunks), np.int64)
+            pairs, counts = cell_pairs_threaded(x, box, float(cutoff), ncell, caps)
+            if np.any(counts > caps):
+                pairs, counts = cell_pairs_threaded(x, box, float(cutoff), ncell,
+                                                    np.maximum(counts, caps))
+            return pairs
         from .cell_kernel import cell_pairs
 
         cap = max(64, 40 * n)
