@@ -15,7 +15,8 @@ loop on φ around fixed-volume CG (benchmarks/lammps_driver.py), serial, on the 
 at ``--lammps-time-cap`` s — to its criteria max_i |F_i| < 1e-10 σ⟨R⟩ and |P/Π − 1| < 1e-5
 (jamjax's default run.tolerance = 1e-8 is stricter on both: max|F| < 1e-8 ⟨f⟩ ≈ 3e-11 at
 p̂ = 1e-3). Its final state is re-checked by jamjax's own analysis; its peak memory is the
-LAMMPS worker process's. ``--no-jamjax`` runs only the LAMMPS leg (the jamjax rows stay).
+LAMMPS worker process's. ``--no-jamjax`` runs only the LAMMPS leg (the jamjax rows stay); it
+may run beside the jamjax leg, one per core: whichever ends second joins the two in one row.
 
 The two criteria in one unit (σ⟨R⟩, the force unit of both codes here: LAMMPS' harmonic/cut
 with K = π/2 is f = π δ): jamjax's run.tolerance is relative, max_i |F_i| < tol ⟨f⟩ with
@@ -60,7 +61,7 @@ from pathlib import Path
 
 import numpy as np
 
-from machine import (FIGURES, describe, merge_row, n_ticks, power_exponent as _fit, results_file,
+from machine import (FIGURES, describe, load_rows, merge_row, n_ticks, power_exponent as _fit, results_file,
                      results_option, save_figure)
 
 FIGURE = FIGURES / "jam_scaling.png"
@@ -399,13 +400,14 @@ def main():
             for n in args.n:
                 key = (n, p_pa, args.seed, args.threads, args.criterion)
                 old = [r for r in rows if row_key(r) == key]
-                if args.no_jamjax:
-                    if not old:
-                        raise SystemExit(f"--no-jamjax: no jamjax row for N = {n}, {p_pa} Pa yet")
-                    row = old[0]
+                if args.no_jamjax:      # a row of its own until the jamjax leg lands in it
+                    row = old[0] if old else dict(n=n, pressure_Pa=p_pa, seed=args.seed,
+                                                  threads=args.threads,
+                                                  criterion=args.criterion)
                 else:
                     row = _run_child(args, n, p_pa, ["--restarts"] if args.restarts else [])
-                    if old and "lammps" in old[0] and not args.lammps:
+                    old = [r for r in load_rows(results) if row_key(r) == key]   # re-read:
+                    if old and "lammps" in old[0] and not args.lammps:  # a LAMMPS leg beside
                         row["lammps"] = old[0]["lammps"]
                     print(f"N = {n:7d}  p̂ = {row['p_hat']:.2e}: {row['steps']:8d} steps "
                           f"{[s['steps'] for s in row['stages']]}  {row['wall_s']:8.1f} s  "
@@ -419,6 +421,9 @@ def main():
                                      args.lammps_np)
                     lam["machine"] = describe("one core" if args.lammps_np == 1
                                               else f"{args.lammps_np} cores")
+                    fresh = [r for r in load_rows(results) if row_key(r) == key and "steps" in r]
+                    if args.no_jamjax and fresh:        # the jamjax leg landed meanwhile
+                        row = fresh[0]
                     row["lammps"] = lam
                     print(f"          LAMMPS secant-CG: {lam.get('iterations')} CG iterations, "
                           f"{lam.get('evaluations')} force evaluations, "
@@ -426,7 +431,7 @@ def main():
                           f"{lam.get('criteria_met')}, {lam.get('peak_rss_MiB') or 0:.0f} MiB"
                           + (f" ({lam['error']})" if lam.get("error") else ""), flush=True)
                 merge_row(results, row, row_key)
-    rows = json.loads(results.read_text())["runs"]
+    rows = [r for r in load_rows(results) if "steps" in r]     # not a LAMMPS leg's alone
     table(rows)
     # a figure for another --results beside it, not over the docs' own
     plot(rows, FIGURE if args.results is None else args.results.with_suffix(".png"))
