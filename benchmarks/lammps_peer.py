@@ -45,7 +45,8 @@ Runs, per seed (interleaved, so machine load hits both codes alike):
 * whole process: ``python -m jamjax jam bidisperse --set ...`` (import, compile with a
   cold and then a warm compilation cache, the default protocol, output without plots/GSD)
   against a whole LAMMPS process (Python + LAMMPS start-up + reading the data file + the secant
-  reference), both as subprocesses.
+  reference), both as subprocesses; jamjax's modules byte-compiled first, as LAMMPS' Python
+  module is (``machine.compile_bytecode``).
 
 Both codes run on one core: this process pins itself (``os.sched_setaffinity``) before JAX
 initialises and every subprocess inherits the mask; LAMMPS runs serially (1 MPI task, no
@@ -87,7 +88,7 @@ from lammps_driver import (FTOL, K_SPRING, MEAN_FORCE_PER_P, PA_PER_PHAT, PHI_FI
                            R_MEAN_UM, ROOT, WARMUP_STEPS, _steady_slope, check_state,
                            lammps_job, run_lammps, worker, write_data_file)
 from lammps_report import _print_fp, _print_fv, plot, print_report, summarise
-from machine import FIGURES, results_file, results_option
+from machine import FIGURES, compile_bytecode, results_file, results_option
 
 
 def p_hat_of(p_star: float) -> float:
@@ -291,6 +292,7 @@ def run_benchmark(args) -> dict:
     global LOAD_START
     LOAD_START = list(os.getloadavg()) if hasattr(os, "getloadavg") else None
     workdir = Path(tempfile.mkdtemp(prefix="lammps_peer_"))
+    compile_bytecode()
     t_total = time.perf_counter()
     probe = run_lammps({"task": "probe", "core": None}, workdir, "probe", 60)
     if not probe.get("ok"):

@@ -6,7 +6,8 @@ Each row is a fresh ``python`` process (median of ``--rounds``, pinned to one co
 interpreter alone, ``import numpy``, ``import ml_dtypes`` (jax's dtype extension, which every
 ``import jax`` imports), ``import jax``, ``import numba``, ``import jamjax``, and
 ``python -m jamjax jam bidisperse`` (N = 2000, 10 steps, no plots or GSD, the compilation cache
-warm after a first run that is not counted): the start-up that docs/performance.md §1's
+warm after a first run that is not counted; jamjax's modules byte-compiled first,
+``machine.compile_bytecode``): the start-up that docs/performance.md §1's
 whole-process ratio pays on top of the jam. Writes benchmarks/results/<machine>/startup.json (``--results``), one entry
 per ml_dtypes release measured: ``pip install 'ml_dtypes<0.7'``, run it, ``pip install -U
 ml_dtypes``, run it again. jamjax does not bound ml_dtypes itself (SPEC §4: a version bound only
@@ -27,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from machine import describe, results_file, results_option  # noqa: E402
+from machine import compile_bytecode, describe, results_file, results_option  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -52,6 +53,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     args.results = results_file(args, "startup.json")
     py = sys.executable
+    compile_bytecode()
     with tempfile.TemporaryDirectory() as tmp:
         env = dict(os.environ, JAMJAX_CACHE_DIR=str(Path(tmp) / "cache"))
         cli = [py, "-m", "jamjax", "jam", "bidisperse", "--set", "particles.n=2000",

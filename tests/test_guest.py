@@ -72,19 +72,25 @@ def test_import_and_the_public_names_leave_jax_out():
 
 def test_a_numba_jam_from_the_command_line_never_imports_jax(tmp_path):
     """``jamjax jam`` on the numba engine: the random start, the jam, the analysis and every
-    file (summary.json, contacts.npz, GSD, plots) with no JAX, jaxlib or jax-md in the process."""
+    file (summary.json, contacts.npz, GSD, plots) with no JAX, jaxlib or jax-md in the process;
+    and, the process being the command's, no pass of the cyclic garbage collector from the
+    command's start to its exit (``apps.cli.run``)."""
     out = tmp_path / "out"
     code = (
-        "import os, runpy, sys\n"
+        "import gc, os, runpy, sys\n"
+        "import jamjax.apps.cli\n"
         f"os.environ['JAMJAX_CACHE_DIR'] = {str(tmp_path / 'cache')!r}\n"
         "sys.argv = ['jamjax', 'jam', 'bidisperse', '--set', 'particles.n=128', '--out',\n"
         f"            {str(out)!r}, '--quiet']\n"
+        "passes = []\n"
+        "gc.callbacks.append(lambda phase, info: passes.append(info['generation']))\n"
         "try:\n"
         "    runpy.run_module('jamjax', run_name='__main__')\n"
         "except SystemExit as exit:\n"
         "    rc = exit.code\n"
-        f"print(rc, os.environ['JAX_COMPILATION_CACHE_DIR'] != '', sorted({JAX_MODULES}))")
-    assert _python(code) == "0 True []"
+        f"print(rc, os.environ['JAX_COMPILATION_CACHE_DIR'] != '', sorted({JAX_MODULES}),\n"
+        "      len(passes))")
+    assert _python(code) == "0 True [] 0"
     summary = json.loads((out / "summary.json").read_text())
     assert summary["backend"] == "numba" and summary["converged"]
     assert {"contacts.npz", "packing.gsd", "pf.png", "network.png"} <= {p.name for p in out.iterdir()}

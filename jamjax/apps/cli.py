@@ -12,6 +12,7 @@ With ``apps.sweep``, the only module that reads argv or the environment (``JAMJA
 from __future__ import annotations
 
 import argparse
+import gc
 import os
 import sys
 import time
@@ -470,12 +471,17 @@ def _sweep(args) -> int:
 
 
 def run(argv: list[str] | None = None) -> None:
-    """The ``jamjax`` command: ``main``, then exit with its status. Before the exit, every
-    object is moved out of the garbage collector's reach (``gc.freeze``): the interpreter's
-    last collection then skips them, ~0.2 s of a run's teardown (JAX, XLA, numba)."""
-    code = main(sys.argv[1:] if argv is None else argv)
-    import gc
-
+    """The ``jamjax`` command: ``main``, then exit with its status. ``jamjax jam`` (one
+    packing, then the process ends) runs with the cyclic garbage collector off: its full passes
+    over the objects that loading numba or JAX makes are ~0.1 s of a ~0.6 s start-up
+    (docs/performance.md §1), and a jam makes almost no cyclic garbage (~2 000 objects in a
+    20 000-step run on the jax engine). Before the exit, every object is moved out of the
+    collector's reach (``gc.freeze``): the interpreter's last collection then skips them, ~0.2 s
+    of a run's teardown (JAX, XLA, numba)."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["jam"]:
+        gc.disable()
+    code = main(argv)
     gc.freeze()
     sys.exit(code)
 
