@@ -115,7 +115,7 @@ def _pair_stats(stats, v0, v1, v2, fdsum, fsum, nc, alpha, dim):
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
-def pair_forces(s, box, radii, alpha, unit, soft, pairs, shift, force, stats, dims, block=0):
+def pair_forces(s, box, radii, alpha, unit, soft, pairs, shift, force, stats, dims, block=None):
     """Contact forces of the listed pairs (``physics.pairs.forces_and_virial``): ``force``
     (N, d) is overwritten; ``stats`` = (W_00 … W_dd, U, Σ f, contacts). ``radii`` is a 0-d
     array (equal droplets) or (N,), and ``dims`` a tuple of d entries: their types make the
@@ -128,10 +128,12 @@ def pair_forces(s, box, radii, alpha, unit, soft, pairs, shift, force, stats, di
     ``rint`` per pair (0.83–0.86x a pass at N = 2000, Intel Xeon: benchmarks/studies/pair_pass.py). A 1-d
     ``shift`` (the dense list, whose images change): the minimum image per pair. Empty slots
     (an index ≥ N), self pairs and non-touching pairs are skipped; two droplets at the same
-    point are pushed apart along +x. ``block`` > 0: the sums (virial, Σ f, Σ f δ) are taken
-    per block of ``block`` consecutive first indices i, in list order, and the blocks' sums
-    added in turn (the order ``threaded_kernels`` computes on any number of threads, for a
-    list sorted by i); 0: one running sum over the list."""
+    point are pushed apart along +x. ``block`` (an int > 0): the sums (virial, Σ f, Σ f δ) are
+    taken per block of ``block`` consecutive first indices i, in list order, and the blocks'
+    sums added in turn (the order ``threaded_kernels`` computes on any number of threads, for a
+    list sorted by i); None: one running sum over the list. None is a type of its own, so each
+    case compiles to a loop of its own: one loop testing ``block`` inside ran a jam's steps
+    ~10 % slower at N = 2 000 (AMD EPYC)."""
     n = s.shape[0]
     dim = len(dims)
     equal = radii.ndim == 0
@@ -150,8 +152,10 @@ def pair_forces(s, box, radii, alpha, unit, soft, pairs, shift, force, stats, di
     # the sums of the blocks before the current one (every term is >= +0: adding a block's
     # 0.0, or one running sum's total to 0.0, changes no bit)
     t0 = t1 = t2 = tf = tfd = 0.0
-    blocked = block > 0     # loop-invariant: the compiler keeps the unblocked loop as it was
-    width = np.uint64(max(block, 1))
+    if block is None:
+        width = np.uint64(1)
+    else:
+        width = np.uint64(block)
     edge = np.uint64(0)     # the current block's end
     for k in range(pairs.shape[1]):
         i = pairs[0, k]
@@ -162,7 +166,7 @@ def pair_forces(s, box, radii, alpha, unit, soft, pairs, shift, force, stats, di
         # (a signed index from memory gets two extra selects per access; 0.87x a pass)
         i = np.uint64(i)
         j = np.uint64(j)
-        if blocked and i >= edge:       # a new block: the last one's sums into the totals
+        if block is not None and i >= edge:     # a new block: the last one's sums into the totals
             t0 += v0
             t1 += v1
             t2 += v2
@@ -311,8 +315,12 @@ def _force_pass(v, fpos, bdof, fs, s, raw, stats, box, box_ref, radii, prm, iprm
     n = s.shape[0]
     dim = len(dims)
     block = iprm[I_BLOCK]
-    pair_forces(s, box, radii, prm[P_ALPHA], iprm[I_UNIT] != 0, iprm[I_LAW] != 0, pairs, shift,
-                raw, stats, dims, block)
+    if block > 0:
+        pair_forces(s, box, radii, prm[P_ALPHA], iprm[I_UNIT] != 0, iprm[I_LAW] != 0, pairs,
+                    shift, raw, stats, dims, block)
+    else:
+        pair_forces(s, box, radii, prm[P_ALPHA], iprm[I_UNIT] != 0, iprm[I_LAW] != 0, pairs,
+                    shift, raw, stats, dims, None)
     if iprm[I_COLUMN] != 0:
         column_terms(s, box, radii, prm[P_ALPHA], iprm[I_UNIT] != 0, prm[P_HEIGHT], prm[P_BOND],
                      raw, stats, dims)
