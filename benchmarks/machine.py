@@ -70,13 +70,15 @@ def describe(how: str = "") -> str:
     return f"{text}{', ' + how if how else ''}"
 
 
-def compile_bytecode() -> None:
-    """Byte-compile jamjax's modules (``__pycache__``) before a process is timed, as a first
-    import or a non-editable install leaves them: where ``PYTHONDONTWRITEBYTECODE`` is set (these
-    VMs), an editable checkout is otherwise compiled from source in every process (~0.05 s)."""
+def compile_bytecode(tree: Path | None = None) -> None:
+    """Byte-compile the jamjax modules of source ``tree`` (default: this checkout) into
+    ``__pycache__`` before a process is timed, as a first import or a non-editable install
+    leaves them: where ``PYTHONDONTWRITEBYTECODE`` is set (these VMs), an editable checkout is
+    otherwise compiled from source in every process (~0.05 s)."""
     import compileall
 
-    compileall.compile_dir(str(Path(__file__).resolve().parents[1] / "jamjax"), quiet=1)
+    root = Path(__file__).resolve().parents[1] if tree is None else Path(tree)
+    compileall.compile_dir(str(root / "jamjax"), quiet=1)
 
 
 def pin_to_core(core: int = 0) -> None:

@@ -7,9 +7,9 @@ Each run is ``python -m jamjax jam bidisperse`` at N = ``--n`` (2000), Π = ``--
 (0.7697 Pa: P* = 1e-4 of benchmarks/lammps_peer.py), seed s, run in the tree's directory (so
 that its jamjax is the one imported), pinned to ``--core``, with every output (plots, GSD) or,
 with ``--bare``, none (lammps_peer.py's whole-process row). A first run per tree fills its
-numba and JAX caches and is not counted; then per round and seed the trees run one after
-another, their order reversed every other round, so that the machine's load falls on each
-alike. Per run: the process's wall time, the jam's own (summary.json ``wall_s``) and the
+numba and JAX caches (its jamjax byte-compiled first, ``machine.compile_bytecode``) and is not
+counted; then per round and seed the trees run one after another, their order reversed every
+other round, so that the machine's load falls on each alike. Per run: the process's wall time, the jam's own (summary.json ``wall_s``) and the
 steps; per tree its commit, the medians, and the paired ratio of each tree to the first. Writes
 benchmarks/results/<machine>/cli_process.json, with ``--bare`` cli_process_bare.json
 (``--results``).
@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/
-from machine import describe, results_file, results_option  # noqa: E402
+from machine import compile_bytecode, describe, results_file, results_option  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -72,6 +72,7 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         scratch = Path(tmp)
         for tree in trees:
+            compile_bytecode(tree)
             run_once(tree, args.seeds[0], args, scratch)          # fills the caches
         for r in range(args.rounds):
             for seed in args.seeds:

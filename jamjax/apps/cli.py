@@ -473,7 +473,7 @@ def _sweep(args) -> int:
 def run(argv: list[str] | None = None) -> None:
     """The ``jamjax`` command: ``main``, then exit with its status. ``jamjax jam`` (one
     packing, then the process ends) runs with the cyclic garbage collector off: its full passes
-    over the objects that loading numba or JAX makes are ~0.1 s of a ~0.6 s start-up
+    over the objects that loading numba or JAX makes are ~0.06 s of a ~0.6 s start-up
     (docs/performance.md §1), and a jam makes almost no cyclic garbage (~2 000 objects in a
     20 000-step run on the jax engine). Before the exit, every object is moved out of the
     collector's reach (``gc.freeze``): the interpreter's last collection then skips them, ~0.2 s
