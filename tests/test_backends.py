@@ -153,6 +153,54 @@ def _assert_listed_forces_exact(s, box, radii, idx, shift):
         np.testing.assert_array_equal(got[1], ref[1])
 
 
+@pytest.mark.parametrize("dim", [2, 3])
+@pytest.mark.parametrize("equal", [False, True])
+def test_block_sums_are_each_blocks_running_sum_added_in_turn(dim, equal):
+    """``pair_forces`` with ``block`` (the order from THREADS_MIN_N droplets, on any number of
+    threads), on a pruned list (sorted by i, padding at the end): the forces and contacts of
+    one running sum, and the sums (virial, U, Σ f) those of one running sum over each block's
+    pairs alone, the blocks' totals added in turn — to the bit, for blocks of 1, 3 and 16
+    droplets and one block of all (α = 1: U = Σ f δ / 2 adds up exactly block by block). The
+    threaded passes are held to these kernels' order (``test_threads_give_the_same_packing_to_
+    the_bit``); this ties that order to one running sum's. A shuffled list: every slot once,
+    the same forces as one running sum over it, the sums to 1e-12."""
+    s, box, radii, pairs = _stored(dim, equal)
+    radii = np.asarray(radii, np.float64)
+    n = s.shape[0]
+    idx = np.zeros((2, pairs.shape[1]), np.int32)
+    shift = np.zeros((dim, pairs.shape[1]))
+    count = list_kernels.prune(s, box, radii, pairs, 0.3, idx, shift)
+    assert 100 < count < idx.shape[1]                       # padding (index N) at the end
+    dims = (0,) * dim
+
+    def run(pairs_, shift_, block=None):
+        out = [np.zeros_like(s), np.zeros(dim + 3)]
+        kernels.pair_forces(s, box, radii, 1.0, True, False, pairs_, shift_, *out, dims, block)
+        return out
+
+    whole = run(idx, shift)
+    assert whole[1][-1] > 100                               # contacts: the test bites
+    for block in (1, 3, 16, 10 * n):
+        force, stats = run(idx, shift, block)
+        np.testing.assert_array_equal(force, whole[0])
+        ref = np.zeros(dim + 3)
+        for lo in range(0, n, block):
+            keep = (idx[0] >= lo) & (idx[0] < lo + block)
+            if np.any(keep):
+                part = run(np.ascontiguousarray(idx[:, keep]),
+                           np.ascontiguousarray(shift[:, keep]))[1]
+                ref = [a + b for a, b in zip(ref, part)]     # in turn, as the kernel adds
+        np.testing.assert_array_equal(stats, ref)
+        if block == 3:
+            assert not np.array_equal(stats[:dim + 2], whole[1][:dim + 2])   # another order
+    order = np.random.default_rng(3).permutation(idx.shape[1])
+    mixed, mixed_shift = np.ascontiguousarray(idx[:, order]), np.ascontiguousarray(shift[:, order])
+    plain, blocked = run(mixed, mixed_shift), run(mixed, mixed_shift, 16)
+    np.testing.assert_array_equal(blocked[0], plain[0])
+    assert blocked[1][-1] == plain[1][-1]
+    np.testing.assert_allclose(blocked[1], plain[1], rtol=1e-12)
+
+
 @pytest.mark.parametrize("dim, n, side", [(3, 700, 17.0), (2, 900, 60.0), (3, 300, 8.5)])
 def test_cell_list_pairs_equal_the_kd_tree_pairs(dim, n, side):
     """The host cell list gives exactly the periodic k-d tree's pairs, in the same (i, j) order
