@@ -11,7 +11,7 @@ while |P/Π − 1| > 1e-2, then 1e-10, until |P/Π − 1| < 1e-5; K = 1, P* = P 
 runs with ``--inner cg --Pstar P* --seed s`` and reports its own LAMMPS loop (``wall_s_total``:
 set-up, every minimisation and the secant) and iterations; jamjax runs the scene its README
 names for it, ``jamjax jam bidisperse`` at Π = 0.7697 Pa (P* = 1e-4), ``run.tolerance`` 5e-7,
-seed s, with ``--bare`` no plots and no GSD (benchmarks/lammps_peer.py's whole-process row). The
+seed s, with no plots and no GSD (benchmarks/lammps_peer.py's whole-process row; ``--outputs``: all). The
 two codes start from their own random states (the seeds name different packings), so only the
 ratios of medians over seeds mean anything, not a seed's pair.
 
@@ -99,9 +99,8 @@ def main(argv=None) -> int:
     ap.add_argument("--pstar", type=float, default=1e-4)
     ap.add_argument("--tolerance", type=float, default=5e-7)
     ap.add_argument("--core", type=int, default=0)
-    ap.add_argument("--bare", action="store_true", default=True,
-                    help="no plots and no GSD (the default)")
-    ap.add_argument("--outputs", dest="bare", action="store_false", help="every output file")
+    ap.add_argument("--outputs", dest="bare", action="store_false",
+                    help="jamjax writes every output (default: no plots and no GSD)")
     results_option(ap, "planners_driver.json")
     args = ap.parse_args(argv)
     args.driver = args.driver.resolve()
