@@ -114,9 +114,9 @@ def main(argv=None) -> int:
         jamjax_run(args.seeds[0], args, scratch)                    # fills the numba cache
         for r in range(args.rounds):
             for seed in args.seeds:
-                order = (driver_run, jamjax_run) if r % 2 == 0 else (jamjax_run, driver_run)
-                for fn in order:
-                    row = (fn(seed, args) if fn is driver_run else fn(seed, args, scratch))
+                legs = (lambda: driver_run(seed, args), lambda: jamjax_run(seed, args, scratch))
+                for leg in (legs if r % 2 == 0 else legs[::-1]):
+                    row = leg()
                     runs.append(row | {"round": r})
                     print(f"round {r} seed {seed} {row['code']:<7} process {row['process_wall_s']:7.3f} s"
                           f"  loop {row['loop_s']:7.3f} s  "
