@@ -10,6 +10,7 @@ depend on the machine; they do depend on the seed a lot, so medians over seeds a
 
     python benchmarks/studies/fire_tuning.py                      # the comparison in docs/minimizer.md
     python benchmarks/studies/fire_tuning.py '{"fire": {"n_delay": 5}}' --seeds 6
+    python benchmarks/studies/fire_tuning.py '{}' '{"fire": {"f_inc": 1.2}}' --n 2000 --pressure 0.7697 --seeds 8 --first-seed 8
 """
 
 from __future__ import annotations
@@ -82,7 +83,8 @@ def run(cfg: dict, seeds: list[int], n: int, pressure: float = 1.0) -> dict:
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("configs", nargs="*", help="JSON configurations (default: the documented set)")
-    ap.add_argument("--seeds", type=int, default=6)
+    ap.add_argument("--seeds", type=int, default=6, help="how many seeds")
+    ap.add_argument("--first-seed", type=int, default=0, help="seeds --first-seed, +1, …")
     ap.add_argument("--n", type=int, default=500)
     ap.add_argument("--pressure", type=float, default=1.0, help="Pa (overridden by a config P)")
     results_option(ap, "fire_tuning_n<N>_P<P>.json")
@@ -91,7 +93,8 @@ def main():
     results = []
     print(f"{'configuration':<70} {'median steps':>12}  steps per seed")
     for cfg in configs:
-        r = run(cfg, list(range(args.seeds)), args.n, args.pressure)
+        r = run(cfg, list(range(args.first_seed, args.first_seed + args.seeds)), args.n,
+                args.pressure)
         results.append(r)
         print(f"{json.dumps(cfg):<70} {r['median_steps']:>12.0f}  {[x['steps'] for x in r['runs']]}",
               flush=True)
