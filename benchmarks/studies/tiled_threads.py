@@ -33,15 +33,19 @@ from machine import describe, results_file, results_option  # noqa: E402
 from vcpu_pair import probe  # noqa: E402
 
 
-def tiled(seed: int, k: int):
-    """The jammed N = 2 000 packing of ``seed`` tiled k³ times and perturbed: fractional
+def source(seed: int):
+    """The jammed N = 2 000 packing that every k tiles."""
+    import jamjax
+
+    return jamjax.jam(jamjax.Scene.preset("bidisperse").updated(
+        {"particles.n": 2000, "state.pressure_Pa": 10.0, "run.seed": seed}), progress=False)
+
+
+def tiled(p, seed: int, k: int):
+    """Packing ``p`` tiled k³ times and perturbed (the noise drawn from ``seed``): fractional
     positions, radii, box."""
     import numpy as np
 
-    import jamjax
-
-    p = jamjax.jam(jamjax.Scene.preset("bidisperse").updated(
-        {"particles.n": 2000, "state.pressure_Pa": 10.0, "run.seed": seed}), progress=False)
     s0 = np.mod(np.asarray(p.positions) / np.asarray(p.box), 1.0)
     cells = np.stack(np.meshgrid(*[np.arange(k)] * 3, indexing="ij"), -1).reshape(-1, 3)
     s = ((s0[None] + cells[:, None]) / k).reshape(-1, 3)
@@ -50,7 +54,7 @@ def tiled(seed: int, k: int):
     return s, np.tile(np.asarray(p.radii), k**3), box
 
 
-def measure(seed: int, k: int, blocks: int) -> dict:
+def measure(p, seed: int, k: int, blocks: int) -> dict:
     import numpy as np
 
     import jamjax
@@ -59,7 +63,7 @@ def measure(seed: int, k: int, blocks: int) -> dict:
     from jamjax.protocols.schedule import dt_max
     from jamjax.protocols.setup import problem_of, setup
 
-    s, radii, box = tiled(seed, k)
+    s, radii, box = tiled(p, seed, k)
     n = s.shape[0]
     phi = float(np.sum(4 / 3 * np.pi * radii**3) / np.prod(box))
     scene = jamjax.Scene.preset("bidisperse").updated({"particles.n": n,
@@ -105,9 +109,10 @@ def main(argv=None) -> int:
     print("| k | N | 1 thread, µs a step | ns per droplet-step | 2 threads | speed-up, paired "
           "[range] | same bits | the machine's ceiling, before / after |\n"
           "|---|---|---|---|---|---|---|---|")
+    packing = source(args.seed)
     for k in args.k:
         before = probe(10)
-        r = measure(args.seed, k, args.blocks)
+        r = measure(packing, args.seed, k, args.blocks)
         after = probe(10)
         r["ceiling"] = [before["ceiling_median"], after["ceiling_median"]]
         r["probes"] = [before, after]
